@@ -1,0 +1,471 @@
+//! The deterministic core: [`Agent::new`] allocates every arena, then `observe` (mapping), `apply`
+//! (value maps, waypoint, path) run without allocating.
+
+use crate::config::AgentConfig;
+use crate::dcon::NavAction;
+use crate::frame::{Frame, FrameError, Semantics};
+use crate::map::{Cell, CellClass, GridSpec, LabelId, WorldMap};
+use crate::perception::objects::ObjectScratch;
+use crate::perception::{for_line, ObserveStats, Projector};
+use crate::plan::{AStar, PlanError, PlanParams};
+use crate::values::{IntuitionCone, Pose2, ValueMaps, ValueQuery, Waypoint, Weights};
+
+/// Step-cost multiplier for cells inside the robot radius of an obstacle (see `plan::astar`).
+pub const LETHAL_COST: f32 = 50.0;
+
+/// What the LLM / VLM decided, borrowed from the backend's answer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision<'a> {
+    pub action: NavAction,
+    pub landmark: Option<&'a str>,
+    /// World yaw of the view the multimodal model picked, if any.
+    pub intuition_yaw: Option<f32>,
+}
+
+/// The result of one `apply`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct PlanOutcome {
+    pub action: NavAction,
+    /// Whether the (normalised) landmark is an observed label.
+    pub landmark_found: bool,
+    pub waypoint: Option<Waypoint>,
+    pub path_cells: usize,
+    pub error: Option<PlanError>,
+}
+
+#[derive(Debug, Clone)]
+struct Scratch {
+    /// Per strided point: its cell index if the point is in the obstacle band, else `u32::MAX`.
+    point_cell: Vec<u32>,
+    floor_cells: Vec<u32>,
+    obstacle_cells: Vec<u32>,
+    /// Per grid cell: the frame number that last listed it (de-duplicates endpoints without clearing).
+    stamp: Vec<u32>,
+    objects: ObjectScratch,
+}
+
+pub struct Agent {
+    cfg: AgentConfig,
+    pub map: WorldMap,
+    projector: Projector,
+    pub values: ValueMaps,
+    planner: AStar,
+    scratch: Scratch,
+    frame_no: u32,
+    pose: Pose2,
+    totals: ObserveStats,
+    weights: Weights,
+    outcome: Option<PlanOutcome>,
+}
+
+/// Bytes held per arena.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct MemoryReport {
+    pub arenas: Vec<(&'static str, usize)>,
+}
+
+impl MemoryReport {
+    pub fn total(&self) -> usize {
+        self.arenas.iter().map(|a| a.1).sum()
+    }
+}
+
+impl std::fmt::Display for MemoryReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        for (name, bytes) in &self.arenas {
+            writeln!(f, "  {name:<22} {:>10.2} MiB", *bytes as f64 / (1 << 20) as f64)?;
+        }
+        write!(f, "  {:<22} {:>10.2} MiB", "total", self.total() as f64 / (1 << 20) as f64)
+    }
+}
+
+impl Agent {
+    /// Allocates every arena from `cfg`; the grid is centred on the map-frame origin (see
+    /// [`reset`](Self::reset) to centre it on a start pose).
+    pub fn new(cfg: &AgentConfig) -> Self {
+        let spec = GridSpec {
+            rows: cfg.map.rows,
+            cols: cfg.map.cols,
+            resolution: cfg.map.resolution_m,
+            origin: [
+                -(cfg.map.cols as f32) * cfg.map.resolution_m / 2.0,
+                -(cfg.map.rows as f32) * cfg.map.resolution_m / 2.0,
+            ],
+        };
+        let projector = Projector::new(&cfg.camera, cfg.perception.pixel_stride);
+        let points = projector.rays().len().min(cfg.arena.max_points_per_frame);
+        let v = &cfg.values;
+        let agent = Self {
+            map: WorldMap::new(spec, cfg.arena.max_objects, cfg.arena.max_labels, cfg.arena.max_trajectory),
+            values: ValueMaps::new(spec),
+            planner: AStar::new(spec, cfg.arena.astar_open_capacity, cfg.arena.max_path_cells),
+            scratch: Scratch {
+                point_cell: vec![u32::MAX; projector.rays().len()],
+                floor_cells: Vec::with_capacity(points),
+                obstacle_cells: Vec::with_capacity(points),
+                stamp: vec![0; spec.len()],
+                objects: ObjectScratch::new(points, cfg.arena.max_objects),
+            },
+            projector,
+            frame_no: 0,
+            pose: Pose2::default(),
+            totals: ObserveStats::default(),
+            weights: Weights {
+                semantic: v.w_semantic,
+                action: v.w_action,
+                trajectory: v.w_trajectory,
+                intuition: v.w_intuition,
+            },
+            outcome: None,
+            cfg: cfg.clone(),
+        };
+        tracing::info!(
+            "agent arenas ({}x{} cells at {} m):\n{}",
+            spec.rows,
+            spec.cols,
+            spec.resolution,
+            agent.memory_report()
+        );
+        agent
+    }
+
+    pub fn config(&self) -> &AgentConfig {
+        &self.cfg
+    }
+
+    /// Starts a new episode at `start`: clears the map and centres the grid on the start position.
+    pub fn reset(&mut self, start: Pose2) {
+        let spec = &mut self.map.spec;
+        spec.origin = [
+            start.x - spec.cols as f32 * spec.resolution / 2.0,
+            start.y - spec.rows as f32 * spec.resolution / 2.0,
+        ];
+        let spec = *spec;
+        self.map.clear();
+        self.values = ValueMaps::new(spec);
+        self.planner = AStar::new(spec, self.cfg.arena.astar_open_capacity, self.cfg.arena.max_path_cells);
+        self.scratch.stamp.fill(0);
+        self.frame_no = 0;
+        self.pose = start;
+        self.totals = ObserveStats::default();
+        self.outcome = None;
+    }
+
+    /// Overrides the fusion weights (ablations: a zero weight removes a source).
+    pub fn set_weights(&mut self, w: Weights) {
+        self.weights = w;
+    }
+
+    pub fn pose(&self) -> Pose2 {
+        self.pose
+    }
+
+    /// Counters summed over every frame since the last reset.
+    pub fn totals(&self) -> &ObserveStats {
+        &self.totals
+    }
+
+    pub fn last_outcome(&self) -> Option<&PlanOutcome> {
+        self.outcome.as_ref()
+    }
+
+    /// The path of the last successful `apply`, as cells (start first).
+    pub fn path(&self) -> &[Cell] {
+        self.planner.path()
+    }
+
+    pub fn memory_report(&self) -> MemoryReport {
+        let mut arenas: Vec<(&'static str, usize)> = Vec::new();
+        arenas.extend(self.map.memory());
+        arenas.extend(self.values.memory());
+        arenas.extend(self.planner.memory());
+        arenas.push(("perception.rays", self.projector.bytes()));
+        arenas.push((
+            "perception.scratch",
+            self.scratch.point_cell.capacity() * 4
+                + (self.scratch.floor_cells.capacity() + self.scratch.obstacle_cells.capacity()) * 4
+                + self.scratch.stamp.capacity() * 4
+                + self.scratch.objects.bytes(),
+        ));
+        MemoryReport { arenas }
+    }
+
+    fn check(&self, f: &Frame) -> Result<(), FrameError> {
+        let (w, h) = (self.projector.width, self.projector.height);
+        if f.width != w || f.height != h {
+            return Err(FrameError::SizeMismatch {
+                got_w: f.width,
+                got_h: f.height,
+                want_w: w,
+                want_h: h,
+            });
+        }
+        if f.depth.len() != w * h {
+            return Err(FrameError::DepthLength {
+                got: f.depth.len(),
+                want: w * h,
+            });
+        }
+        let sem_len = match f.semantics {
+            Semantics::None => w * h,
+            Semantics::LabelImage { ids, .. } => ids.len(),
+            Semantics::Masks(dets) => dets.iter().map(|d| d.mask.len()).find(|&l| l != w * h).unwrap_or(w * h),
+        };
+        if sem_len != w * h {
+            return Err(FrameError::SemanticsLength {
+                got: sem_len,
+                want: w * h,
+            });
+        }
+        if !(f.pose.x.is_finite() && f.pose.y.is_finite() && f.pose.yaw.is_finite()) {
+            return Err(FrameError::BadPose);
+        }
+        if self.map.spec.cell_of(f.pose.x, f.pose.y).is_none() {
+            return Err(FrameError::RobotOutsideMap);
+        }
+        Ok(())
+    }
+
+    /// Integrates one frame into the map. A rejected frame changes nothing.
+    pub fn observe(&mut self, f: &Frame) -> Result<ObserveStats, FrameError> {
+        self.check(f)?;
+        // Frame numbers live in the upper 30 bits of the stamps; wrap before they overflow.
+        self.frame_no = if self.frame_no >= (1 << 30) - 1 { 1 } else { self.frame_no + 1 };
+        let frame = self.frame_no;
+        let mut st = ObserveStats::default();
+        let spec = self.map.spec;
+        let bands = &self.cfg.bands;
+        let t = self.projector.world_from_optical(f.pose);
+        let robot_cell = spec.cell_of(f.pose.x, f.pose.y).expect("checked above");
+        let Scratch {
+            point_cell,
+            floor_cells,
+            obstacle_cells,
+            stamp,
+            ..
+        } = &mut self.scratch;
+        floor_cells.clear();
+        obstacle_cells.clear();
+        let budget = self.cfg.arena.max_points_per_frame;
+        let (dmin, dmax) = (self.projector.depth_min, self.projector.depth_max);
+        for (k, &(pix, ray)) in self.projector.rays().iter().enumerate() {
+            point_cell[k] = u32::MAX;
+            let z = f.depth.metres(pix as usize);
+            if !z.is_finite() || z <= 0.0 {
+                st.depth_invalid += 1;
+                continue;
+            }
+            if z < dmin || z > dmax {
+                st.depth_out_of_range += 1;
+                continue;
+            }
+            if st.points_used as usize >= budget {
+                st.points_truncated += 1;
+                continue;
+            }
+            st.points_used += 1;
+            let p = Projector::to_world(&t, ray, z);
+            let Some((r, c)) = spec.cell_of(p.x, p.y) else {
+                st.out_of_map += 1;
+                continue;
+            };
+            let i = spec.index(r, c);
+            if p.z < bands.floor_min_m {
+                st.below_floor += 1;
+            } else if p.z <= bands.floor_max_m {
+                st.floor_hits += 1;
+                if mark_once(stamp, i, frame, FLOOR_BIT) {
+                    floor_cells.push(i as u32);
+                }
+            } else if p.z <= bands.ceiling_m {
+                st.obstacle_hits += 1;
+                point_cell[k] = i as u32;
+                if mark_once(stamp, i, frame, OBSTACLE_BIT) {
+                    obstacle_cells.push(i as u32);
+                }
+            } else {
+                st.above_ceiling += 1;
+            }
+        }
+        // Free space along each floor ray, except through cells that hit an obstacle this frame.
+        for &e in floor_cells.iter() {
+            let end = spec.cell_of_index(e as usize);
+            let map = &mut self.map;
+            for_line(robot_cell, end, |r, c| {
+                let i = spec.index(r, c);
+                if !is_marked(stamp, i, frame, OBSTACLE_BIT) {
+                    map.mark_free((r, c));
+                }
+            });
+        }
+        // The footprint is floor: the robot stands on it.
+        let radius_cells = self.cfg.robot.radius_m / spec.resolution;
+        let rad = radius_cells.ceil() as isize;
+        for dr in -rad..=rad {
+            for dc in -rad..=rad {
+                let (r, c) = (robot_cell.0 as isize + dr, robot_cell.1 as isize + dc);
+                let inside = ((dr * dr + dc * dc) as f32) <= radius_cells * radius_cells;
+                if inside && r >= 0 && c >= 0 && (r as usize) < spec.rows && (c as usize) < spec.cols {
+                    let cell = (r as usize, c as usize);
+                    if !self.map.is_navigable(spec.index(cell.0, cell.1)) {
+                        self.map.set_class(cell, CellClass::Navigable);
+                    }
+                }
+            }
+        }
+        for &i in obstacle_cells.iter() {
+            self.map.mark_obstacle(spec.cell_of_index(i as usize));
+        }
+        self.lift_objects(f, &mut st, frame);
+        self.map.push_pose(f.pose.x, f.pose.y, f.pose.yaw);
+        self.pose = f.pose;
+        self.totals.add(&st);
+        Ok(st)
+    }
+
+    fn lift_objects(&mut self, f: &Frame, st: &mut ObserveStats, frame: u32) {
+        let Scratch { point_cell, objects, .. } = &mut self.scratch;
+        objects.clear();
+        let rays = self.projector.rays();
+        let cap = objects.det_label.capacity();
+        match f.semantics {
+            Semantics::None => return,
+            Semantics::LabelImage { ids, labels } => {
+                for l in labels.iter().take(cap) {
+                    let id = self.map.labels.intern(l);
+                    if id.is_none() {
+                        self.map.overflow.labels_refused += 1;
+                    }
+                    objects.det_label.push(id);
+                }
+                for (k, &(pix, _)) in rays.iter().enumerate() {
+                    let id = ids[pix as usize];
+                    if id > 0 && point_cell[k] != u32::MAX && (id as usize) <= objects.det_label.len() {
+                        objects.pairs.push((id - 1, point_cell[k]));
+                    }
+                }
+            }
+            Semantics::Masks(dets) => {
+                for d in dets.iter().take(cap) {
+                    let id = self.map.labels.intern(d.label);
+                    if id.is_none() {
+                        self.map.overflow.labels_refused += 1;
+                    }
+                    objects.det_label.push(id);
+                }
+                let s = self.projector.stride;
+                let w = self.projector.width;
+                let h = self.projector.height;
+                let per_row = w.div_ceil(s);
+                for (di, d) in dets.iter().take(cap).enumerate() {
+                    let [u0, v0, u1, v1] = d.bbox.map(|x| x as usize);
+                    let (u1, v1) = (u1.min(w), v1.min(h));
+                    // First strided row / column at or after the box corner.
+                    let (ku0, kv0) = (u0.div_ceil(s), v0.div_ceil(s));
+                    for kv in kv0.. {
+                        let v = kv * s;
+                        if v >= v1 {
+                            break;
+                        }
+                        for ku in ku0.. {
+                            let u = ku * s;
+                            if u >= u1 {
+                                break;
+                            }
+                            let k = kv * per_row + ku;
+                            if d.mask[v * w + u] != 0 && point_cell[k] != u32::MAX {
+                                objects.pairs.push((di as u16, point_cell[k]));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let p = &self.cfg.perception;
+        objects.associate(&mut self.map, frame, p.object_min_cells, p.association_overlap, st);
+    }
+
+    /// Computes the value maps for `d`, picks the waypoint and plans the path to it.
+    pub fn apply(&mut self, d: &Decision) -> PlanOutcome {
+        let (action, landmark) = d.action.normalise(d.landmark);
+        let landmark: Option<LabelId> = landmark.and_then(|l| self.map.labels.find(l));
+        let cam = &self.cfg.camera;
+        let q = ValueQuery {
+            robot: self.pose,
+            action,
+            landmark,
+            intuition: d.intuition_yaw.map(|yaw| IntuitionCone {
+                yaw,
+                hfov: cam.hfov(),
+                range: cam.depth_max_m,
+            }),
+            profile: self.cfg.values.profile,
+            weights: self.weights,
+        };
+        let params = self.plan_params();
+        let outcome = plan_decision(&mut self.values, &mut self.planner, &self.map, &q, &params);
+        self.outcome = Some(outcome);
+        outcome
+    }
+
+    pub fn plan_params(&self) -> PlanParams {
+        PlanParams {
+            radius_m: self.cfg.robot.radius_m,
+            margin_m: self.cfg.plan.inflation_margin_m,
+            inflation_cost: self.cfg.plan.inflation_cost,
+            value_cost: self.cfg.plan.value_cost,
+            lethal_cost: LETHAL_COST,
+        }
+    }
+}
+
+/// Value maps → waypoint → A*, shared by the agent and the scenario inspector.
+pub fn plan_decision(
+    values: &mut ValueMaps,
+    planner: &mut AStar,
+    map: &WorldMap,
+    q: &ValueQuery,
+    params: &PlanParams,
+) -> PlanOutcome {
+    let waypoint = values.compute(map, q);
+    let mut outcome = PlanOutcome {
+        action: q.action,
+        landmark_found: q.landmark.is_some(),
+        waypoint,
+        path_cells: 0,
+        error: None,
+    };
+    let Some(wp) = waypoint else {
+        outcome.error = Some(PlanError::GoalNotNavigable);
+        return outcome;
+    };
+    let Some(start) = map.spec.cell_of(q.robot.x, q.robot.y) else {
+        outcome.error = Some(PlanError::StartOutside);
+        return outcome;
+    };
+    match planner.plan(map, &values.fused, &values.obstacle_dist, start, (wp.row, wp.col), params) {
+        Ok(path) => outcome.path_cells = path.len(),
+        Err(e) => outcome.error = Some(e),
+    }
+    outcome
+}
+
+const FLOOR_BIT: u32 = 1;
+const OBSTACLE_BIT: u32 = 2;
+
+/// Per-cell, per-frame flags packed as `frame << 2 | bits`, so nothing is cleared between frames.
+#[inline]
+fn is_marked(stamp: &[u32], i: usize, frame: u32, bit: u32) -> bool {
+    stamp[i] >> 2 == frame && stamp[i] & bit != 0
+}
+
+/// Sets `bit` for cell `i` in this frame; true if it was not set yet.
+#[inline]
+fn mark_once(stamp: &mut [u32], i: usize, frame: u32, bit: u32) -> bool {
+    let cur = if stamp[i] >> 2 == frame { stamp[i] & 3 } else { 0 };
+    if cur & bit != 0 {
+        return false;
+    }
+    stamp[i] = (frame << 2) | cur | bit;
+    true
+}

@@ -1,0 +1,24 @@
+//! The InstructNav onboard agent: a deterministic, allocation-free core (perception, fixed-arena
+//! maps, the four value maps of the paper, A*) and the edges around it.
+//!
+//! ```no_run
+//! use instructnav_agent::{config::AgentConfig, Agent, Decision, dcon::NavAction};
+//! let cfg = AgentConfig::embedded();
+//! let mut agent = Agent::new(&cfg);          // every arena allocated here
+//! # let frame: instructnav_agent::frame::Frame = todo!();
+//! agent.observe(&frame).unwrap();            // mapping, no allocation
+//! let out = agent.apply(&Decision { action: NavAction::Explore, landmark: None, intuition_yaw: None });
+//! ```
+
+pub mod agent;
+pub mod config;
+pub mod dcon;
+pub mod frame;
+pub mod map;
+pub mod perception;
+pub mod plan;
+pub mod values;
+
+pub use agent::{Agent, Decision, MemoryReport, PlanOutcome};
+pub mod inspect;
+pub mod viz;

@@ -1,0 +1,325 @@
+//! The world map: per-cell occupancy evidence, explored flag, object instance and visited flag, plus
+//! the object-instance table and the trajectory ring. All of it is allocated in [`WorldMap::new`].
+//!
+//! A cell is **unknown** until a ray touches it; then it is an **obstacle** while its evidence is
+//! positive or an object instance owns it, and **navigable** otherwise. Floor rays lower the evidence
+//! by 1 and obstacle hits raise it by [`OBSTACLE_HIT`], both saturating at ±[`EVIDENCE_MAX`], so a
+//! wall seen once needs several clear views of the floor behind it before it is erased.
+
+use super::grid::{Cell, GridSpec, Window};
+use super::labels::{LabelId, LabelTable};
+
+pub const EVIDENCE_MAX: i8 = 40;
+pub const OBSTACLE_HIT: i8 = 4;
+
+/// The class of a cell, derived from its layers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CellClass {
+    Unknown,
+    Navigable,
+    Obstacle,
+}
+
+/// One object instance: a label and the cells it owns.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObjectInstance {
+    pub label: LabelId,
+    pub cells: u32,
+    /// Frame counter of the last detection merged into it.
+    pub last_seen: u32,
+}
+
+/// Counted capacity events (never a reallocation, never a panic).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct MapOverflow {
+    pub objects_refused: u64,
+    pub labels_refused: u64,
+    pub trajectory_evicted: u64,
+}
+
+#[derive(Debug, Clone)]
+pub struct WorldMap {
+    pub spec: GridSpec,
+    evidence: Vec<i8>,
+    seen: Vec<bool>,
+    /// Instance index + 1 owning the cell, 0 for none.
+    object: Vec<u16>,
+    visited: Vec<bool>,
+    objects: Vec<ObjectInstance>,
+    max_objects: usize,
+    pub labels: LabelTable,
+    trajectory: Vec<[f32; 3]>,
+    traj_head: usize,
+    /// Bounding box of every cell that was ever seen or visited.
+    bounds: Window,
+    pub overflow: MapOverflow,
+}
+
+impl WorldMap {
+    pub fn new(spec: GridSpec, max_objects: usize, max_labels: usize, max_trajectory: usize) -> Self {
+        let n = spec.len();
+        Self {
+            spec,
+            evidence: vec![0; n],
+            seen: vec![false; n],
+            object: vec![0; n],
+            visited: vec![false; n],
+            objects: Vec::with_capacity(max_objects),
+            max_objects,
+            labels: LabelTable::new(max_labels),
+            trajectory: Vec::with_capacity(max_trajectory),
+            traj_head: 0,
+            bounds: Window {
+                r0: 0,
+                c0: 0,
+                r1: 0,
+                c1: 0,
+            },
+            overflow: MapOverflow::default(),
+        }
+    }
+
+    /// Bytes held by each layer, for `Agent::memory_report`.
+    pub fn memory(&self) -> [(&'static str, usize); 6] {
+        [
+            ("map.evidence", self.evidence.capacity()),
+            ("map.seen", self.seen.capacity()),
+            ("map.object", self.object.capacity() * 2),
+            ("map.visited", self.visited.capacity()),
+            (
+                "map.objects+labels",
+                self.objects.capacity() * std::mem::size_of::<ObjectInstance>() + self.labels.bytes_reserved(),
+            ),
+            ("map.trajectory", self.trajectory.capacity() * 12),
+        ]
+    }
+
+    /// Forgets everything (new episode), keeping the allocations.
+    pub fn clear(&mut self) {
+        self.evidence.fill(0);
+        self.seen.fill(false);
+        self.object.fill(0);
+        self.visited.fill(false);
+        self.objects.clear();
+        self.labels.clear();
+        self.trajectory.clear();
+        self.traj_head = 0;
+        self.bounds = Window {
+            r0: 0,
+            c0: 0,
+            r1: 0,
+            c1: 0,
+        };
+        self.overflow = MapOverflow::default();
+    }
+
+    #[inline]
+    fn grow(&mut self, cell: Cell) {
+        self.bounds = self.bounds.union(&Window::around(cell));
+    }
+
+    /// Window of all cells ever seen or visited (empty before the first observation).
+    pub fn bounds(&self) -> Window {
+        self.bounds
+    }
+
+    #[inline]
+    pub fn class(&self, i: usize) -> CellClass {
+        if !self.seen[i] {
+            CellClass::Unknown
+        } else if self.evidence[i] > 0 || self.object[i] != 0 {
+            CellClass::Obstacle
+        } else {
+            CellClass::Navigable
+        }
+    }
+
+    #[inline]
+    pub fn is_navigable(&self, i: usize) -> bool {
+        self.class(i) == CellClass::Navigable
+    }
+
+    #[inline]
+    pub fn is_seen(&self, i: usize) -> bool {
+        self.seen[i]
+    }
+
+    #[inline]
+    pub fn is_visited(&self, i: usize) -> bool {
+        self.visited[i]
+    }
+
+    /// Label of the object owning cell `i`, if any.
+    #[inline]
+    pub fn object_label(&self, i: usize) -> Option<LabelId> {
+        match self.object[i] {
+            0 => None,
+            k => Some(self.objects[k as usize - 1].label),
+        }
+    }
+
+    /// A floor ray passed through the cell.
+    #[inline]
+    pub fn mark_free(&mut self, cell: Cell) {
+        let i = self.spec.index(cell.0, cell.1);
+        self.seen[i] = true;
+        self.evidence[i] = (self.evidence[i] - 1).max(-EVIDENCE_MAX);
+        self.grow(cell);
+    }
+
+    /// A point of the obstacle band fell into the cell.
+    #[inline]
+    pub fn mark_obstacle(&mut self, cell: Cell) {
+        let i = self.spec.index(cell.0, cell.1);
+        self.seen[i] = true;
+        self.evidence[i] = (self.evidence[i] + OBSTACLE_HIT).min(EVIDENCE_MAX);
+        self.grow(cell);
+    }
+
+    /// Sets a cell's class outright (scenario files, tests).
+    pub fn set_class(&mut self, cell: Cell, class: CellClass) {
+        let i = self.spec.index(cell.0, cell.1);
+        match class {
+            CellClass::Unknown => {
+                self.seen[i] = false;
+                self.evidence[i] = 0;
+            }
+            CellClass::Navigable => {
+                self.seen[i] = true;
+                self.evidence[i] = -1;
+                self.grow(cell);
+            }
+            CellClass::Obstacle => {
+                self.seen[i] = true;
+                self.evidence[i] = 1;
+                self.grow(cell);
+            }
+        }
+    }
+
+    pub fn objects(&self) -> &[ObjectInstance] {
+        &self.objects
+    }
+
+    /// Adds an instance of `label`; `None` (counted) when the instance arena is full.
+    pub fn new_object(&mut self, label: LabelId, frame: u32) -> Option<usize> {
+        if self.objects.len() >= self.max_objects {
+            self.overflow.objects_refused += 1;
+            return None;
+        }
+        self.objects.push(ObjectInstance {
+            label,
+            cells: 0,
+            last_seen: frame,
+        });
+        Some(self.objects.len() - 1)
+    }
+
+    /// Gives cell `cell` to instance `id` (taking it from any previous owner); the cell becomes seen.
+    pub fn assign_object(&mut self, cell: Cell, id: usize, frame: u32) {
+        let i = self.spec.index(cell.0, cell.1);
+        let prev = self.object[i];
+        if prev as usize == id + 1 {
+            self.objects[id].last_seen = frame;
+            return;
+        }
+        if prev != 0 {
+            self.objects[prev as usize - 1].cells -= 1;
+        }
+        self.object[i] = (id + 1) as u16;
+        self.objects[id].cells += 1;
+        self.objects[id].last_seen = frame;
+        self.seen[i] = true;
+        self.grow(cell);
+    }
+
+    /// Instance index owning cell `i`, if any.
+    #[inline]
+    pub fn object_at(&self, i: usize) -> Option<usize> {
+        match self.object[i] {
+            0 => None,
+            k => Some(k as usize - 1),
+        }
+    }
+
+    /// Records a robot pose; the oldest pose is evicted (and counted) when the ring is full. The
+    /// visited layer keeps every cell ever visited.
+    pub fn push_pose(&mut self, x: f32, y: f32, yaw: f32) {
+        if let Some(cell) = self.spec.cell_of(x, y) {
+            let i = self.spec.index(cell.0, cell.1);
+            self.visited[i] = true;
+            self.grow(cell);
+        }
+        if self.trajectory.len() < self.trajectory.capacity() {
+            self.trajectory.push([x, y, yaw]);
+        } else if !self.trajectory.is_empty() {
+            self.trajectory[self.traj_head] = [x, y, yaw];
+            self.traj_head = (self.traj_head + 1) % self.trajectory.len();
+            self.overflow.trajectory_evicted += 1;
+        }
+    }
+
+    /// Poses in the ring, oldest first.
+    pub fn trajectory(&self) -> impl Iterator<Item = &[f32; 3]> {
+        let (a, b) = self.trajectory.split_at(self.traj_head);
+        b.iter().chain(a.iter())
+    }
+
+    /// Distinct labels of instances that still own cells, in label-id order (no allocation: an
+    /// iterator over the label table).
+    pub fn observed_labels(&self) -> impl Iterator<Item = (LabelId, &str)> + '_ {
+        (0..self.labels.len() as LabelId)
+            .filter(|&l| self.objects.iter().any(|o| o.label == l && o.cells > 0))
+            .map(|l| (l, self.labels.name(l)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> GridSpec {
+        GridSpec {
+            rows: 10,
+            cols: 10,
+            resolution: 0.1,
+            origin: [0.0, 0.0],
+        }
+    }
+
+    #[test]
+    fn evidence_needs_several_free_rays_to_clear_an_obstacle() {
+        let mut m = WorldMap::new(spec(), 4, 4, 4);
+        let i = m.spec.index(3, 3);
+        assert_eq!(m.class(i), CellClass::Unknown);
+        m.mark_obstacle((3, 3));
+        assert_eq!(m.class(i), CellClass::Obstacle);
+        for _ in 0..OBSTACLE_HIT {
+            assert_eq!(m.class(i), CellClass::Obstacle);
+            m.mark_free((3, 3));
+        }
+        assert_eq!(m.class(i), CellClass::Navigable);
+        assert_eq!(m.bounds(), Window::around((3, 3)));
+    }
+
+    #[test]
+    fn object_capacity_and_trajectory_ring_are_counted() {
+        let mut m = WorldMap::new(spec(), 1, 4, 2);
+        let l = m.labels.intern("sofa").unwrap();
+        let a = m.new_object(l, 0).unwrap();
+        assert!(m.new_object(l, 0).is_none());
+        assert_eq!(m.overflow.objects_refused, 1);
+        m.assign_object((1, 1), a, 0);
+        m.assign_object((1, 1), a, 1);
+        assert_eq!(m.objects()[a].cells, 1);
+        assert_eq!(m.observed_labels().map(|(_, n)| n).collect::<Vec<_>>(), ["sofa"]);
+        for k in 0..5 {
+            m.push_pose(k as f32 * 0.1 + 0.05, 0.05, 0.0);
+        }
+        assert_eq!(m.overflow.trajectory_evicted, 3);
+        let xs: Vec<f32> = m.trajectory().map(|p| p[0]).collect();
+        assert_eq!(xs.len(), 2);
+        assert!(xs[0] < xs[1]);
+        assert!(m.is_visited(m.spec.index(9, 0)));
+    }
+}

@@ -1,0 +1,5 @@
+//! Path planning over the decision map.
+
+pub mod astar;
+
+pub use astar::{AStar, PlanError, PlanParams};

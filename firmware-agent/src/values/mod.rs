@@ -1,0 +1,270 @@
+//! The four value maps of InstructNav and their fusion (paper Sec. 3.3, Eq. 1-4).
+//!
+//! Every map lives on the explored navigable cells and is in [0, 1]; cells that are not navigable are
+//! 0 in every map. Distances are Euclidean between cell centres, in metres, from the exact EDT in
+//! [`edt`]. All buffers are allocated in [`ValueMaps::new`]; [`ValueMaps::compute`] allocates nothing.
+//! Work is restricted to the window of cells ever seen: cells outside it are unknown, hence 0, and every
+//! seed of every transform lies inside it, so the result is the same as over the whole grid.
+
+pub mod action;
+pub mod edt;
+pub mod fusion;
+pub mod intuition;
+pub mod semantic;
+pub mod trajectory;
+
+use crate::config::ValueProfile;
+use crate::dcon::NavAction;
+use crate::map::{CellClass, GridSpec, LabelId, Window, WorldMap};
+use edt::EdtScratch;
+
+/// A planar pose in the map frame (REP-103: x forward/east, y left/north, yaw counter-clockwise).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct Pose2 {
+    pub x: f32,
+    pub y: f32,
+    pub yaw: f32,
+}
+
+/// The view direction the multimodal model picked, as a cone on the floor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IntuitionCone {
+    /// World yaw of the chosen view's optical axis.
+    pub yaw: f32,
+    /// Full horizontal field of view, radians.
+    pub hfov: f32,
+    /// Depth range, metres.
+    pub range: f32,
+}
+
+/// Per-source weights of the fusion `m = w_i m_i + w_a m_a + w_t m_t + w_s m_s`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Weights {
+    pub semantic: f32,
+    pub action: f32,
+    pub trajectory: f32,
+    pub intuition: f32,
+}
+
+impl Weights {
+    pub const ONES: Weights = Weights {
+        semantic: 1.0,
+        action: 1.0,
+        trajectory: 1.0,
+        intuition: 1.0,
+    };
+    /// The authors' code averages the four maps.
+    pub const REFERENCE_CODE: Weights = Weights {
+        semantic: 0.25,
+        action: 0.25,
+        trajectory: 0.25,
+        intuition: 0.25,
+    };
+}
+
+/// What one decision asks of the value maps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ValueQuery {
+    pub robot: Pose2,
+    /// Already normalised (no `Enter` / `Exit`).
+    pub action: NavAction,
+    /// The aligned landmark, `None` when it is not an observed label (the semantic map is then 0).
+    pub landmark: Option<LabelId>,
+    pub intuition: Option<IntuitionCone>,
+    pub profile: ValueProfile,
+    /// Used by the `paper` profile; `reference-code` always averages.
+    pub weights: Weights,
+}
+
+/// The chosen waypoint: the argmax of the fused map.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Waypoint {
+    pub row: usize,
+    pub col: usize,
+    pub x: f32,
+    pub y: f32,
+    pub value: f32,
+}
+
+/// The reference code's semantic cut-off: cells farther than this from the landmark get 0.
+pub const REFERENCE_SEMANTIC_CUTOFF_M: f32 = 1.5;
+/// The reference code zeroes the fused map this close to an obstacle.
+pub const REFERENCE_OBSTACLE_CLEARANCE_M: f32 = 0.25;
+/// The reference code clips the fused map on navigable cells to this range.
+pub const REFERENCE_CLIP: (f32, f32) = (0.1, 1.0);
+
+/// The value-map arena: one f32 grid per map plus the distance scratch.
+#[derive(Debug, Clone)]
+pub struct ValueMaps {
+    pub spec: GridSpec,
+    pub semantic: Vec<f32>,
+    pub action: Vec<f32>,
+    pub trajectory: Vec<f32>,
+    pub intuition: Vec<f32>,
+    pub fused: Vec<f32>,
+    /// Distance from each cell to the nearest obstacle cell, metres (infinite with no obstacle).
+    pub obstacle_dist: Vec<f32>,
+    /// 1 on navigable cells, 0 elsewhere, for the current window.
+    pub navigable: Vec<bool>,
+    dist: Vec<f32>,
+    edt: EdtScratch,
+    window: Window,
+}
+
+impl ValueMaps {
+    pub fn new(spec: GridSpec) -> Self {
+        let n = spec.len();
+        Self {
+            spec,
+            semantic: vec![0.0; n],
+            action: vec![0.0; n],
+            trajectory: vec![0.0; n],
+            intuition: vec![0.0; n],
+            fused: vec![0.0; n],
+            obstacle_dist: vec![f32::INFINITY; n],
+            navigable: vec![false; n],
+            dist: vec![0.0; n],
+            edt: EdtScratch::new(&spec),
+            window: Window {
+                r0: 0,
+                c0: 0,
+                r1: 0,
+                c1: 0,
+            },
+        }
+    }
+
+    pub fn memory(&self) -> [(&'static str, usize); 2] {
+        let grids = self.semantic.capacity()
+            + self.action.capacity()
+            + self.trajectory.capacity()
+            + self.intuition.capacity()
+            + self.fused.capacity()
+            + self.obstacle_dist.capacity()
+            + self.dist.capacity();
+        [
+            ("values.grids", grids * 4 + self.navigable.capacity()),
+            ("values.edt_scratch", self.edt.bytes()),
+        ]
+    }
+
+    /// The window the last [`compute`](Self::compute) covered.
+    pub fn window(&self) -> Window {
+        self.window
+    }
+
+    /// Recomputes every map for `q` on `map` and returns the argmax waypoint (`None` when no cell is
+    /// navigable yet).
+    pub fn compute(&mut self, map: &WorldMap, q: &ValueQuery) -> Option<Waypoint> {
+        let win = map.bounds();
+        if !win_contains(&win, &self.window) {
+            // The map was cleared or recentred: forget values outside the new window.
+            self.zero(self.window);
+        }
+        self.window = win;
+        if win.is_empty() {
+            return None;
+        }
+        let spec = self.spec;
+        let res = spec.resolution;
+        for r in win.r0..win.r1 {
+            for c in win.c0..win.c1 {
+                let i = spec.index(r, c);
+                self.navigable[i] = map.is_navigable(i);
+            }
+        }
+        // Obstacle clearance (used by the reference profile and by the planner's inflation).
+        let any = edt::squared_edt(&spec, win, &mut self.edt, &mut self.dist, |i| {
+            map.class(i) == CellClass::Obstacle
+        });
+        for_window(win, &spec, |i| {
+            self.obstacle_dist[i] = if any {
+                self.dist[i].sqrt() * res
+            } else {
+                f32::INFINITY
+            }
+        });
+
+        let reference = q.profile == ValueProfile::ReferenceCode;
+        semantic::compute(
+            map,
+            &spec,
+            win,
+            q.landmark,
+            reference.then_some(REFERENCE_SEMANTIC_CUTOFF_M),
+            &self.navigable,
+            &mut self.edt,
+            &mut self.dist,
+            &mut self.semantic,
+        );
+        trajectory::compute(
+            map,
+            &spec,
+            win,
+            reference,
+            &self.navigable,
+            &mut self.edt,
+            &mut self.dist,
+            &mut self.trajectory,
+        );
+        action::compute(map, &spec, win, q.robot, q.action, &self.navigable, &mut self.action);
+        intuition::compute(&spec, win, q.robot, q.intuition, &self.navigable, &mut self.intuition);
+        let weights = if reference { Weights::REFERENCE_CODE } else { q.weights };
+        fusion::fuse(self, win, weights, reference);
+        fusion::argmax(&self.fused, &self.navigable, &spec, win, q.robot)
+    }
+
+    fn zero(&mut self, w: Window) {
+        let spec = self.spec;
+        for_window(w, &spec, |i| {
+            self.semantic[i] = 0.0;
+            self.action[i] = 0.0;
+            self.trajectory[i] = 0.0;
+            self.intuition[i] = 0.0;
+            self.fused[i] = 0.0;
+            self.navigable[i] = false;
+            self.obstacle_dist[i] = f32::INFINITY;
+        });
+    }
+}
+
+fn win_contains(outer: &Window, inner: &Window) -> bool {
+    inner.is_empty() || (outer.r0 <= inner.r0 && outer.c0 <= inner.c0 && outer.r1 >= inner.r1 && outer.c1 >= inner.c1)
+}
+
+/// Calls `f` on every cell index of `w`, row-major.
+#[inline]
+pub(crate) fn for_window(w: Window, spec: &GridSpec, mut f: impl FnMut(usize)) {
+    for r in w.r0..w.r1 {
+        let base = r * spec.cols;
+        for c in w.c0..w.c1 {
+            f(base + c);
+        }
+    }
+}
+
+/// Min and max of `dist` over navigable cells of `w` (`None` if there is none).
+pub(crate) fn navigable_range(dist: &[f32], nav: &[bool], spec: &GridSpec, w: Window) -> Option<(f32, f32)> {
+    let mut lo = f32::INFINITY;
+    let mut hi = f32::NEG_INFINITY;
+    for_window(w, spec, |i| {
+        if nav[i] {
+            lo = lo.min(dist[i]);
+            hi = hi.max(dist[i]);
+        }
+    });
+    (lo <= hi).then_some((lo, hi))
+}
+
+/// Wraps an angle to (-π, π].
+#[inline]
+pub fn wrap_angle(a: f32) -> f32 {
+    use std::f32::consts::{PI, TAU};
+    let mut a = a % TAU;
+    if a > PI {
+        a -= TAU;
+    } else if a <= -PI {
+        a += TAU;
+    }
+    a
+}

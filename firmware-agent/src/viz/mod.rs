@@ -1,0 +1,9 @@
+//! Pictures and arrays for people and notebooks: `.npy` grids and jet-coloured PNG maps.
+
+pub mod colormap;
+pub mod npy;
+pub mod png_out;
+
+pub use colormap::jet;
+pub use npy::write_npy_f32;
+pub use png_out::{render_grid, write_rgb_png, write_gray16_png, GridPicture};
