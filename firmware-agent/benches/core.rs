@@ -1,1 +1,203 @@
-fn main() {}
+//! Core benchmark: `observe` on a 640x480 depth frame and one decision (all value maps + fusion +
+//! A*) on the 800x800 x 0.05 m grid. One thread. Prints medians and p90 over many runs.
+//!
+//! `cargo bench -p instructnav-agent --bench core`
+
+#[path = "../tests/support/mod.rs"]
+mod support;
+
+use instructnav_agent::config::AgentConfig;
+use instructnav_agent::dcon::NavAction;
+use instructnav_agent::frame::{DepthView, Frame, Semantics};
+use instructnav_agent::map::CellClass;
+use instructnav_agent::plan::AStar;
+use instructnav_agent::values::{IntuitionCone, Pose2, ValueQuery, Weights};
+use instructnav_agent::{Agent, Decision};
+use std::time::Instant;
+
+fn stats(name: &str, mut us: Vec<f64>) {
+    us.sort_by(f64::total_cmp);
+    let q = |p: f64| us[((us.len() - 1) as f64 * p).round() as usize];
+    println!(
+        "{name:<48} n={:<4} median {:>9.3} ms   p90 {:>9.3} ms   max {:>9.3} ms",
+        us.len(),
+        q(0.5) / 1e3,
+        q(0.9) / 1e3,
+        us[us.len() - 1] / 1e3
+    );
+}
+
+fn time<R>(f: impl FnOnce() -> R) -> (R, f64) {
+    let t = Instant::now();
+    let r = f();
+    (r, t.elapsed().as_secs_f64() * 1e6)
+}
+
+fn main() {
+    let cfg = AgentConfig::embedded();
+    let mut agent = Agent::new(&cfg);
+    println!(
+        "grid {}x{} at {} m, pixel stride {}",
+        cfg.map.rows, cfg.map.cols, cfg.map.resolution_m, cfg.perception.pixel_stride
+    );
+    let poses: Vec<Pose2> = (0..24)
+        .map(|k| Pose2 {
+            x: 0.5 + 0.1 * (k % 6) as f32,
+            y: -0.5 + 0.05 * k as f32,
+            yaw: k as f32 * std::f32::consts::TAU / 12.0,
+        })
+        .collect();
+    let frames: Vec<(Vec<f32>, Vec<u16>)> =
+        poses.iter().map(|p| support::render(&cfg, *p)).collect();
+    let frame = |k: usize| Frame {
+        stamp: k as f64,
+        pose: poses[k],
+        width: cfg.camera.width,
+        height: cfg.camera.height,
+        depth: DepthView::Metres(&frames[k].0),
+        rgb: None,
+        semantics: Semantics::LabelImage {
+            ids: &frames[k].1,
+            labels: &support::LABELS,
+        },
+    };
+    let mut obs = Vec::new();
+    for round in 0..10 {
+        for k in 0..poses.len() {
+            let (_, t) = time(|| agent.observe(&frame(k)).unwrap());
+            if round > 0 {
+                obs.push(t);
+            }
+        }
+    }
+    stats("observe 640x480 depth + labels (stride 4)", obs);
+
+    let decisions = [
+        Decision {
+            action: NavAction::Approach,
+            landmark: Some("sofa"),
+            intuition_yaw: Some(0.5),
+        },
+        Decision {
+            action: NavAction::Explore,
+            landmark: None,
+            intuition_yaw: Some(-0.5),
+        },
+    ];
+    let w = agent.map.bounds();
+    let mut dec = Vec::new();
+    for k in 0..60 {
+        let (out, t) = time(|| agent.apply(&decisions[k % 2]));
+        assert!(out.waypoint.is_some());
+        dec.push(t);
+    }
+    stats(
+        &format!("decision, explored window {}x{} cells", w.rows(), w.cols()),
+        dec,
+    );
+
+    // Fully known areas: a 16 m x 16 m house (320 x 320 cells) and the whole 40 m x 40 m arena
+    // (800 x 800), 20 % obstacle cells, a trajectory across. The second is the worst case.
+    fill_known(&mut agent, 320);
+    let w = agent.map.bounds();
+    let mut dec = Vec::new();
+    for k in 0..40 {
+        let (out, t) = time(|| agent.apply(&decisions[k % 2]));
+        assert!(out.waypoint.is_some());
+        dec.push(t);
+    }
+    stats(
+        &format!(
+            "decision, fully known {}x{} cells (house)",
+            w.rows(),
+            w.cols()
+        ),
+        dec,
+    );
+    fill_known(&mut agent, 800);
+    let spec = agent.map.spec;
+    let w = agent.map.bounds();
+    let mut dec = Vec::new();
+    for k in 0..20 {
+        let (out, t) = time(|| agent.apply(&decisions[k % 2]));
+        assert!(out.waypoint.is_some());
+        dec.push(t);
+    }
+    stats(
+        &format!("decision, fully known grid {}x{} cells", w.rows(), w.cols()),
+        dec,
+    );
+
+    // The same, split: value maps + fusion + argmax alone, then A* alone.
+    let q = ValueQuery {
+        robot: agent.pose(),
+        action: NavAction::Approach,
+        landmark: agent.map.labels.find("sofa"),
+        intuition: Some(IntuitionCone {
+            yaw: 0.5,
+            hfov: cfg.camera.hfov(),
+            range: 5.0,
+        }),
+        profile: cfg.values.profile,
+        weights: Weights::ONES,
+    };
+    let mut vm = Vec::new();
+    let mut wp = None;
+    for _ in 0..20 {
+        let (w, t) = time(|| agent.values.compute(&agent.map, &q));
+        wp = w;
+        vm.push(t);
+    }
+    stats("  of which value maps + fusion + argmax", vm);
+    let wp = wp.unwrap();
+    let start = spec.cell_of(q.robot.x, q.robot.y).unwrap();
+    let params = agent.plan_params();
+    let mut planner = AStar::new(
+        spec,
+        cfg.arena.astar_open_capacity,
+        cfg.arena.max_path_cells,
+    );
+    let mut pl = Vec::new();
+    for _ in 0..20 {
+        let (r, t) = time(|| {
+            planner
+                .plan(agent.values.plan_grid(), start, (wp.row, wp.col), &params)
+                .map(|p| p.len())
+        });
+        assert!(r.is_ok(), "{r:?}");
+        pl.push(t);
+    }
+    println!(
+        "  A* path {} cells, {} expansions",
+        planner.path().len(),
+        planner.expanded
+    );
+    stats("  of which A*", pl);
+}
+
+/// Marks a centred `n x n` block of the grid known: 20 % obstacles (pseudo-random, fixed seed), the
+/// rest navigable, with a straight trajectory through the middle.
+fn fill_known(agent: &mut Agent, n: usize) {
+    let spec = agent.map.spec;
+    let (r0, c0) = ((spec.rows - n) / 2, (spec.cols - n) / 2);
+    let mut seed = 0x9E37_79B9u32;
+    let (rc, cc) = spec.cell_of(agent.pose().x, agent.pose().y).unwrap();
+    for r in r0..r0 + n {
+        for c in c0..c0 + n {
+            seed ^= seed << 13;
+            seed ^= seed >> 17;
+            seed ^= seed << 5;
+            let near_robot = r.abs_diff(rc) <= 4 && c.abs_diff(cc) <= 4;
+            let class = if seed.is_multiple_of(5) && !near_robot {
+                CellClass::Obstacle
+            } else {
+                CellClass::Navigable
+            };
+            agent.map.set_class((r, c), class);
+        }
+    }
+    for k in 0..n / 4 {
+        let [x, y] = spec.center(spec.rows / 2, c0 + n / 4 + k);
+        agent.map.push_pose(x, y, 0.0);
+    }
+}

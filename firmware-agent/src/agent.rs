@@ -73,9 +73,18 @@ impl MemoryReport {
 impl std::fmt::Display for MemoryReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         for (name, bytes) in &self.arenas {
-            writeln!(f, "  {name:<22} {:>10.2} MiB", *bytes as f64 / (1 << 20) as f64)?;
+            writeln!(
+                f,
+                "  {name:<22} {:>10.2} MiB",
+                *bytes as f64 / (1 << 20) as f64
+            )?;
         }
-        write!(f, "  {:<22} {:>10.2} MiB", "total", self.total() as f64 / (1 << 20) as f64)
+        write!(
+            f,
+            "  {:<22} {:>10.2} MiB",
+            "total",
+            self.total() as f64 / (1 << 20) as f64
+        )
     }
 }
 
@@ -96,9 +105,18 @@ impl Agent {
         let points = projector.rays().len().min(cfg.arena.max_points_per_frame);
         let v = &cfg.values;
         let agent = Self {
-            map: WorldMap::new(spec, cfg.arena.max_objects, cfg.arena.max_labels, cfg.arena.max_trajectory),
-            values: ValueMaps::new(spec),
-            planner: AStar::new(spec, cfg.arena.astar_open_capacity, cfg.arena.max_path_cells),
+            map: WorldMap::new(
+                spec,
+                cfg.arena.max_objects,
+                cfg.arena.max_labels,
+                cfg.arena.max_trajectory,
+            ),
+            values: ValueMaps::new(spec, cfg.robot.radius_m + cfg.plan.inflation_margin_m),
+            planner: AStar::new(
+                spec,
+                cfg.arena.astar_open_capacity,
+                cfg.arena.max_path_cells,
+            ),
             scratch: Scratch {
                 point_cell: vec![u32::MAX; projector.rays().len()],
                 floor_cells: Vec::with_capacity(points),
@@ -142,8 +160,8 @@ impl Agent {
         ];
         let spec = *spec;
         self.map.clear();
-        self.values = ValueMaps::new(spec);
-        self.planner = AStar::new(spec, self.cfg.arena.astar_open_capacity, self.cfg.arena.max_path_cells);
+        self.values.reset(spec);
+        self.planner.reset(spec);
         self.scratch.stamp.fill(0);
         self.frame_no = 0;
         self.pose = start;
@@ -183,7 +201,8 @@ impl Agent {
         arenas.push((
             "perception.scratch",
             self.scratch.point_cell.capacity() * 4
-                + (self.scratch.floor_cells.capacity() + self.scratch.obstacle_cells.capacity()) * 4
+                + (self.scratch.floor_cells.capacity() + self.scratch.obstacle_cells.capacity())
+                    * 4
                 + self.scratch.stamp.capacity() * 4
                 + self.scratch.objects.bytes(),
         ));
@@ -209,7 +228,11 @@ impl Agent {
         let sem_len = match f.semantics {
             Semantics::None => w * h,
             Semantics::LabelImage { ids, .. } => ids.len(),
-            Semantics::Masks(dets) => dets.iter().map(|d| d.mask.len()).find(|&l| l != w * h).unwrap_or(w * h),
+            Semantics::Masks(dets) => dets
+                .iter()
+                .map(|d| d.mask.len())
+                .find(|&l| l != w * h)
+                .unwrap_or(w * h),
         };
         if sem_len != w * h {
             return Err(FrameError::SemanticsLength {
@@ -230,7 +253,11 @@ impl Agent {
     pub fn observe(&mut self, f: &Frame) -> Result<ObserveStats, FrameError> {
         self.check(f)?;
         // Frame numbers live in the upper 30 bits of the stamps; wrap before they overflow.
-        self.frame_no = if self.frame_no >= (1 << 30) - 1 { 1 } else { self.frame_no + 1 };
+        self.frame_no = if self.frame_no >= (1 << 30) - 1 {
+            1
+        } else {
+            self.frame_no + 1
+        };
         let frame = self.frame_no;
         let mut st = ObserveStats::default();
         let spec = self.map.spec;
@@ -305,7 +332,12 @@ impl Agent {
             for dc in -rad..=rad {
                 let (r, c) = (robot_cell.0 as isize + dr, robot_cell.1 as isize + dc);
                 let inside = ((dr * dr + dc * dc) as f32) <= radius_cells * radius_cells;
-                if inside && r >= 0 && c >= 0 && (r as usize) < spec.rows && (c as usize) < spec.cols {
+                if inside
+                    && r >= 0
+                    && c >= 0
+                    && (r as usize) < spec.rows
+                    && (c as usize) < spec.cols
+                {
                     let cell = (r as usize, c as usize);
                     if !self.map.is_navigable(spec.index(cell.0, cell.1)) {
                         self.map.set_class(cell, CellClass::Navigable);
@@ -324,7 +356,11 @@ impl Agent {
     }
 
     fn lift_objects(&mut self, f: &Frame, st: &mut ObserveStats, frame: u32) {
-        let Scratch { point_cell, objects, .. } = &mut self.scratch;
+        let Scratch {
+            point_cell,
+            objects,
+            ..
+        } = &mut self.scratch;
         objects.clear();
         let rays = self.projector.rays();
         let cap = objects.det_label.capacity();
@@ -340,7 +376,10 @@ impl Agent {
                 }
                 for (k, &(pix, _)) in rays.iter().enumerate() {
                     let id = ids[pix as usize];
-                    if id > 0 && point_cell[k] != u32::MAX && (id as usize) <= objects.det_label.len() {
+                    if id > 0
+                        && point_cell[k] != u32::MAX
+                        && (id as usize) <= objects.det_label.len()
+                    {
                         objects.pairs.push((id - 1, point_cell[k]));
                     }
                 }
@@ -382,7 +421,13 @@ impl Agent {
             }
         }
         let p = &self.cfg.perception;
-        objects.associate(&mut self.map, frame, p.object_min_cells, p.association_overlap, st);
+        objects.associate(
+            &mut self.map,
+            frame,
+            p.object_min_cells,
+            p.association_overlap,
+            st,
+        );
     }
 
     /// Computes the value maps for `d`, picks the waypoint and plans the path to it.
@@ -443,7 +488,7 @@ pub fn plan_decision(
         outcome.error = Some(PlanError::StartOutside);
         return outcome;
     };
-    match planner.plan(map, &values.fused, &values.obstacle_dist, start, (wp.row, wp.col), params) {
+    match planner.plan(values.plan_grid(), start, (wp.row, wp.col), params) {
         Ok(path) => outcome.path_cells = path.len(),
         Err(e) => outcome.error = Some(e),
     }
@@ -462,7 +507,11 @@ fn is_marked(stamp: &[u32], i: usize, frame: u32, bit: u32) -> bool {
 /// Sets `bit` for cell `i` in this frame; true if it was not set yet.
 #[inline]
 fn mark_once(stamp: &mut [u32], i: usize, frame: u32, bit: u32) -> bool {
-    let cur = if stamp[i] >> 2 == frame { stamp[i] & 3 } else { 0 };
+    let cur = if stamp[i] >> 2 == frame {
+        stamp[i] & 3
+    } else {
+        0
+    };
     if cur & bit != 0 {
         return false;
     }

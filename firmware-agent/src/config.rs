@@ -262,17 +262,65 @@ impl AgentConfig {
         check(af, "map.cols", self.map.cols as f32, 8.0, 8192.0)?;
         check(af, "bands.floor_min_m", self.bands.floor_min_m, -2.0, 0.0)?;
         check(af, "bands.floor_max_m", self.bands.floor_max_m, 0.0, 0.5)?;
-        check(af, "bands.ceiling_m", self.bands.ceiling_m, self.bands.floor_max_m + 0.05, 10.0)?;
-        check(af, "perception.pixel_stride", self.perception.pixel_stride as f32, 1.0, 64.0)?;
-        check(af, "perception.object_min_cells", self.perception.object_min_cells as f32, 1.0, 1e6)?;
-        check(af, "perception.association_overlap", self.perception.association_overlap, 0.0, 1.0)?;
+        check(
+            af,
+            "bands.ceiling_m",
+            self.bands.ceiling_m,
+            self.bands.floor_max_m + 0.05,
+            10.0,
+        )?;
+        check(
+            af,
+            "perception.pixel_stride",
+            self.perception.pixel_stride as f32,
+            1.0,
+            64.0,
+        )?;
+        check(
+            af,
+            "perception.object_min_cells",
+            self.perception.object_min_cells as f32,
+            1.0,
+            1e6,
+        )?;
+        check(
+            af,
+            "perception.association_overlap",
+            self.perception.association_overlap,
+            0.0,
+            1.0,
+        )?;
         let ar = &self.arena;
-        check(af, "arena.max_points_per_frame", ar.max_points_per_frame as f32, 1.0, 1e8)?;
+        check(
+            af,
+            "arena.max_points_per_frame",
+            ar.max_points_per_frame as f32,
+            1.0,
+            1e8,
+        )?;
         check(af, "arena.max_objects", ar.max_objects as f32, 1.0, 65534.0)?;
         check(af, "arena.max_labels", ar.max_labels as f32, 1.0, 65534.0)?;
-        check(af, "arena.max_trajectory", ar.max_trajectory as f32, 1.0, 1e7)?;
-        check(af, "arena.astar_open_capacity", ar.astar_open_capacity as f32, 16.0, 1e8)?;
-        check(af, "arena.max_path_cells", ar.max_path_cells as f32, 2.0, 1e7)?;
+        check(
+            af,
+            "arena.max_trajectory",
+            ar.max_trajectory as f32,
+            1.0,
+            1e7,
+        )?;
+        check(
+            af,
+            "arena.astar_open_capacity",
+            ar.astar_open_capacity as f32,
+            16.0,
+            1e8,
+        )?;
+        check(
+            af,
+            "arena.max_path_cells",
+            ar.max_path_cells as f32,
+            2.0,
+            1e7,
+        )?;
         let v = &self.values;
         for (key, w) in [
             ("values.w_semantic", v.w_semantic),
@@ -283,14 +331,32 @@ impl AgentConfig {
             check(af, key, w, 0.0, 100.0)?;
         }
         check(af, "plan.value_cost", self.plan.value_cost, 0.0, 1000.0)?;
-        check(af, "plan.inflation_margin_m", self.plan.inflation_margin_m, 0.0, 5.0)?;
-        check(af, "plan.inflation_cost", self.plan.inflation_cost, 0.0, 1000.0)?;
+        check(
+            af,
+            "plan.inflation_margin_m",
+            self.plan.inflation_margin_m,
+            0.0,
+            5.0,
+        )?;
+        check(
+            af,
+            "plan.inflation_cost",
+            self.plan.inflation_cost,
+            0.0,
+            1000.0,
+        )?;
         let r = &self.robot;
         check(rf, "robot.radius_m", r.radius_m, 0.01, 5.0)?;
         check(rf, "robot.max_linear_mps", r.max_linear_mps, 0.01, 10.0)?;
         check(rf, "robot.max_angular_rps", r.max_angular_rps, 0.01, 20.0)?;
         check(rf, "robot.max_linear_accel", r.max_linear_accel, 0.01, 50.0)?;
-        check(rf, "robot.max_angular_accel", r.max_angular_accel, 0.01, 100.0)?;
+        check(
+            rf,
+            "robot.max_angular_accel",
+            r.max_angular_accel,
+            0.01,
+            100.0,
+        )?;
         check(rf, "robot.control_rate_hz", r.control_rate_hz, 1.0, 1000.0)?;
         check(rf, "camera.width", c.width as f32, 1.0, 16384.0)?;
         check(rf, "camera.height", c.height as f32, 1.0, 16384.0)?;
@@ -299,16 +365,30 @@ impl AgentConfig {
         check(rf, "camera.cx", c.cx, 0.0, c.width as f32)?;
         check(rf, "camera.cy", c.cy, 0.0, c.height as f32)?;
         check(rf, "camera.depth_min_m", c.depth_min_m, 0.0, 100.0)?;
-        check(rf, "camera.depth_max_m", c.depth_max_m, c.depth_min_m + 0.01, 100.0)?;
-        for (i, key) in ["camera.extrinsic.xyz[0]", "camera.extrinsic.xyz[1]", "camera.extrinsic.xyz[2]"]
-            .into_iter()
-            .enumerate()
+        check(
+            rf,
+            "camera.depth_max_m",
+            c.depth_max_m,
+            c.depth_min_m + 0.01,
+            100.0,
+        )?;
+        for (i, key) in [
+            "camera.extrinsic.xyz[0]",
+            "camera.extrinsic.xyz[1]",
+            "camera.extrinsic.xyz[2]",
+        ]
+        .into_iter()
+        .enumerate()
         {
             check(rf, key, c.extrinsic.xyz[i], -10.0, 10.0)?;
         }
-        for (i, key) in ["camera.extrinsic.rpy[0]", "camera.extrinsic.rpy[1]", "camera.extrinsic.rpy[2]"]
-            .into_iter()
-            .enumerate()
+        for (i, key) in [
+            "camera.extrinsic.rpy[0]",
+            "camera.extrinsic.rpy[1]",
+            "camera.extrinsic.rpy[2]",
+        ]
+        .into_iter()
+        .enumerate()
         {
             check(rf, key, c.extrinsic.rpy[i], -7.0, 7.0)?;
         }
@@ -376,9 +456,13 @@ mod tests {
 
     #[test]
     fn out_of_range_names_key_and_file() {
-        let err = with_agent(|t| t.replace("resolution_m = 0.05", "resolution_m = -1.0")).unwrap_err();
+        let err =
+            with_agent(|t| t.replace("resolution_m = 0.05", "resolution_m = -1.0")).unwrap_err();
         let msg = err.to_string();
-        assert!(msg.contains("agent.toml") && msg.contains("map.resolution_m"), "{msg}");
+        assert!(
+            msg.contains("agent.toml") && msg.contains("map.resolution_m"),
+            "{msg}"
+        );
         let err = AgentConfig::from_strs(
             EMBEDDED_AGENT_TOML,
             Path::new("agent.toml"),
@@ -387,12 +471,16 @@ mod tests {
         )
         .unwrap_err();
         let msg = err.to_string();
-        assert!(msg.contains("tb4.toml") && msg.contains("robot.radius_m"), "{msg}");
+        assert!(
+            msg.contains("tb4.toml") && msg.contains("robot.radius_m"),
+            "{msg}"
+        );
     }
 
     #[test]
     fn unknown_profile_is_an_error() {
-        let err = with_agent(|t| t.replace("profile = \"paper\"", "profile = \"fancy\"")).unwrap_err();
+        let err =
+            with_agent(|t| t.replace("profile = \"paper\"", "profile = \"fancy\"")).unwrap_err();
         assert!(err.to_string().contains("fancy"), "{err}");
     }
 

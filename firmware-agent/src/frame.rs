@@ -57,7 +57,10 @@ pub enum Semantics<'a> {
     Masks(&'a [Detection<'a>]),
     /// A label image: pixel value `k > 0` means `labels[k - 1]`, 0 means nothing (simulator, a
     /// segmentation model's output).
-    LabelImage { ids: &'a [u16], labels: &'a [&'a str] },
+    LabelImage {
+        ids: &'a [u16],
+        labels: &'a [&'a str],
+    },
 }
 
 /// One synchronised observation.

@@ -8,7 +8,11 @@ use instructnav_agent::Agent;
 use std::path::PathBuf;
 
 #[derive(Parser)]
-#[command(name = "instructnav", version, about = "InstructNav onboard instruction-navigation agent")]
+#[command(
+    name = "instructnav",
+    version,
+    about = "InstructNav onboard instruction-navigation agent"
+)]
 struct Cli {
     /// Agent config (TOML); the compiled-in defaults when omitted.
     #[arg(long, global = true)]
@@ -49,7 +53,8 @@ fn load_config(cli: &Cli) -> Result<AgentConfig> {
     Ok(match (&cli.config, &cli.robot) {
         (Some(a), r) => AgentConfig::load(a, r.as_deref())?,
         (None, Some(r)) => {
-            let robot = std::fs::read_to_string(r).with_context(|| format!("cannot read {}", r.display()))?;
+            let robot = std::fs::read_to_string(r)
+                .with_context(|| format!("cannot read {}", r.display()))?;
             AgentConfig::from_strs(
                 instructnav_agent::config::EMBEDDED_AGENT_TOML,
                 std::path::Path::new("<embedded>/config/agent.toml"),
@@ -64,7 +69,9 @@ fn load_config(cli: &Cli) -> Result<AgentConfig> {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_new(&cli.log).context("bad --log filter")?)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_new(&cli.log).context("bad --log filter")?,
+        )
         .with_writer(std::io::stderr)
         .init();
     match &cli.cmd {

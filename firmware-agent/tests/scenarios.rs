@@ -14,7 +14,10 @@ fn scenarios() -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(scenario_dir())
         .unwrap()
         .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "json") && !p.to_string_lossy().ends_with(".expected.json"))
+        .filter(|p| {
+            p.extension().is_some_and(|e| e == "json")
+                && !p.to_string_lossy().ends_with(".expected.json")
+        })
         .collect();
     v.sort();
     v
@@ -24,30 +27,55 @@ fn grid(v: &serde_json::Value) -> Vec<f32> {
     v.as_array()
         .unwrap()
         .iter()
-        .flat_map(|row| row.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32))
+        .flat_map(|row| {
+            row.as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap() as f32)
+        })
         .collect()
 }
 
 fn check(path: &Path, s: &Scenario) {
     let exp_path = path.with_extension("expected.json");
-    let exp: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&exp_path).unwrap()).unwrap();
+    let exp: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&exp_path).unwrap()).unwrap();
     for (name, got) in s.maps() {
         let want = grid(&exp[name]);
         assert_eq!(want.len(), got.len(), "{}: {name} size", path.display());
         for (i, (w, g)) in want.iter().zip(got).enumerate() {
-            assert!((w - g).abs() < 1e-5, "{}: {name}[{i}] = {g}, expected {w}", path.display());
+            assert!(
+                (w - g).abs() < 1e-5,
+                "{}: {name}[{i}] = {g}, expected {w}",
+                path.display()
+            );
         }
     }
     let wp = s.outcome.waypoint.expect("a waypoint");
-    assert_eq!(wp.row as u64, exp["waypoint"]["row"].as_u64().unwrap(), "{}", path.display());
-    assert_eq!(wp.col as u64, exp["waypoint"]["col"].as_u64().unwrap(), "{}", path.display());
+    assert_eq!(
+        wp.row as u64,
+        exp["waypoint"]["row"].as_u64().unwrap(),
+        "{}",
+        path.display()
+    );
+    assert_eq!(
+        wp.col as u64,
+        exp["waypoint"]["col"].as_u64().unwrap(),
+        "{}",
+        path.display()
+    );
     assert!((wp.x as f64 - exp["waypoint"]["x"].as_f64().unwrap()).abs() < 1e-5);
     assert!((wp.y as f64 - exp["waypoint"]["y"].as_f64().unwrap()).abs() < 1e-5);
     let path_want: Vec<(usize, usize)> = exp["path"]
         .as_array()
         .unwrap()
         .iter()
-        .map(|p| (p[0].as_u64().unwrap() as usize, p[1].as_u64().unwrap() as usize))
+        .map(|p| {
+            (
+                p[0].as_u64().unwrap() as usize,
+                p[1].as_u64().unwrap() as usize,
+            )
+        })
         .collect();
     assert_eq!(s.path(), path_want.as_slice(), "{}: path", path.display());
 }
@@ -77,7 +105,8 @@ fn written_files_round_trip() {
         let png = std::fs::read(out.join(format!("{name}.png"))).unwrap();
         assert_eq!(&png[1..4], b"PNG");
     }
-    let wp: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("waypoint.json")).unwrap()).unwrap();
+    let wp: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("waypoint.json")).unwrap()).unwrap();
     assert_eq!(wp["row"], 2);
     assert_eq!(wp["col"], 3);
     assert_eq!(wp["path"], serde_json::json!([[1, 1], [2, 2], [2, 3]]));
@@ -111,7 +140,10 @@ fn cli_writes_the_maps_and_reports_bad_input() {
         .unwrap();
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("unknown action `Fly`") && err.contains(&*bad.to_string_lossy()), "{err}");
+    assert!(
+        err.contains("unknown action `Fly`") && err.contains(&*bad.to_string_lossy()),
+        "{err}"
+    );
     assert!(!err.contains("panicked"), "{err}");
     std::fs::remove_file(&bad).ok();
 }
@@ -127,11 +159,19 @@ fn load_err(json: &str) -> String {
 fn malformed_scenarios_get_clear_errors() {
     let base = r#""resolution": 1.0, "origin": [0, 0], "robot": {"x": 0.5, "y": 0.5, "yaw": 0}, "action": "Explore""#;
     assert!(load_err("{").contains("x.json"));
-    assert!(load_err(&format!(r#"{{{base}, "rows": ["...", ".."]}}"#)).contains("rows[1] has 2 cells"));
+    assert!(
+        load_err(&format!(r#"{{{base}, "rows": ["...", ".."]}}"#)).contains("rows[1] has 2 cells")
+    );
     assert!(load_err(&format!(r#"{{{base}, "rows": [".z."]}}"#)).contains("rows[0][1] is 'z'"));
     assert!(load_err(&format!(r#"{{{base}, "rows": []}}"#)).contains("`rows` is empty"));
-    assert!(load_err(&format!(r#"{{{base}, "rows": ["."], "legend": {{"ab": "sofa"}}}}"#)).contains("legend key `ab`"));
-    assert!(load_err(&format!(r#"{{{base}, "rows": ["."], "colour": 1}}"#)).contains("unknown field `colour`"));
+    assert!(load_err(&format!(
+        r#"{{{base}, "rows": ["."], "legend": {{"ab": "sofa"}}}}"#
+    ))
+    .contains("legend key `ab`"));
+    assert!(
+        load_err(&format!(r#"{{{base}, "rows": ["."], "colour": 1}}"#))
+            .contains("unknown field `colour`")
+    );
     let neg = r#"{"resolution": -1.0, "origin": [0, 0], "rows": ["."], "robot": {"x": 0.5, "y": 0.5, "yaw": 0}, "action": "Explore"}"#;
     assert!(load_err(neg).contains("`resolution` must be positive"));
 }

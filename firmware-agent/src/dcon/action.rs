@@ -110,8 +110,14 @@ mod tests {
         assert_eq!("Turn Around".parse(), Ok(NavAction::TurnAround));
         assert_eq!("TURNLEFT".parse(), Ok(NavAction::TurnLeft));
         assert!("fly".parse::<NavAction>().is_err());
-        assert_eq!(NavAction::Exit.normalise(Some("bedroom")), (NavAction::Approach, Some("doorway")));
-        assert_eq!(NavAction::Approach.normalise(Some("sofa")), (NavAction::Approach, Some("sofa")));
+        assert_eq!(
+            NavAction::Exit.normalise(Some("bedroom")),
+            (NavAction::Approach, Some("doorway"))
+        );
+        assert_eq!(
+            NavAction::Approach.normalise(Some("sofa")),
+            (NavAction::Approach, Some("sofa"))
+        );
         for a in NavAction::ALL {
             assert_eq!(a.name().parse(), Ok(a));
         }

@@ -95,7 +95,10 @@ impl Scenario {
         };
         let file: ScenarioFile = serde_json::from_str(text).map_err(|e| bad(e.to_string()))?;
         if !(file.resolution.is_finite() && file.resolution > 0.0) {
-            return Err(bad(format!("`resolution` must be positive, got {}", file.resolution)));
+            return Err(bad(format!(
+                "`resolution` must be positive, got {}",
+                file.resolution
+            )));
         }
         if !file.origin.iter().all(|v| v.is_finite()) {
             return Err(bad("`origin` must be finite".into()));
@@ -104,15 +107,24 @@ impl Scenario {
             return Err(bad("`robot` pose must be finite".into()));
         }
         if !(file.hfov_deg > 0.0 && file.hfov_deg <= 360.0) {
-            return Err(bad(format!("`hfov_deg` must be in (0, 360], got {}", file.hfov_deg)));
+            return Err(bad(format!(
+                "`hfov_deg` must be in (0, 360], got {}",
+                file.hfov_deg
+            )));
         }
         if !(file.depth_range_m > 0.0 && file.depth_range_m.is_finite()) {
-            return Err(bad(format!("`depth_range_m` must be positive, got {}", file.depth_range_m)));
+            return Err(bad(format!(
+                "`depth_range_m` must be positive, got {}",
+                file.depth_range_m
+            )));
         }
         if !(file.robot_radius_m >= 0.0 && file.robot_radius_m.is_finite()) {
             return Err(bad("`robot_radius_m` must be non-negative".into()));
         }
-        let action: NavAction = file.action.parse().map_err(|e: crate::dcon::action::UnknownAction| bad(e.to_string()))?;
+        let action: NavAction = file
+            .action
+            .parse()
+            .map_err(|e: crate::dcon::action::UnknownAction| bad(e.to_string()))?;
         let rows = file.rows.len();
         if rows == 0 {
             return Err(bad("`rows` is empty".into()));
@@ -122,7 +134,9 @@ impl Scenario {
             return Err(bad("`rows[0]` is empty".into()));
         }
         if rows * cols > 8192 * 8192 {
-            return Err(bad(format!("{rows} x {cols} cells is larger than 8192 x 8192")));
+            return Err(bad(format!(
+                "{rows} x {cols} cells is larger than 8192 x 8192"
+            )));
         }
         let mut legend: BTreeMap<char, &str> = BTreeMap::new();
         for (k, v) in &file.legend {
@@ -144,7 +158,12 @@ impl Scenario {
             resolution: file.resolution,
             origin: file.origin,
         };
-        let mut map = WorldMap::new(spec, legend.len().max(1), legend.len().max(1), file.trajectory.len().max(1));
+        let mut map = WorldMap::new(
+            spec,
+            legend.len().max(1),
+            legend.len().max(1),
+            file.trajectory.len().max(1),
+        );
         // One instance per label: the value maps only use the union of a label's cells.
         let mut instance: BTreeMap<char, usize> = BTreeMap::new();
         for (r, line) in file.rows.iter().enumerate() {
@@ -166,8 +185,13 @@ impl Scenario {
                         let obj = match instance.get(&ch) {
                             Some(&o) => o,
                             None => {
-                                let id = map.labels.intern(label).expect("label table sized to the legend");
-                                let o = map.new_object(id, 0).expect("object table sized to the legend");
+                                let id = map
+                                    .labels
+                                    .intern(label)
+                                    .expect("label table sized to the legend");
+                                let o = map
+                                    .new_object(id, 0)
+                                    .expect("object table sized to the legend");
                                 instance.insert(ch, o);
                                 o
                             }
@@ -205,7 +229,7 @@ impl Scenario {
             value_cost: 1.0,
             lethal_cost: LETHAL_COST,
         };
-        let mut values = ValueMaps::new(spec);
+        let mut values = ValueMaps::new(spec, params.radius_m + params.margin_m);
         let mut planner = AStar::new(spec, spec.len() * 8, spec.len());
         let outcome = plan_decision(&mut values, &mut planner, &map, &q, &params);
         Ok(Scenario {
@@ -283,7 +307,8 @@ impl Scenario {
             written.push(png);
         }
         let wp = dir.join("waypoint.json");
-        let text = serde_json::to_string_pretty(&self.waypoint_json()).expect("json values serialise");
+        let text =
+            serde_json::to_string_pretty(&self.waypoint_json()).expect("json values serialise");
         std::fs::write(&wp, text + "\n").map_err(|e| werr(&wp, &e))?;
         written.push(wp);
         Ok(written)

@@ -56,7 +56,12 @@ pub struct WorldMap {
 }
 
 impl WorldMap {
-    pub fn new(spec: GridSpec, max_objects: usize, max_labels: usize, max_trajectory: usize) -> Self {
+    pub fn new(
+        spec: GridSpec,
+        max_objects: usize,
+        max_labels: usize,
+        max_trajectory: usize,
+    ) -> Self {
         let n = spec.len();
         Self {
             spec,
@@ -88,7 +93,8 @@ impl WorldMap {
             ("map.visited", self.visited.capacity()),
             (
                 "map.objects+labels",
-                self.objects.capacity() * std::mem::size_of::<ObjectInstance>() + self.labels.bytes_reserved(),
+                self.objects.capacity() * std::mem::size_of::<ObjectInstance>()
+                    + self.labels.bytes_reserved(),
             ),
             ("map.trajectory", self.trajectory.capacity() * 12),
         ]
@@ -312,7 +318,10 @@ mod tests {
         m.assign_object((1, 1), a, 0);
         m.assign_object((1, 1), a, 1);
         assert_eq!(m.objects()[a].cells, 1);
-        assert_eq!(m.observed_labels().map(|(_, n)| n).collect::<Vec<_>>(), ["sofa"]);
+        assert_eq!(
+            m.observed_labels().map(|(_, n)| n).collect::<Vec<_>>(),
+            ["sofa"]
+        );
         for k in 0..5 {
             m.push_pose(k as f32 * 0.1 + 0.05, 0.05, 0.0);
         }

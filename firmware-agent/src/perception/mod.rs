@@ -11,6 +11,7 @@
 
 pub mod objects;
 pub mod projector;
+pub mod synthetic;
 
 pub use projector::Projector;
 

@@ -31,7 +31,10 @@ impl ObjectScratch {
     }
 
     pub fn bytes(&self) -> usize {
-        self.pairs.capacity() * 8 + self.det_label.capacity() * 4 + self.overlap.capacity() * 4 + self.touched.capacity() * 2
+        self.pairs.capacity() * 8
+            + self.det_label.capacity() * 4
+            + self.overlap.capacity() * 4
+            + self.touched.capacity() * 2
     }
 
     pub fn clear(&mut self) {
@@ -40,7 +43,14 @@ impl ObjectScratch {
     }
 
     /// Associates this frame's `(detection, cell)` pairs with the map's instances.
-    pub fn associate(&mut self, map: &mut WorldMap, frame: u32, min_cells: usize, min_overlap: f32, stats: &mut ObserveStats) {
+    pub fn associate(
+        &mut self,
+        map: &mut WorldMap,
+        frame: u32,
+        min_cells: usize,
+        min_overlap: f32,
+        stats: &mut ObserveStats,
+    ) {
         self.pairs.sort_unstable();
         let mut w = 0;
         for k in 0..self.pairs.len() {

@@ -45,14 +45,22 @@ impl Projector {
         self.rays.clear();
         for v in (0..cam.height).step_by(self.stride) {
             for u in (0..cam.width).step_by(self.stride) {
-                let ray = [(u as f32 - cam.cx) / cam.fx, (v as f32 - cam.cy) / cam.fy, 1.0];
+                let ray = [
+                    (u as f32 - cam.cx) / cam.fx,
+                    (v as f32 - cam.cy) / cam.fy,
+                    1.0,
+                ];
                 self.rays.push(((v * cam.width + u) as u32, ray));
             }
         }
         let [x, y, z] = cam.extrinsic.xyz;
         let [r, p, yw] = cam.extrinsic.rpy;
-        let base_to_link = Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(r, p, yw));
-        self.base_to_optical = base_to_link * Isometry3::from_parts(Translation3::identity(), link_to_optical());
+        let base_to_link = Isometry3::from_parts(
+            Translation3::new(x, y, z),
+            UnitQuaternion::from_euler_angles(r, p, yw),
+        );
+        self.base_to_optical =
+            base_to_link * Isometry3::from_parts(Translation3::identity(), link_to_optical());
         self.depth_min = cam.depth_min_m;
         self.depth_max = cam.depth_max_m;
     }
@@ -104,6 +112,9 @@ mod tests {
         let down = Projector::to_world(&t, [0.0, 1.0, 1.0], 1.0);
         assert!(down.z < ez - 0.9, "{down}");
         let right = Projector::to_world(&t, [1.0, 0.0, 1.0], 1.0);
-        assert!(right.x > 1.9, "image right is robot right (-y in base, +x in world at yaw 90°): {right}");
+        assert!(
+            right.x > 1.9,
+            "image right is robot right (-y in base, +x in world at yaw 90°): {right}"
+        );
     }
 }

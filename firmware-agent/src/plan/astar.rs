@@ -13,9 +13,19 @@
 //! The open set is a binary heap with a fixed capacity; running out of it, or a path longer than the
 //! path arena, is an error, never a reallocation.
 
-use crate::map::{Cell, GridSpec, WorldMap};
+use crate::map::{Cell, GridSpec, Window};
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
+
+/// What the planner reads, all indexed like the grid: the navigable mask, the fused value map,
+/// obstacle distances in metres, and the window holding every navigable cell.
+#[derive(Debug, Clone, Copy)]
+pub struct PlanGrid<'a> {
+    pub navigable: &'a [bool],
+    pub fused: &'a [f32],
+    pub obstacle_dist: &'a [f32],
+    pub window: Window,
+}
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlanParams {
@@ -75,7 +85,16 @@ pub struct AStar {
     pub expanded: usize,
 }
 
-const NEIGHBOURS: [(isize, isize); 8] = [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)];
+const NEIGHBOURS: [(isize, isize); 8] = [
+    (-1, 0),
+    (1, 0),
+    (0, -1),
+    (0, 1),
+    (-1, -1),
+    (-1, 1),
+    (1, -1),
+    (1, 1),
+];
 
 impl AStar {
     pub fn new(spec: GridSpec, open_capacity: usize, path_capacity: usize) -> Self {
@@ -97,12 +116,27 @@ impl AStar {
 
     pub fn memory(&self) -> [(&'static str, usize); 2] {
         [
-            ("astar.grids", self.g.capacity() * 4 + self.parent.capacity() * 4 + self.seen.capacity() * 8),
+            (
+                "astar.grids",
+                self.g.capacity() * 4 + self.parent.capacity() * 4 + self.seen.capacity() * 8,
+            ),
             (
                 "astar.open+path",
-                self.open.capacity() * std::mem::size_of::<Open>() + self.path.capacity() * std::mem::size_of::<Cell>(),
+                self.open.capacity() * std::mem::size_of::<Open>()
+                    + self.path.capacity() * std::mem::size_of::<Cell>(),
             ),
         ]
+    }
+
+    /// New episode: same grid size, possibly a new origin.
+    pub fn reset(&mut self, spec: GridSpec) {
+        assert_eq!(
+            (spec.rows, spec.cols),
+            (self.spec.rows, self.spec.cols),
+            "grid size is fixed"
+        );
+        self.spec = spec;
+        self.path.clear();
     }
 
     /// The last path found, start first.
@@ -110,17 +144,21 @@ impl AStar {
         &self.path
     }
 
-    /// Plans from `start` to `goal` on `map`, with the fused map `fused` and obstacle distances
-    /// `obstacle_dist` (metres). On success the path (start first) is in [`path`](Self::path).
+    /// Plans from `start` to `goal` over `g` (see [`PlanGrid`]). On success the path (start first)
+    /// is in [`path`](Self::path).
     pub fn plan(
         &mut self,
-        map: &WorldMap,
-        fused: &[f32],
-        obstacle_dist: &[f32],
+        grid: PlanGrid,
         start: Cell,
         goal: Cell,
         p: &PlanParams,
     ) -> Result<&[Cell], PlanError> {
+        let PlanGrid {
+            navigable,
+            fused,
+            obstacle_dist,
+            window: win,
+        } = grid;
         let spec = self.spec;
         self.path.clear();
         self.open.clear();
@@ -133,7 +171,7 @@ impl AStar {
             return Err(PlanError::GoalNotNavigable);
         }
         let gi = spec.index(goal.0, goal.1);
-        if !(map.is_navigable(gi) || gi == si) {
+        if !(navigable[gi] || gi == si) {
             return Err(PlanError::GoalNotNavigable);
         }
         self.generation = self.generation.wrapping_add(1);
@@ -144,9 +182,8 @@ impl AStar {
             self.generation = 1;
         }
         let gen = self.generation;
-        let win = map.bounds();
         let mut vmax = 0.0f32;
-        super::super::values::for_window(win, &spec, |i| {
+        crate::values::for_window(win, &spec, |i| {
             if fused[i] > vmax {
                 vmax = fused[i];
             }
@@ -158,7 +195,7 @@ impl AStar {
             let dc = (c as f32 - goal.1 as f32).abs();
             res * (dr.max(dc) + (std::f32::consts::SQRT_2 - 1.0) * dr.min(dc))
         };
-        let traversable = |i: usize| i == si || map.is_navigable(i);
+        let traversable = |i: usize| i == si || navigable[i];
 
         self.g[si] = 0.0;
         self.parent[si] = si as u32;
@@ -192,7 +229,11 @@ impl AStar {
                 if diagonal && !(traversable(spec.index(r, nc)) && traversable(spec.index(nr, c))) {
                     continue;
                 }
-                let len = if diagonal { res * std::f32::consts::SQRT_2 } else { res };
+                let len = if diagonal {
+                    res * std::f32::consts::SQRT_2
+                } else {
+                    res
+                };
                 let d = obstacle_dist[j];
                 let inflation = if d < p.radius_m {
                     p.lethal_cost
@@ -240,14 +281,29 @@ impl AStar {
 
     /// Cost of the last path under the search's metric (the `g` of its goal).
     pub fn last_cost(&self) -> Option<f32> {
-        self.path.last().map(|&(r, c)| self.g[self.spec.index(r, c)])
+        self.path
+            .last()
+            .map(|&(r, c)| self.g[self.spec.index(r, c)])
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::map::CellClass;
+    use crate::map::{CellClass, WorldMap};
+
+    fn grid<'a>(nav: &'a [bool], f: &'a [f32], d: &'a [f32], m: &WorldMap) -> PlanGrid<'a> {
+        PlanGrid {
+            navigable: nav,
+            fused: f,
+            obstacle_dist: d,
+            window: m.spec.full_window(),
+        }
+    }
+
+    fn nav(m: &WorldMap) -> Vec<bool> {
+        (0..m.spec.len()).map(|i| m.is_navigable(i)).collect()
+    }
 
     fn params() -> PlanParams {
         PlanParams {
@@ -285,11 +341,19 @@ mod tests {
         let m = map_from(&[".....", ".###.", "....."]);
         let n = m.spec.len();
         let mut a = AStar::new(m.spec, 64, 64);
-        let path = a.plan(&m, &vec![0.0; n], &vec![f32::INFINITY; n], (1, 0), (1, 4), &params()).unwrap().to_vec();
+        let (nv, f, d) = (nav(&m), vec![0.0; n], vec![f32::INFINITY; n]);
+        let path = a
+            .plan(grid(&nv, &f, &d, &m), (1, 0), (1, 4), &params())
+            .unwrap()
+            .to_vec();
         assert_eq!(path.first(), Some(&(1, 0)));
         assert_eq!(path.last(), Some(&(1, 4)));
         // Diagonals may not cut the wall's corners: up 1, across 4, down 1.
-        assert!((a.last_cost().unwrap() - 6.0).abs() < 1e-5, "{:?}", a.last_cost());
+        assert!(
+            (a.last_cost().unwrap() - 6.0).abs() < 1e-5,
+            "{:?}",
+            a.last_cost()
+        );
         for w in path.windows(2) {
             let (a, b) = (w[0], w[1]);
             assert!(a.0.abs_diff(b.0) <= 1 && a.1.abs_diff(b.1) <= 1);
@@ -302,16 +366,28 @@ mod tests {
         let m = map_from(&["..#..", "..#..", "..#.."]);
         let n = m.spec.len();
         let mut a = AStar::new(m.spec, 64, 64);
-        let (f, d) = (vec![0.0; n], vec![f32::INFINITY; n]);
-        assert_eq!(a.plan(&m, &f, &d, (0, 0), (0, 4), &params()), Err(PlanError::NoPath));
-        assert_eq!(a.plan(&m, &f, &d, (0, 0), (0, 2), &params()), Err(PlanError::GoalNotNavigable));
+        let (nv, f, d) = (nav(&m), vec![0.0; n], vec![f32::INFINITY; n]);
+        assert_eq!(
+            a.plan(grid(&nv, &f, &d, &m), (0, 0), (0, 4), &params()),
+            Err(PlanError::NoPath)
+        );
+        assert_eq!(
+            a.plan(grid(&nv, &f, &d, &m), (0, 0), (0, 2), &params()),
+            Err(PlanError::GoalNotNavigable)
+        );
         let m = map_from(&[".........", ".........", "........."]);
         let n = m.spec.len();
-        let (f, d) = (vec![0.0; n], vec![f32::INFINITY; n]);
+        let (nv, f, d) = (nav(&m), vec![0.0; n], vec![f32::INFINITY; n]);
         let mut a = AStar::new(m.spec, 2, 64);
-        assert_eq!(a.plan(&m, &f, &d, (1, 0), (1, 8), &params()), Err(PlanError::OpenSetFull));
+        assert_eq!(
+            a.plan(grid(&nv, &f, &d, &m), (1, 0), (1, 8), &params()),
+            Err(PlanError::OpenSetFull)
+        );
         let mut a = AStar::new(m.spec, 64, 3);
-        assert_eq!(a.plan(&m, &f, &d, (1, 0), (1, 8), &params()), Err(PlanError::PathTooLong));
+        assert_eq!(
+            a.plan(grid(&nv, &f, &d, &m), (1, 0), (1, 8), &params()),
+            Err(PlanError::PathTooLong)
+        );
     }
 
     #[test]
@@ -327,7 +403,10 @@ mod tests {
             value_cost: 10.0,
             ..params()
         };
-        let path = a.plan(&m, &fused, &vec![f32::INFINITY; n], (0, 0), (0, 4), &p).unwrap();
+        let (nv, d) = (nav(&m), vec![f32::INFINITY; n]);
+        let path = a
+            .plan(grid(&nv, &fused, &d, &m), (0, 0), (0, 4), &p)
+            .unwrap();
         assert!(path.iter().all(|&(r, _)| r == 0));
     }
 }

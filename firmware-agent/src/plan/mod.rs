@@ -2,4 +2,4 @@
 
 pub mod astar;
 
-pub use astar::{AStar, PlanError, PlanParams};
+pub use astar::{AStar, PlanError, PlanGrid, PlanParams};

@@ -5,7 +5,7 @@
 //! heading + π/2. For `Explore`: 1 on the frontier, the navigable cells with an unknown 4-neighbour.
 //! `Approach`: 0 everywhere (the semantic map leads). The robot's own cell has no bearing and gets 0.
 
-use super::{for_window, wrap_angle, Pose2};
+use super::{for_window, Cone, Pose2};
 use crate::dcon::NavAction;
 use crate::map::{CellClass, GridSpec, Window, WorldMap};
 use std::f32::consts::FRAC_PI_4;
@@ -23,7 +23,11 @@ pub fn compute(
         for r in win.r0..win.r1 {
             for c in win.c0..win.c1 {
                 let i = spec.index(r, c);
-                out[i] = if nav[i] && is_frontier(map, spec, r, c) { 1.0 } else { 0.0 };
+                out[i] = if nav[i] && is_frontier(map, spec, r, c) {
+                    1.0
+                } else {
+                    0.0
+                };
             }
         }
         return;
@@ -32,9 +36,7 @@ pub fn compute(
         for_window(win, spec, |i| out[i] = 0.0);
         return;
     };
-    let centre = robot.yaw + offset;
-    // A small slack keeps cells exactly on the ±45° diagonals inside despite float rounding.
-    let half = FRAC_PI_4 + 1e-5;
+    let cone = Cone::new(robot.yaw + offset, FRAC_PI_4);
     for r in win.r0..win.r1 {
         for c in win.c0..win.c1 {
             let i = spec.index(r, c);
@@ -47,7 +49,7 @@ pub fn compute(
             if dx * dx + dy * dy < 1e-12 {
                 continue;
             }
-            if wrap_angle(dy.atan2(dx) - centre).abs() <= half {
+            if cone.contains(dx, dy) {
                 out[i] = 1.0;
             }
         }

@@ -44,29 +44,30 @@ pub fn squared_edt(
     let cols = spec.cols;
     let inf = f32::INFINITY;
     let mut any = false;
-    // Phase 1: column distances, stored in `out` as plain (not squared) cell counts.
-    for c in win.c0..win.c1 {
-        let mut d = inf;
-        for r in win.r0..win.r1 {
-            let i = r * cols + c;
-            if is_seed(i) {
-                d = 0.0;
+    // Phase 1: column distances, stored in `out` as plain (not squared) cell counts. Both sweeps walk
+    // the grid row by row (all columns at once), which is cache-friendly and vectorises.
+    for r in win.r0..win.r1 {
+        let base = r * cols;
+        for c in win.c0..win.c1 {
+            let i = base + c;
+            out[i] = if is_seed(i) {
                 any = true;
-            } else if d.is_finite() {
-                d += 1.0;
-            }
-            out[i] = d;
+                0.0
+            } else if r > win.r0 {
+                out[i - cols] + 1.0
+            } else {
+                inf
+            };
         }
-        let mut d = inf;
-        for r in (win.r0..win.r1).rev() {
-            let i = r * cols + c;
-            if out[i] == 0.0 {
-                d = 0.0;
-            } else if d.is_finite() {
-                d += 1.0;
-            }
-            if d < out[i] {
-                out[i] = d;
+    }
+    for r in (win.r0..win.r1.saturating_sub(1)).rev() {
+        let (head, tail) = out.split_at_mut((r + 1) * cols);
+        let row = &mut head[r * cols + win.c0..r * cols + win.c1];
+        let below = &tail[win.c0..win.c1];
+        for (x, b) in row.iter_mut().zip(below) {
+            let via = b + 1.0;
+            if via < *x {
+                *x = via;
             }
         }
     }
@@ -167,7 +168,10 @@ mod tests {
         let mut seeds = vec![false; 12];
         seeds[5] = true; // (1, 1) in a 3 x 4 grid
         let d = run(3, 4, &seeds);
-        assert_eq!(d, vec![2.0, 1.0, 2.0, 5.0, 1.0, 0.0, 1.0, 4.0, 2.0, 1.0, 2.0, 5.0]);
+        assert_eq!(
+            d,
+            vec![2.0, 1.0, 2.0, 5.0, 1.0, 0.0, 1.0, 4.0, 2.0, 1.0, 2.0, 5.0]
+        );
     }
 
     #[test]
@@ -195,6 +199,112 @@ mod tests {
             squared_edt(&spec, win, &mut s, &mut out, |i| seeds[i]);
             for i in 0..rows * cols {
                 if win.contains((i / cols, i % cols)) { prop_assert_eq!(out[i], full[i]); } else { prop_assert_eq!(out[i], -1.0); }
+            }
+        }
+    }
+}
+
+/// Distance to the nearest seed in metres, exact where it is at most `cap_cells` cells and
+/// `f32::INFINITY` beyond, over `win` of `spec` into `out`. Returns whether any seed exists.
+///
+/// Within the cap the nearest seed `s` has `|s.r - r| ≤ cap` and `|s.c - c| ≤ cap`, so phase 1 (the
+/// column distance, capped at `cap + 1`) is exact for it and phase 2 only needs the `2·cap + 1`
+/// columns around each cell: `D²(r, x) = min_{|q - x| ≤ cap} (x - q)² + g(r, q)²`. That fixed-width
+/// inner loop is what makes this several times cheaper than [`squared_edt`] on cluttered maps,
+/// where every column holds a seed and the parabola envelope is at its slowest.
+pub fn bounded_distance(
+    spec: &GridSpec,
+    win: Window,
+    cap_cells: usize,
+    row_buf: &mut Vec<f32>,
+    out: &mut [f32],
+    is_seed: impl Fn(usize) -> bool,
+) -> bool {
+    let cols = spec.cols;
+    let k = cap_cells;
+    let big = (k + 1) as f32;
+    let mut any = false;
+    for r in win.r0..win.r1 {
+        let base = r * cols;
+        for c in win.c0..win.c1 {
+            let i = base + c;
+            out[i] = if is_seed(i) {
+                any = true;
+                0.0
+            } else if r > win.r0 {
+                (out[i - cols] + 1.0).min(big)
+            } else {
+                big
+            };
+        }
+    }
+    for r in (win.r0..win.r1.saturating_sub(1)).rev() {
+        let (head, tail) = out.split_at_mut((r + 1) * cols);
+        let row = &mut head[r * cols + win.c0..r * cols + win.c1];
+        for (x, b) in row.iter_mut().zip(&tail[win.c0..win.c1]) {
+            *x = x.min(b + 1.0);
+        }
+    }
+    let n = win.cols();
+    let cap2 = (k * k) as f32;
+    // Squared column distances of one row, padded by `k` on both sides with values past the cap.
+    debug_assert!(row_buf.capacity() >= n + 2 * k);
+    row_buf.clear();
+    row_buf.resize(n + 2 * k, f32::INFINITY);
+    let res = spec.resolution;
+    for r in win.r0..win.r1 {
+        let row = &mut out[r * cols + win.c0..r * cols + win.c1];
+        for (dst, g) in row_buf[k..k + n].iter_mut().zip(row.iter()) {
+            *dst = g * g;
+        }
+        // Offsets outermost so the inner loop runs over contiguous cells; a plain compare-select
+        // (not `f32::min`, whose NaN rules block it) lets it vectorise.
+        row.copy_from_slice(&row_buf[k..k + n]);
+        for j in 0..2 * k + 1 {
+            if j == k {
+                continue;
+            }
+            let dq = j as f32 - k as f32;
+            let dq2 = dq * dq;
+            for (cell, g2) in row.iter_mut().zip(&row_buf[j..j + n]) {
+                let v = dq2 + g2;
+                *cell = if v < *cell { v } else { *cell };
+            }
+        }
+        for cell in row.iter_mut() {
+            *cell = if *cell <= cap2 {
+                cell.sqrt() * res
+            } else {
+                f32::INFINITY
+            };
+        }
+    }
+    any
+}
+
+#[cfg(test)]
+mod bounded_tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn bounded_equals_exact_within_the_cap(rows in 1usize..30, cols in 1usize..30, cap in 0usize..9, bits in proptest::collection::vec(0u8..12, 900)) {
+            let spec = GridSpec { rows, cols, resolution: 0.05, origin: [0.0, 0.0] };
+            let seeds: Vec<bool> = (0..rows * cols).map(|i| bits[i] == 0).collect();
+            let mut exact = vec![0.0; rows * cols];
+            let mut s = EdtScratch::new(&spec);
+            let any = squared_edt(&spec, spec.full_window(), &mut s, &mut exact, |i| seeds[i]);
+            let mut out = vec![0.0; rows * cols];
+            let mut buf = Vec::with_capacity(cols + 2 * cap);
+            let any2 = bounded_distance(&spec, spec.full_window(), cap, &mut buf, &mut out, |i| seeds[i]);
+            prop_assert_eq!(any, any2);
+            for i in 0..rows * cols {
+                if exact[i] <= (cap * cap) as f32 {
+                    prop_assert!((out[i] - exact[i].sqrt() * 0.05).abs() < 1e-6, "cell {}: {} vs {}", i, out[i], exact[i]);
+                } else {
+                    prop_assert!(out[i].is_infinite());
+                }
             }
         }
     }

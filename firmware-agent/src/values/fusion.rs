@@ -34,7 +34,13 @@ pub fn fuse(v: &mut ValueMaps, win: Window, w: Weights, reference: bool) {
 }
 
 /// Navigable argmax of `fused` over `win`, with the deterministic tie-break.
-pub fn argmax(fused: &[f32], nav: &[bool], spec: &GridSpec, win: Window, robot: Pose2) -> Option<Waypoint> {
+pub fn argmax(
+    fused: &[f32],
+    nav: &[bool],
+    spec: &GridSpec,
+    win: Window,
+    robot: Pose2,
+) -> Option<Waypoint> {
     let mut best: Option<(f32, f32, usize)> = None;
     for r in win.r0..win.r1 {
         for c in win.c0..win.c1 {
@@ -43,11 +49,15 @@ pub fn argmax(fused: &[f32], nav: &[bool], spec: &GridSpec, win: Window, robot: 
                 continue;
             }
             let v = fused[i];
+            // Distances matter only for candidates at least as good as the best so far.
+            if best.is_some_and(|(bv, _, _)| v < bv) {
+                continue;
+            }
             let [x, y] = spec.center(r, c);
             let d2 = (x - robot.x).powi(2) + (y - robot.y).powi(2);
             let better = match best {
                 None => true,
-                Some((bv, bd, _)) => v > bv || (v == bv && d2 < bd),
+                Some((bv, bd, _)) => v > bv || d2 < bd,
             };
             if better {
                 best = Some((v, d2, i));

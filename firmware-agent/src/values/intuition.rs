@@ -2,7 +2,7 @@
 //! multimodal model picked, i.e. bearing within ±HFOV/2 (inclusive) of the view's yaw and distance from
 //! the robot at most the depth range. No choice (or `Stop`) gives 0 everywhere.
 
-use super::{for_window, wrap_angle, IntuitionCone, Pose2};
+use super::{for_window, Cone, IntuitionCone, Pose2};
 use crate::map::{GridSpec, Window};
 
 pub fn compute(
@@ -17,8 +17,8 @@ pub fn compute(
         for_window(win, spec, |i| out[i] = 0.0);
         return;
     };
-    let half = cone.hfov * 0.5 + 1e-5;
     let r2 = cone.range * cone.range;
+    let view = Cone::new(cone.yaw, cone.hfov * 0.5);
     for r in win.r0..win.r1 {
         for c in win.c0..win.c1 {
             let i = spec.index(r, c);
@@ -32,7 +32,7 @@ pub fn compute(
             if d2 < 1e-12 || d2 > r2 {
                 continue;
             }
-            if wrap_angle(dy.atan2(dx) - cone.yaw).abs() <= half {
+            if view.contains(dx, dy) {
                 out[i] = 1.0;
             }
         }

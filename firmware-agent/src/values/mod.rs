@@ -102,8 +102,11 @@ pub struct ValueMaps {
     pub trajectory: Vec<f32>,
     pub intuition: Vec<f32>,
     pub fused: Vec<f32>,
-    /// Distance from each cell to the nearest obstacle cell, metres (infinite with no obstacle).
+    /// Distance from each cell to the nearest obstacle cell in metres, exact up to
+    /// [`clearance_cap_m`](Self::clearance_cap_m) and infinite beyond (or with no obstacle).
     pub obstacle_dist: Vec<f32>,
+    clearance_cap_cells: usize,
+    row_buf: Vec<f32>,
     /// 1 on navigable cells, 0 elsewhere, for the current window.
     pub navigable: Vec<bool>,
     dist: Vec<f32>,
@@ -112,9 +115,16 @@ pub struct ValueMaps {
 }
 
 impl ValueMaps {
-    pub fn new(spec: GridSpec) -> Self {
+    /// `clearance_cap_m`: how far obstacle distances must be exact (the planner's radius plus
+    /// inflation margin; at least the reference profile's 0.25 m).
+    pub fn new(spec: GridSpec, clearance_cap_m: f32) -> Self {
         let n = spec.len();
+        let cap = (clearance_cap_m.max(REFERENCE_OBSTACLE_CLEARANCE_M) / spec.resolution).ceil()
+            as usize
+            + 1;
         Self {
+            clearance_cap_cells: cap,
+            row_buf: Vec::with_capacity(spec.cols + 2 * cap),
             spec,
             semantic: vec![0.0; n],
             action: vec![0.0; n],
@@ -143,9 +153,27 @@ impl ValueMaps {
             + self.obstacle_dist.capacity()
             + self.dist.capacity();
         [
-            ("values.grids", grids * 4 + self.navigable.capacity()),
+            (
+                "values.grids",
+                (grids + self.row_buf.capacity()) * 4 + self.navigable.capacity(),
+            ),
             ("values.edt_scratch", self.edt.bytes()),
         ]
+    }
+
+    /// What the planner needs from the last [`compute`](Self::compute).
+    pub fn plan_grid(&self) -> crate::plan::PlanGrid<'_> {
+        crate::plan::PlanGrid {
+            navigable: &self.navigable,
+            fused: &self.fused,
+            obstacle_dist: &self.obstacle_dist,
+            window: self.window,
+        }
+    }
+
+    /// Obstacle distances are exact up to this many metres.
+    pub fn clearance_cap_m(&self) -> f32 {
+        self.clearance_cap_cells as f32 * self.spec.resolution
     }
 
     /// The window the last [`compute`](Self::compute) covered.
@@ -166,7 +194,6 @@ impl ValueMaps {
             return None;
         }
         let spec = self.spec;
-        let res = spec.resolution;
         for r in win.r0..win.r1 {
             for c in win.c0..win.c1 {
                 let i = spec.index(r, c);
@@ -174,16 +201,14 @@ impl ValueMaps {
             }
         }
         // Obstacle clearance (used by the reference profile and by the planner's inflation).
-        let any = edt::squared_edt(&spec, win, &mut self.edt, &mut self.dist, |i| {
-            map.class(i) == CellClass::Obstacle
-        });
-        for_window(win, &spec, |i| {
-            self.obstacle_dist[i] = if any {
-                self.dist[i].sqrt() * res
-            } else {
-                f32::INFINITY
-            }
-        });
+        edt::bounded_distance(
+            &spec,
+            win,
+            self.clearance_cap_cells,
+            &mut self.row_buf,
+            &mut self.obstacle_dist,
+            |i| map.class(i) == CellClass::Obstacle,
+        );
 
         let reference = q.profile == ValueProfile::ReferenceCode;
         semantic::compute(
@@ -207,11 +232,47 @@ impl ValueMaps {
             &mut self.dist,
             &mut self.trajectory,
         );
-        action::compute(map, &spec, win, q.robot, q.action, &self.navigable, &mut self.action);
-        intuition::compute(&spec, win, q.robot, q.intuition, &self.navigable, &mut self.intuition);
-        let weights = if reference { Weights::REFERENCE_CODE } else { q.weights };
+        action::compute(
+            map,
+            &spec,
+            win,
+            q.robot,
+            q.action,
+            &self.navigable,
+            &mut self.action,
+        );
+        intuition::compute(
+            &spec,
+            win,
+            q.robot,
+            q.intuition,
+            &self.navigable,
+            &mut self.intuition,
+        );
+        let weights = if reference {
+            Weights::REFERENCE_CODE
+        } else {
+            q.weights
+        };
         fusion::fuse(self, win, weights, reference);
         fusion::argmax(&self.fused, &self.navigable, &spec, win, q.robot)
+    }
+
+    /// New episode: same grid size, possibly a new origin; clears every map in place.
+    pub fn reset(&mut self, spec: GridSpec) {
+        assert_eq!(
+            (spec.rows, spec.cols),
+            (self.spec.rows, self.spec.cols),
+            "grid size is fixed"
+        );
+        self.spec = spec;
+        self.zero(spec.full_window());
+        self.window = Window {
+            r0: 0,
+            c0: 0,
+            r1: 0,
+            c1: 0,
+        };
     }
 
     fn zero(&mut self, w: Window) {
@@ -229,7 +290,11 @@ impl ValueMaps {
 }
 
 fn win_contains(outer: &Window, inner: &Window) -> bool {
-    inner.is_empty() || (outer.r0 <= inner.r0 && outer.c0 <= inner.c0 && outer.r1 >= inner.r1 && outer.c1 >= inner.c1)
+    inner.is_empty()
+        || (outer.r0 <= inner.r0
+            && outer.c0 <= inner.c0
+            && outer.r1 >= inner.r1
+            && outer.c1 >= inner.c1)
 }
 
 /// Calls `f` on every cell index of `w`, row-major.
@@ -244,7 +309,12 @@ pub(crate) fn for_window(w: Window, spec: &GridSpec, mut f: impl FnMut(usize)) {
 }
 
 /// Min and max of `dist` over navigable cells of `w` (`None` if there is none).
-pub(crate) fn navigable_range(dist: &[f32], nav: &[bool], spec: &GridSpec, w: Window) -> Option<(f32, f32)> {
+pub(crate) fn navigable_range(
+    dist: &[f32],
+    nav: &[bool],
+    spec: &GridSpec,
+    w: Window,
+) -> Option<(f32, f32)> {
     let mut lo = f32::INFINITY;
     let mut hi = f32::NEG_INFINITY;
     for_window(w, spec, |i| {
@@ -254,6 +324,37 @@ pub(crate) fn navigable_range(dist: &[f32], nav: &[bool], spec: &GridSpec, w: Wi
         }
     });
     (lo <= hi).then_some((lo, hi))
+}
+
+/// A cone on the floor with apex at the robot: bearings within `half` (inclusive, with a 1e-5 rad
+/// slack for cells exactly on the edge) of `centre`. Tested with dot products, not `atan2`:
+/// for `half ≤ π/2` a vector `v` is inside iff `v·u ≥ 0` and `(v·u)² ≥ cos²(half)·|v|²`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Cone {
+    ux: f32,
+    uy: f32,
+    cos_half: f32,
+}
+
+impl Cone {
+    pub(crate) fn new(centre: f32, half: f32) -> Self {
+        Self {
+            ux: centre.cos(),
+            uy: centre.sin(),
+            cos_half: (half + 1e-5).min(std::f32::consts::PI).cos(),
+        }
+    }
+
+    #[inline]
+    pub(crate) fn contains(&self, dx: f32, dy: f32) -> bool {
+        let dot = dx * self.ux + dy * self.uy;
+        let k = self.cos_half * self.cos_half * (dx * dx + dy * dy);
+        if self.cos_half >= 0.0 {
+            dot >= 0.0 && dot * dot >= k
+        } else {
+            dot >= 0.0 || dot * dot <= k
+        }
+    }
 }
 
 /// Wraps an angle to (-π, π].
@@ -267,4 +368,38 @@ pub fn wrap_angle(a: f32) -> f32 {
         a += TAU;
     }
     a
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cone_matches_atan2_including_edges() {
+        for centre in [0.0f32, 0.7, -2.0, 3.1] {
+            for half in [0.3f32, std::f32::consts::FRAC_PI_4, 1.2, 2.0, 3.0] {
+                let cone = Cone::new(centre, half);
+                for k in 0..720 {
+                    let a = k as f32 * std::f32::consts::TAU / 720.0;
+                    let (dx, dy) = (a.cos() * 2.0, a.sin() * 2.0);
+                    let off = wrap_angle(a - centre).abs();
+                    if (off - half).abs() > 1e-3 {
+                        assert_eq!(
+                            cone.contains(dx, dy),
+                            off <= half,
+                            "centre {centre} half {half} angle {a}"
+                        );
+                    }
+                }
+                // Exactly on the edge counts as inside.
+                let e = centre + half;
+                assert!(cone.contains(e.cos(), e.sin()));
+            }
+        }
+        // Grid diagonals are on the ±45° edge of an axis-aligned sector.
+        assert!(Cone::new(0.0, std::f32::consts::FRAC_PI_4).contains(1.0, -1.0));
+        assert!(
+            Cone::new(std::f32::consts::FRAC_PI_2, std::f32::consts::FRAC_PI_4).contains(-2.0, 2.0)
+        );
+    }
 }

@@ -8,7 +8,8 @@ use std::path::Path;
 
 pub fn npy_bytes_f32(rows: usize, cols: usize, data: &[f32]) -> Vec<u8> {
     assert_eq!(rows * cols, data.len(), "npy shape does not match the data");
-    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
+    let mut header =
+        format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
     let unpadded = 10 + header.len() + 1;
     header.push_str(&" ".repeat(unpadded.next_multiple_of(64) - unpadded));
     header.push('\n');
@@ -39,14 +40,24 @@ pub fn read_npy_f32(bytes: &[u8]) -> Option<(usize, usize, Vec<f32>)> {
         return None;
     }
     let shape = header.split("'shape': (").nth(1)?.split(')').next()?;
-    let mut dims = shape.split(',').map(str::trim).filter(|s| !s.is_empty()).map(|s| s.parse::<usize>());
+    let mut dims = shape
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse::<usize>());
     let rows = dims.next()?.ok()?;
     let cols = dims.next()?.ok()?;
     let data = bytes.get(10 + hlen..)?;
     if data.len() != rows * cols * 4 {
         return None;
     }
-    Some((rows, cols, data.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()))
+    Some((
+        rows,
+        cols,
+        data.chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect(),
+    ))
 }
 
 #[cfg(test)]

@@ -20,14 +20,28 @@ pub enum PngError {
     },
 }
 
-fn write_png(path: &Path, w: usize, h: usize, color: png::ColorType, depth: png::BitDepth, data: &[u8]) -> Result<(), PngError> {
+fn write_png(
+    path: &Path,
+    w: usize,
+    h: usize,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    data: &[u8],
+) -> Result<(), PngError> {
     let p = path.display().to_string();
-    let file = std::fs::File::create(path).map_err(|source| PngError::Io { path: p.clone(), source })?;
+    let file = std::fs::File::create(path).map_err(|source| PngError::Io {
+        path: p.clone(),
+        source,
+    })?;
     let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w as u32, h as u32);
     enc.set_color(color);
     enc.set_depth(depth);
-    let mut wr = enc.write_header().map_err(|source| PngError::Encode { path: p.clone(), source })?;
-    wr.write_image_data(data).map_err(|source| PngError::Encode { path: p, source })
+    let mut wr = enc.write_header().map_err(|source| PngError::Encode {
+        path: p.clone(),
+        source,
+    })?;
+    wr.write_image_data(data)
+        .map_err(|source| PngError::Encode { path: p, source })
 }
 
 pub fn write_rgb_png(path: &Path, w: usize, h: usize, rgb: &[u8]) -> Result<(), PngError> {
@@ -37,7 +51,14 @@ pub fn write_rgb_png(path: &Path, w: usize, h: usize, rgb: &[u8]) -> Result<(), 
 /// 16-bit grey, values as given (e.g. depth in millimetres).
 pub fn write_gray16_png(path: &Path, w: usize, h: usize, values: &[u16]) -> Result<(), PngError> {
     let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_be_bytes()).collect();
-    write_png(path, w, h, png::ColorType::Grayscale, png::BitDepth::Sixteen, &bytes)
+    write_png(
+        path,
+        w,
+        h,
+        png::ColorType::Grayscale,
+        png::BitDepth::Sixteen,
+        &bytes,
+    )
 }
 
 /// A value map drawn over the map classes: navigable cells in jet colours (value / max), obstacles
@@ -69,7 +90,11 @@ pub fn render_grid(pic: &GridPicture, scale: usize) -> (usize, usize, Vec<u8>) {
             let rgb = match pic.map.class(i) {
                 CellClass::Unknown => [0, 0, 0],
                 CellClass::Obstacle => [70, 70, 70],
-                CellClass::Navigable => jet(if vmax > 0.0 { pic.values[i] / vmax } else { 0.0 }),
+                CellClass::Navigable => jet(if vmax > 0.0 {
+                    pic.values[i] / vmax
+                } else {
+                    0.0
+                }),
             };
             put(r, c, rgb, 0);
         }

@@ -1,0 +1,171 @@
+//! Perception on a synthetic room: floor becomes navigable, walls and objects obstacles, labels
+//! become instances, and bad depth is skipped and counted.
+
+mod support;
+
+use instructnav_agent::config::AgentConfig;
+use instructnav_agent::dcon::NavAction;
+use instructnav_agent::frame::{DepthView, Frame, FrameError, Semantics};
+use instructnav_agent::map::CellClass;
+use instructnav_agent::values::Pose2;
+use instructnav_agent::{Agent, Decision};
+
+fn frame<'a>(cfg: &AgentConfig, pose: Pose2, depth: &'a [f32], ids: &'a [u16]) -> Frame<'a> {
+    Frame {
+        stamp: 0.0,
+        pose,
+        width: cfg.camera.width,
+        height: cfg.camera.height,
+        depth: DepthView::Metres(depth),
+        rgb: None,
+        semantics: Semantics::LabelImage {
+            ids,
+            labels: &support::LABELS,
+        },
+    }
+}
+
+fn class_at(agent: &Agent, x: f32, y: f32) -> CellClass {
+    let s = agent.map.spec;
+    let (r, c) = s.cell_of(x, y).unwrap();
+    agent.map.class(s.index(r, c))
+}
+
+#[test]
+fn a_look_around_maps_floor_walls_and_objects() {
+    let cfg = AgentConfig::embedded();
+    let mut agent = Agent::new(&cfg);
+    for k in 0..12 {
+        let pose = Pose2 {
+            x: 0.0,
+            y: 0.0,
+            yaw: k as f32 * std::f32::consts::TAU / 12.0,
+        };
+        let (depth, ids) = support::render(&cfg, pose);
+        let st = agent.observe(&frame(&cfg, pose, &depth, &ids)).unwrap();
+        assert!(st.floor_hits > 0 && st.obstacle_hits > 0, "{st:?}");
+    }
+    assert_eq!(class_at(&agent, 1.5, 0.0), CellClass::Navigable);
+    assert_eq!(class_at(&agent, 3.0, -1.5), CellClass::Navigable);
+    assert_eq!(
+        class_at(&agent, 5.02, 0.0),
+        CellClass::Obstacle,
+        "east wall"
+    );
+    assert_eq!(
+        class_at(&agent, 4.02, 0.0),
+        CellClass::Obstacle,
+        "sofa front"
+    );
+    assert_eq!(
+        class_at(&agent, 8.0, 0.0),
+        CellClass::Unknown,
+        "beyond the wall"
+    );
+    let labels: Vec<&str> = agent.map.observed_labels().map(|(_, n)| n).collect();
+    assert_eq!(labels, ["sofa", "tv_monitor"]);
+    // Twelve overlapping views of the same sofa are one instance, not twelve.
+    let sofa = agent.map.labels.find("sofa").unwrap();
+    assert_eq!(
+        agent
+            .map
+            .objects()
+            .iter()
+            .filter(|o| o.label == sofa && o.cells > 0)
+            .count(),
+        1
+    );
+
+    let out = agent.apply(&Decision {
+        action: NavAction::Approach,
+        landmark: Some("sofa"),
+        intuition_yaw: None,
+    });
+    assert!(out.landmark_found);
+    let wp = out.waypoint.unwrap();
+    // Distance from the waypoint to the sofa box [4.0, 4.9] x [-1, 1].
+    let dx = (4.0 - wp.x).max(wp.x - 4.9).max(0.0);
+    let dy = (-1.0 - wp.y).max(wp.y - 1.0).max(0.0);
+    assert!(dx.hypot(dy) < 0.3, "waypoint next to the sofa: {wp:?}");
+    assert!(out.error.is_none(), "{out:?}");
+    assert!(out.path_cells > 10);
+}
+
+#[test]
+fn invalid_depth_is_skipped_and_counted() {
+    let cfg = AgentConfig::embedded();
+    let mut agent = Agent::new(&cfg);
+    let pose = Pose2::default();
+    let (mut depth, ids) = support::render(&cfg, pose);
+    let n = depth.len();
+    for (i, d) in depth.iter_mut().enumerate() {
+        match i % 4 {
+            0 => *d = f32::NAN,
+            1 => *d = 0.0,
+            2 => *d = 80.0,
+            _ => {}
+        }
+    }
+    let st = agent.observe(&frame(&cfg, pose, &depth, &ids)).unwrap();
+    let used = (n / 16) as u64; // stride 4 samples only pixel columns ≡ 0 (mod 4): all NaN
+    assert_eq!(st.depth_invalid, used, "{st:?}");
+    assert_eq!(st.points_used, 0);
+
+    // Millimetre depth with zeros as holes.
+    let mm: Vec<u16> = support::render(&cfg, pose)
+        .0
+        .iter()
+        .enumerate()
+        .map(|(i, d)| if i % 8 == 0 { 0 } else { (d * 1000.0) as u16 })
+        .collect();
+    let f = Frame {
+        depth: DepthView::Millimetres(&mm),
+        ..frame(&cfg, pose, &depth, &ids)
+    };
+    let st = agent.observe(&f).unwrap();
+    assert!(st.depth_invalid > 0 && st.floor_hits > 0, "{st:?}");
+}
+
+#[test]
+fn malformed_frames_are_rejected_without_changes() {
+    let cfg = AgentConfig::embedded();
+    let mut agent = Agent::new(&cfg);
+    let (depth, ids) = support::render(&cfg, Pose2::default());
+    let mut f = frame(&cfg, Pose2::default(), &depth[..100], &ids);
+    assert!(matches!(
+        agent.observe(&f),
+        Err(FrameError::DepthLength { .. })
+    ));
+    f.depth = DepthView::Metres(&depth);
+    f.width = 320;
+    assert!(matches!(
+        agent.observe(&f),
+        Err(FrameError::SizeMismatch { .. })
+    ));
+    f.width = cfg.camera.width;
+    f.pose.x = f32::NAN;
+    assert_eq!(agent.observe(&f).unwrap_err(), FrameError::BadPose);
+    f.pose.x = 1000.0;
+    assert_eq!(agent.observe(&f).unwrap_err(), FrameError::RobotOutsideMap);
+    f.pose.x = 0.0;
+    f.semantics = Semantics::LabelImage {
+        ids: &ids[..10],
+        labels: &support::LABELS,
+    };
+    assert!(matches!(
+        agent.observe(&f),
+        Err(FrameError::SemanticsLength { .. })
+    ));
+    assert!(agent.map.bounds().is_empty(), "nothing was integrated");
+}
+
+#[test]
+fn memory_report_lists_every_arena() {
+    let cfg = AgentConfig::embedded();
+    let agent = Agent::new(&cfg);
+    let r = agent.memory_report();
+    assert!(r.arenas.len() >= 10);
+    assert!(r.arenas.iter().all(|(_, b)| *b > 0), "{r}");
+    // 800 x 800 cells: the f32 value grids alone are 7 x 2.56 MB.
+    assert!(r.total() > 20 << 20 && r.total() < 200 << 20, "{r}");
+}

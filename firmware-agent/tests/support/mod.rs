@@ -1,0 +1,37 @@
+//! Shared helpers for the integration tests: a synthetic room rendered for the shipped camera.
+#![allow(dead_code)]
+
+use instructnav_agent::config::AgentConfig;
+use instructnav_agent::perception::synthetic::{BoxRoom, LabelledBox};
+use instructnav_agent::values::Pose2;
+
+pub const LABELS: [&str; 2] = ["sofa", "tv_monitor"];
+
+/// A 6 m x 5 m room with a sofa against the east wall and a tv on the north wall.
+pub fn room() -> BoxRoom {
+    BoxRoom {
+        min: [-1.0, -2.5],
+        max: [5.0, 2.5],
+        height: 2.5,
+        boxes: vec![
+            LabelledBox {
+                min: [4.0, -1.0, 0.0],
+                max: [4.9, 1.0, 0.8],
+                label: 1,
+            },
+            LabelledBox {
+                min: [1.0, 2.3, 0.5],
+                max: [2.2, 2.45, 1.2],
+                label: 2,
+            },
+        ],
+    }
+}
+
+pub fn render(cfg: &AgentConfig, pose: Pose2) -> (Vec<f32>, Vec<u16>) {
+    let c = &cfg.camera;
+    let mut depth = vec![0.0; c.width * c.height];
+    let mut ids = vec![0; c.width * c.height];
+    room().render(c, pose, &mut depth, &mut ids);
+    (depth, ids)
+}

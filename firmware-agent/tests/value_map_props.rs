@@ -1,0 +1,85 @@
+//! Property tests: on random maps every value map is in [0, 1] and zero off the navigable set, and
+//! the fused map is zero off it and bounded by the sum of the weights.
+
+use instructnav_agent::config::ValueProfile;
+use instructnav_agent::dcon::NavAction;
+use instructnav_agent::map::{CellClass, GridSpec, WorldMap};
+use instructnav_agent::values::{IntuitionCone, Pose2, ValueMaps, ValueQuery, Weights};
+use proptest::prelude::*;
+
+type Case = (
+    usize,
+    usize,
+    Vec<u8>,
+    Vec<(usize, usize)>,
+    Pose2,
+    usize,
+    bool,
+    Option<f32>,
+);
+
+fn arb_case() -> impl Strategy<Value = Case> {
+    (2usize..20, 2usize..20).prop_flat_map(|(rows, cols)| {
+        (
+            Just(rows),
+            Just(cols),
+            proptest::collection::vec(0u8..6, rows * cols),
+            proptest::collection::vec((0..rows, 0..cols), 0..6),
+            (0.0f32..cols as f32, 0.0f32..rows as f32, -4.0f32..4.0)
+                .prop_map(|(x, y, yaw)| Pose2 { x, y, yaw }),
+            0usize..8,
+            any::<bool>(),
+            proptest::option::of(-4.0f32..4.0),
+        )
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+    #[test]
+    fn maps_are_bounded_and_zero_off_navigable((rows, cols, cells, visited, robot, action, reference, iyaw) in arb_case()) {
+        let spec = GridSpec { rows, cols, resolution: 0.25, origin: [0.0, 0.0] };
+        let mut map = WorldMap::new(spec, 4, 4, 16);
+        let sofa = map.labels.intern("sofa").unwrap();
+        let inst = map.new_object(sofa, 0).unwrap();
+        for (i, &k) in cells.iter().enumerate() {
+            let cell = spec.cell_of_index(i);
+            match k {
+                0..=2 => map.set_class(cell, CellClass::Navigable),
+                3 => map.set_class(cell, CellClass::Obstacle),
+                4 => { map.set_class(cell, CellClass::Obstacle); map.assign_object(cell, inst, 0); }
+                _ => {}
+            }
+        }
+        for (r, c) in visited {
+            let [x, y] = spec.center(r, c);
+            map.push_pose(x, y, 0.0);
+        }
+        let robot = Pose2 { x: robot.x * 0.25, y: robot.y * 0.25, yaw: robot.yaw };
+        let q = ValueQuery {
+            robot,
+            action: NavAction::ALL[action].normalise(None).0,
+            landmark: Some(sofa),
+            intuition: iyaw.map(|yaw| IntuitionCone { yaw, hfov: 1.4, range: 3.0 }),
+            profile: if reference { ValueProfile::ReferenceCode } else { ValueProfile::Paper },
+            weights: Weights::ONES,
+        };
+        let mut v = ValueMaps::new(spec, 0.5);
+        let wp = v.compute(&map, &q);
+        for i in 0..spec.len() {
+            let nav = map.is_navigable(i);
+            for (name, m) in [("semantic", &v.semantic), ("action", &v.action), ("trajectory", &v.trajectory), ("intuition", &v.intuition)] {
+                prop_assert!((0.0..=1.0).contains(&m[i]), "{name}[{i}] = {}", m[i]);
+                if !nav { prop_assert_eq!(m[i], 0.0, "{}[{}] off the navigable set", name, i); }
+            }
+            prop_assert!(v.fused[i] >= 0.0 && v.fused[i] <= 4.0 + 1e-5);
+            if !nav { prop_assert_eq!(v.fused[i], 0.0); }
+        }
+        let any_nav = (0..spec.len()).any(|i| map.is_navigable(i));
+        prop_assert_eq!(wp.is_some(), any_nav);
+        if let Some(w) = wp {
+            prop_assert!(map.is_navigable(spec.index(w.row, w.col)));
+            prop_assert!((0..spec.len()).all(|i| v.fused[i] <= w.value));
+        }
+    }
+}
