@@ -35,7 +35,7 @@ fn time<R>(f: impl FnOnce() -> R) -> (R, f64) {
 
 fn main() {
     let cfg = AgentConfig::embedded();
-    let mut agent = Agent::new(&cfg);
+    let mut agent = Agent::new(&cfg).unwrap();
     println!(
         "grid {}x{} at {} m, pixel stride {}",
         cfg.map.rows, cfg.map.cols, cfg.map.resolution_m, cfg.perception.pixel_stride

@@ -2,6 +2,8 @@
 //! (value maps, waypoint, path) run without allocating.
 
 use crate::config::AgentConfig;
+use crate::control::qp::QpBuildError;
+use crate::control::{ControlOutput, Controller};
 use crate::dcon::NavAction;
 use crate::frame::{Frame, FrameError, Semantics};
 use crate::map::{Cell, CellClass, GridSpec, LabelId, WorldMap};
@@ -44,8 +46,17 @@ struct Scratch {
     objects: ObjectScratch,
 }
 
+/// Why an agent could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    #[error(transparent)]
+    Control(#[from] QpBuildError),
+}
+
 pub struct Agent {
     cfg: AgentConfig,
+    pub controller: Controller,
+    last_stamp: Option<f64>,
     pub map: WorldMap,
     projector: Projector,
     pub values: ValueMaps,
@@ -91,7 +102,7 @@ impl std::fmt::Display for MemoryReport {
 impl Agent {
     /// Allocates every arena from `cfg`; the grid is centred on the map-frame origin (see
     /// [`reset`](Self::reset) to centre it on a start pose).
-    pub fn new(cfg: &AgentConfig) -> Self {
+    pub fn new(cfg: &AgentConfig) -> Result<Self, AgentError> {
         let spec = GridSpec {
             rows: cfg.map.rows,
             cols: cfg.map.cols,
@@ -105,6 +116,8 @@ impl Agent {
         let points = projector.rays().len().min(cfg.arena.max_points_per_frame);
         let v = &cfg.values;
         let agent = Self {
+            controller: Controller::new(cfg)?,
+            last_stamp: None,
             map: WorldMap::new(
                 spec,
                 cfg.arena.max_objects,
@@ -144,7 +157,7 @@ impl Agent {
             spec.resolution,
             agent.memory_report()
         );
-        agent
+        Ok(agent)
     }
 
     pub fn config(&self) -> &AgentConfig {
@@ -167,6 +180,8 @@ impl Agent {
         self.pose = start;
         self.totals = ObserveStats::default();
         self.outcome = None;
+        self.controller.reset();
+        self.last_stamp = None;
     }
 
     /// Overrides the fusion weights (ablations: a zero weight removes a source).
@@ -351,6 +366,7 @@ impl Agent {
         self.lift_objects(f, &mut st, frame);
         self.map.push_pose(f.pose.x, f.pose.y, f.pose.yaw);
         self.pose = f.pose;
+        self.last_stamp = Some(f.stamp);
         self.totals.add(&st);
         Ok(st)
     }
@@ -449,8 +465,33 @@ impl Agent {
         };
         let params = self.plan_params();
         let outcome = plan_decision(&mut self.values, &mut self.planner, &self.map, &q, &params);
+        let spec = self.map.spec;
+        if outcome.error.is_none() {
+            self.controller
+                .tracker
+                .set_path(self.planner.path().iter().map(|&(r, c)| spec.center(r, c)));
+        } else {
+            // No path: hold still rather than follow a stale one.
+            self.controller.tracker.clear();
+        }
         self.outcome = Some(outcome);
         outcome
+    }
+
+    /// One control tick at `now` (seconds, the frames' clock): tracker, smoother, safety, watchdog.
+    /// Never blocks and never allocates; call it at the control rate whether or not a decision is
+    /// pending.
+    pub fn control(&mut self, now: f64) -> ControlOutput {
+        self.controller
+            .tick(now, self.pose, self.last_stamp, self.last_stamp, &self.map)
+    }
+
+    /// Updates the pose between frames (odometry at a higher rate than the camera).
+    pub fn update_pose(&mut self, pose: Pose2, stamp: f64) {
+        if pose.x.is_finite() && pose.y.is_finite() && pose.yaw.is_finite() {
+            self.pose = pose;
+            self.last_stamp = Some(self.last_stamp.map_or(stamp, |s| s.max(stamp)));
+        }
     }
 
     pub fn plan_params(&self) -> PlanParams {

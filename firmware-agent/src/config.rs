@@ -43,6 +43,7 @@ pub struct AgentConfig {
     pub arena: ArenaConfig,
     pub values: ValuesConfig,
     pub plan: PlanConfig,
+    pub control: ControlConfig,
     pub robot: RobotConfig,
     pub camera: CameraConfig,
     pub robot_name: String,
@@ -61,6 +62,7 @@ struct AgentFile {
     arena: ArenaConfig,
     values: ValuesConfig,
     plan: PlanConfig,
+    control: ControlConfig,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -138,6 +140,39 @@ pub struct PlanConfig {
     pub value_cost: f32,
     pub inflation_margin_m: f32,
     pub inflation_cost: f32,
+}
+
+/// Which velocity smoother runs after the tracker.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum SmootherKind {
+    /// The receding-horizon QP (clarabel).
+    Qp,
+    /// Per-axis clamping, like the Nav2 velocity smoother.
+    Clamp,
+}
+
+/// Tracker, smoother, safety layer and watchdog (see `control/`).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ControlConfig {
+    pub tracker: crate::control::tracker::TrackerMode,
+    pub smoother: SmootherKind,
+    pub horizon: usize,
+    pub lookahead_m: f32,
+    pub goal_tolerance_m: f32,
+    pub heading_tolerance_rad: f32,
+    pub slow_radius_m: f32,
+    pub turn_slowdown: f32,
+    pub w_track_v: f32,
+    pub w_track_w: f32,
+    pub w_smooth_v: f32,
+    pub w_smooth_w: f32,
+    pub deadband_v: f32,
+    pub deadband_w: f32,
+    pub watchdog_timeout_s: f32,
+    pub overrun_factor: f32,
+    pub safety_margin_m: f32,
 }
 
 /// The mobile base: footprint and limits.
@@ -242,6 +277,7 @@ impl AgentConfig {
             arena: a.arena,
             values: a.values,
             plan: a.plan,
+            control: a.control,
             robot: r.robot,
             camera: r.camera,
             robot_name: r.name,
@@ -345,6 +381,45 @@ impl AgentConfig {
             0.0,
             1000.0,
         )?;
+        let k = &self.control;
+        check(af, "control.horizon", k.horizon as f32, 1.0, 200.0)?;
+        check(af, "control.lookahead_m", k.lookahead_m, 0.01, 10.0)?;
+        check(af, "control.goal_tolerance_m", k.goal_tolerance_m, 0.0, 5.0)?;
+        check(
+            af,
+            "control.heading_tolerance_rad",
+            k.heading_tolerance_rad,
+            0.0,
+            3.2,
+        )?;
+        check(af, "control.slow_radius_m", k.slow_radius_m, 0.001, 10.0)?;
+        check(af, "control.turn_slowdown", k.turn_slowdown, 0.0, 100.0)?;
+        for (key, w) in [
+            ("control.w_track_v", k.w_track_v),
+            ("control.w_track_w", k.w_track_w),
+            ("control.w_smooth_v", k.w_smooth_v),
+            ("control.w_smooth_w", k.w_smooth_w),
+        ] {
+            check(af, key, w, 0.0, 1e4)?;
+        }
+        check(
+            af,
+            "control.w_track_v",
+            k.w_track_v.min(k.w_track_w),
+            1e-6,
+            1e4,
+        )?;
+        check(af, "control.deadband_v", k.deadband_v, 0.0, 1.0)?;
+        check(af, "control.deadband_w", k.deadband_w, 0.0, 1.0)?;
+        check(
+            af,
+            "control.watchdog_timeout_s",
+            k.watchdog_timeout_s,
+            0.01,
+            60.0,
+        )?;
+        check(af, "control.overrun_factor", k.overrun_factor, 1.0, 100.0)?;
+        check(af, "control.safety_margin_m", k.safety_margin_m, 0.0, 1.0)?;
         let r = &self.robot;
         check(rf, "robot.radius_m", r.radius_m, 0.01, 5.0)?;
         check(rf, "robot.max_linear_mps", r.max_linear_mps, 0.01, 10.0)?;

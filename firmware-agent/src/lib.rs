@@ -4,14 +4,16 @@
 //! ```no_run
 //! use instructnav_agent::{config::AgentConfig, Agent, Decision, dcon::NavAction};
 //! let cfg = AgentConfig::embedded();
-//! let mut agent = Agent::new(&cfg);          // every arena allocated here
+//! let mut agent = Agent::new(&cfg).unwrap(); // every arena allocated here
 //! # let frame: instructnav_agent::frame::Frame = todo!();
 //! agent.observe(&frame).unwrap();            // mapping, no allocation
 //! let out = agent.apply(&Decision { action: NavAction::Explore, landmark: None, intuition_yaw: None });
+//! let cmd = agent.control(frame.stamp + 0.05);  // 20 Hz: tracker + QP + safety
 //! ```
 
 pub mod agent;
 pub mod config;
+pub mod control;
 pub mod dcon;
 pub mod frame;
 pub mod map;
@@ -19,6 +21,6 @@ pub mod perception;
 pub mod plan;
 pub mod values;
 
-pub use agent::{Agent, Decision, MemoryReport, PlanOutcome};
+pub use agent::{Agent, AgentError, Decision, MemoryReport, PlanOutcome};
 pub mod inspect;
 pub mod viz;

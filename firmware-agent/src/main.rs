@@ -47,6 +47,17 @@ enum DebugCmd {
     },
     /// Checks the configuration and prints the bytes of every arena `Agent::new` allocates.
     Memory,
+    /// Runs the velocity smoother over a CSV of references (`t,v_ref,w_ref` at the control rate) and
+    /// writes `t,v,w,solve_us,status`.
+    Smooth {
+        #[arg(long)]
+        refs: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// `qp` (default: the configured QP) or `clamp` (Nav2-style per-axis limits).
+        #[arg(long, default_value = "qp")]
+        smoother: String,
+    },
 }
 
 fn load_config(cli: &Cli) -> Result<AgentConfig> {
@@ -97,9 +108,59 @@ fn main() -> Result<()> {
                 }
                 println!("wrote {} files to {}", files.len(), out.display());
             }
+            DebugCmd::Smooth {
+                refs,
+                out,
+                smoother,
+            } => {
+                use instructnav_agent::control::qp::{QpParams, QpSmoother};
+                use instructnav_agent::control::Limits;
+                use instructnav_agent::inspect::smooth::{parse_refs, smooth_rows};
+                let cfg = load_config(&cli)?;
+                let text = std::fs::read_to_string(refs)
+                    .with_context(|| format!("cannot read {}", refs.display()))?;
+                let (rows, bad) = parse_refs(&text);
+                for b in &bad {
+                    eprintln!(
+                        "{}:{}: bad input line: {}",
+                        refs.display(),
+                        b.line,
+                        b.reason
+                    );
+                }
+                let limits = Limits::from_robot(&cfg.robot);
+                let c = &cfg.control;
+                let mut qp = match smoother.as_str() {
+                    "qp" => Some(QpSmoother::new(
+                        QpParams {
+                            horizon: c.horizon,
+                            w_track_v: c.w_track_v as f64,
+                            w_track_w: c.w_track_w as f64,
+                            w_smooth_v: c.w_smooth_v as f64,
+                            w_smooth_w: c.w_smooth_w as f64,
+                            deadband_v: c.deadband_v,
+                            deadband_w: c.deadband_w,
+                        },
+                        limits,
+                    )?),
+                    "clamp" => None,
+                    other => anyhow::bail!("unknown --smoother `{other}` (expected qp or clamp)"),
+                };
+                let csv = smooth_rows(&rows, qp.as_mut(), &limits, c.horizon);
+                std::fs::write(out, csv)
+                    .with_context(|| format!("cannot write {}", out.display()))?;
+                println!(
+                    "{} rows ({} bad input lines) smoothed with {} for {} -> {}",
+                    rows.len(),
+                    bad.len(),
+                    smoother,
+                    cfg.robot_name,
+                    out.display()
+                );
+            }
             DebugCmd::Memory => {
                 let cfg = load_config(&cli)?;
-                let agent = Agent::new(&cfg);
+                let agent = Agent::new(&cfg)?;
                 println!(
                     "config OK: {} + {}\narenas:\n{}",
                     cfg.agent_file.display(),

@@ -1,4 +1,8 @@
-//! `hot_path_does_not_allocate`: after warm-up, `observe` and `apply` make no heap allocation. A
+//! `hot_path_does_not_allocate`: after warm-up, `observe` and `apply` make no heap allocation, and a
+//! control tick (tracker, smoother, safety, watchdog) makes none of its own. clarabel 0.11's `solve()`
+//! rebuilds one nested timer map per call (`timers.rs`: `reset_timer("solve")` clears the sub-timers,
+//! and the next `timeit!` re-creates a `HashMap` that allocates on first insert), which no setting turns
+//! off; the QP tick is therefore pinned at exactly that one allocation, and the clamp tick at zero. A
 //! counting global allocator counts allocations made on this test's thread while armed.
 
 mod support;
@@ -50,7 +54,7 @@ fn counted<R>(f: impl FnOnce() -> R) -> (R, u64) {
 #[test]
 fn hot_path_does_not_allocate() {
     let cfg = AgentConfig::embedded();
-    let mut agent = Agent::new(&cfg);
+    let mut agent = Agent::new(&cfg).unwrap();
     let poses: Vec<Pose2> = (0..8)
         .map(|k| Pose2 {
             x: 0.2 * k as f32,
@@ -84,7 +88,7 @@ fn hot_path_does_not_allocate() {
         },
     ];
     let frame = |k: usize| Frame {
-        stamp: k as f64,
+        stamp: k as f64 * 0.2,
         pose: poses[k],
         width: cfg.camera.width,
         height: cfg.camera.height,
@@ -100,8 +104,11 @@ fn hot_path_does_not_allocate() {
         agent.observe(&frame(k)).unwrap();
     }
     agent.apply(&decisions[0]);
+    agent.control(0.35);
 
     let mut total = 0;
+    let mut control_allocs = 0;
+    let mut ticks = 0;
     for k in 2..poses.len() {
         let (st, n) = counted(|| agent.observe(&frame(k)).unwrap());
         assert!(st.points_used > 0);
@@ -109,6 +116,13 @@ fn hot_path_does_not_allocate() {
         let (out, n) = counted(|| agent.apply(&decisions[k % decisions.len()]));
         assert!(out.waypoint.is_some());
         total += n;
+        for j in 0..4 {
+            // Frames every 0.2 s, control every 0.05 s.
+            let (cmd, n) = counted(|| agent.control(k as f64 * 0.2 + 0.05 * j as f64));
+            assert!(cmd.watchdog.is_none(), "{cmd:?}");
+            control_allocs += n;
+            ticks += 1;
+        }
     }
     let mm_frame = Frame {
         depth: DepthView::Millimetres(&mm),
@@ -118,8 +132,25 @@ fn hot_path_does_not_allocate() {
     total += n;
     assert_eq!(
         total, 0,
-        "the hot path allocated {total} times after warm-up"
+        "observe / apply allocated {total} times after warm-up"
     );
+    assert_eq!(
+        control_allocs, ticks,
+        "a QP control tick allocates exactly clarabel's timer map"
+    );
+
+    // The same with the clamp smoother: no allocation at all.
+    let mut cfg2 = cfg.clone();
+    cfg2.control.smoother = instructnav_agent::config::SmootherKind::Clamp;
+    let mut agent = Agent::new(&cfg2).unwrap();
+    agent.observe(&frame(0)).unwrap();
+    agent.apply(&decisions[1]);
+    agent.control(0.0);
+    for j in 1..8 {
+        let (cmd, n) = counted(|| agent.control(0.05 * j as f64));
+        assert!(cmd.watchdog.is_none(), "{cmd:?}");
+        assert_eq!(n, 0, "clamp control tick {j} allocated");
+    }
 
     // The counter itself works: an allocation while armed is seen.
     let (_, n) = counted(|| std::hint::black_box(vec![1u8; 16]));

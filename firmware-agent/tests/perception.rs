@@ -34,7 +34,7 @@ fn class_at(agent: &Agent, x: f32, y: f32) -> CellClass {
 #[test]
 fn a_look_around_maps_floor_walls_and_objects() {
     let cfg = AgentConfig::embedded();
-    let mut agent = Agent::new(&cfg);
+    let mut agent = Agent::new(&cfg).unwrap();
     for k in 0..12 {
         let pose = Pose2 {
             x: 0.0,
@@ -94,7 +94,7 @@ fn a_look_around_maps_floor_walls_and_objects() {
 #[test]
 fn invalid_depth_is_skipped_and_counted() {
     let cfg = AgentConfig::embedded();
-    let mut agent = Agent::new(&cfg);
+    let mut agent = Agent::new(&cfg).unwrap();
     let pose = Pose2::default();
     let (mut depth, ids) = support::render(&cfg, pose);
     let n = depth.len();
@@ -129,7 +129,7 @@ fn invalid_depth_is_skipped_and_counted() {
 #[test]
 fn malformed_frames_are_rejected_without_changes() {
     let cfg = AgentConfig::embedded();
-    let mut agent = Agent::new(&cfg);
+    let mut agent = Agent::new(&cfg).unwrap();
     let (depth, ids) = support::render(&cfg, Pose2::default());
     let mut f = frame(&cfg, Pose2::default(), &depth[..100], &ids);
     assert!(matches!(
@@ -162,7 +162,7 @@ fn malformed_frames_are_rejected_without_changes() {
 #[test]
 fn memory_report_lists_every_arena() {
     let cfg = AgentConfig::embedded();
-    let agent = Agent::new(&cfg);
+    let agent = Agent::new(&cfg).unwrap();
     let r = agent.memory_report();
     assert!(r.arenas.len() >= 10);
     assert!(r.arenas.iter().all(|(_, b)| *b > 0), "{r}");

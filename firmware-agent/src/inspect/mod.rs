@@ -2,3 +2,4 @@
 //! and write what it computed, for people and for tests.
 
 pub mod scenario;
+pub mod smooth;

@@ -1,0 +1,123 @@
+//! From the A* path to `/cmd_vel`: tracker → smoother → safety → watchdog, each replaceable (the
+//! Nav2 split of controller, velocity smoother and collision monitor).
+//!
+//! - [`tracker`]: the path becomes a reference sequence `(v_ref, ω_ref)` over the horizon.
+//! - [`qp`]: a receding-horizon QP (clarabel) smooths it under the base's velocity and acceleration
+//!   limits; [`clamp`] is the Nav2-style per-axis alternative.
+//! - [`safety`]: the footprint swept along the predicted trajectory against the occupancy grid, which
+//!   trusts neither the planner nor the LLM; [`watchdog`]: stale inputs or an overrun give zero.
+//!
+//! Whatever happens upstream, [`Limits::sanitize`] makes the final command finite and in limits.
+
+pub mod clamp;
+pub mod controller;
+pub mod qp;
+pub mod safety;
+pub mod tracker;
+pub mod watchdog;
+
+pub use controller::{ControlOutput, Controller};
+
+use crate::config::RobotConfig;
+
+/// A velocity command in `base_link`: forward speed (m/s) and yaw rate (rad/s, counter-clockwise).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct Twist {
+    pub v: f32,
+    pub w: f32,
+}
+
+impl Twist {
+    pub const ZERO: Twist = Twist { v: 0.0, w: 0.0 };
+}
+
+/// The base's limits at the control rate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    pub v_max: f32,
+    pub w_max: f32,
+    pub a_max: f32,
+    pub alpha_max: f32,
+    /// Control period, seconds.
+    pub dt: f32,
+}
+
+impl Limits {
+    pub fn from_robot(r: &RobotConfig) -> Self {
+        Self {
+            v_max: r.max_linear_mps,
+            w_max: r.max_angular_rps,
+            a_max: r.max_linear_accel,
+            alpha_max: r.max_angular_accel,
+            dt: 1.0 / r.control_rate_hz,
+        }
+    }
+
+    /// Largest change of v per tick.
+    pub fn dv(&self) -> f32 {
+        self.a_max * self.dt
+    }
+
+    /// Largest change of ω per tick.
+    pub fn dw(&self) -> f32 {
+        self.alpha_max * self.dt
+    }
+
+    /// The command nearest `t` that is finite and within the velocity limits (NaN becomes 0).
+    pub fn sanitize(&self, t: Twist) -> Twist {
+        let fix = |x: f32, m: f32| if x.is_nan() { 0.0 } else { x.clamp(-m, m) };
+        Twist {
+            v: fix(t.v, self.v_max),
+            w: fix(t.w, self.w_max),
+        }
+    }
+
+    /// The command one tick after `prev` that slows down as fast as the limits allow (the fallback).
+    pub fn decelerate(&self, prev: Twist) -> Twist {
+        let prev = self.sanitize(prev);
+        let toward_zero = |x: f32, d: f32| x - x.signum() * x.abs().min(d);
+        Twist {
+            v: toward_zero(prev.v, self.dv()),
+            w: toward_zero(prev.w, self.dw()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sanitize_and_decelerate_stay_in_limits() {
+        let l = Limits {
+            v_max: 0.31,
+            w_max: 1.9,
+            a_max: 1.0,
+            alpha_max: 3.0,
+            dt: 0.05,
+        };
+        assert_eq!(
+            l.sanitize(Twist {
+                v: f32::NAN,
+                w: f32::INFINITY
+            }),
+            Twist { v: 0.0, w: 1.9 }
+        );
+        assert_eq!(
+            l.sanitize(Twist {
+                v: -9.0,
+                w: f32::NEG_INFINITY
+            }),
+            Twist { v: -0.31, w: -1.9 }
+        );
+        let d = l.decelerate(Twist { v: 0.3, w: -0.1 });
+        assert!((d.v - 0.25).abs() < 1e-6 && d.w == 0.0, "{d:?}");
+        assert_eq!(
+            l.decelerate(Twist {
+                v: f32::NAN,
+                w: 0.0
+            }),
+            Twist::ZERO
+        );
+    }
+}

@@ -1,0 +1,256 @@
+//! The safety layer: it trusts neither the planner nor the LLM, only the occupancy grid.
+//!
+//! The footprint (a parry2d ball of radius `radius + margin`) is swept along two predicted
+//! trajectories from the current pose: the smoother's plan, and the command about to be sent held
+//! constant for its stopping time `|v|/a_max` plus two ticks (so a wrong plan cannot hide a wall).
+//! Every pose is tested against the obstacle cells under it (parry2d cuboids). With `s` the distance
+//! travelled before the first contact, the forward speed is limited to `√(2·a_max·(s − ε))`, i.e. the
+//! robot can always brake before contact; `s < ε` stops it. Turning in place never moves a round
+//! footprint into anything and is kept. If the robot already touches an obstacle, only motion away
+//! from it is allowed. Unknown cells count as free: the robot must be able to enter unexplored space.
+
+use super::{Limits, Twist};
+use crate::map::{CellClass, WorldMap};
+use crate::values::Pose2;
+use parry2d::math::{Pose, Vec2};
+use parry2d::query::intersection_test;
+use parry2d::shape::{Ball, Cuboid};
+
+/// Clearance below which the robot stops outright, metres.
+const STOP_CLEARANCE_M: f32 = 0.01;
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct SafetyVerdict {
+    /// Distance along the predicted motion before the first contact (infinite if none).
+    pub clear_m: f32,
+    /// The command was slowed.
+    pub limited: bool,
+    /// Forward motion was stopped.
+    pub stopped: bool,
+}
+
+#[derive(Debug, Clone)]
+pub struct SafetyLayer {
+    footprint: Ball,
+    cell: Cuboid,
+    limits: Limits,
+}
+
+impl SafetyLayer {
+    pub fn new(radius_m: f32, margin_m: f32, resolution_m: f32, limits: Limits) -> Self {
+        Self {
+            footprint: Ball::new(radius_m + margin_m),
+            cell: Cuboid::new(Vec2::new(resolution_m * 0.5, resolution_m * 0.5)),
+            limits,
+        }
+    }
+
+    /// Whether the footprint at `p` touches an obstacle cell; also returns the direction (world) from
+    /// the robot to the touching cells' mean, for the "move away only" rule.
+    fn contact(&self, map: &WorldMap, p: Pose2) -> Option<[f32; 2]> {
+        let spec = map.spec;
+        let r = self.footprint.radius + spec.resolution;
+        let lo = spec.cell_of(p.x - r, p.y + r);
+        let hi = spec.cell_of(p.x + r, p.y - r);
+        let (r0, c0) = lo.unwrap_or_else(|| clamp_cell(&spec, p.x - r, p.y + r));
+        let (r1, c1) = hi.unwrap_or_else(|| clamp_cell(&spec, p.x + r, p.y - r));
+        let me = Pose::new(Vec2::new(p.x, p.y), p.yaw);
+        let mut sum = [0.0f32; 2];
+        let mut n = 0;
+        for row in r0..=r1 {
+            for col in c0..=c1 {
+                if map.class(spec.index(row, col)) != CellClass::Obstacle {
+                    continue;
+                }
+                let [cx, cy] = spec.center(row, col);
+                let hit = intersection_test(
+                    &me,
+                    &self.footprint,
+                    &Pose::new(Vec2::new(cx, cy), 0.0),
+                    &self.cell,
+                )
+                .map(|h| h.intersecting)
+                .unwrap_or(true);
+                if hit {
+                    sum[0] += cx - p.x;
+                    sum[1] += cy - p.y;
+                    n += 1;
+                }
+            }
+        }
+        (n > 0).then_some([sum[0] / n as f32, sum[1] / n as f32])
+    }
+
+    /// Distance travelled along `steps` (commands of `dt` each) from `p` before the first contact.
+    fn clearance(&self, map: &WorldMap, mut p: Pose2, steps: impl Iterator<Item = Twist>) -> f32 {
+        let dt = self.limits.dt;
+        let mut s = 0.0;
+        for t in steps {
+            // Sub-steps keep the footprint from jumping over a cell.
+            let sub = ((t.v.abs() * dt) / (self.cell.half_extents.x))
+                .ceil()
+                .max(1.0) as usize;
+            let h = dt / sub as f32;
+            for _ in 0..sub {
+                let next = Pose2 {
+                    x: p.x + t.v * p.yaw.cos() * h,
+                    y: p.y + t.v * p.yaw.sin() * h,
+                    yaw: p.yaw + t.w * h,
+                };
+                if self.contact(map, next).is_some() {
+                    return s;
+                }
+                s += t.v.abs() * h;
+                p = next;
+            }
+        }
+        f32::INFINITY
+    }
+
+    /// Limits `cmd` so that the robot can stop before any contact along the predicted motion.
+    pub fn check(
+        &self,
+        map: &WorldMap,
+        pose: Pose2,
+        plan: &[Twist],
+        cmd: Twist,
+    ) -> (Twist, SafetyVerdict) {
+        let l = &self.limits;
+        let cmd = l.sanitize(cmd);
+        if let Some(dir) = self.contact(map, pose) {
+            let heading = [pose.yaw.cos(), pose.yaw.sin()];
+            let toward = cmd.v * (heading[0] * dir[0] + heading[1] * dir[1]) > 0.0;
+            let out = if toward {
+                Twist { v: 0.0, w: cmd.w }
+            } else {
+                cmd
+            };
+            return (
+                out,
+                SafetyVerdict {
+                    clear_m: 0.0,
+                    limited: toward,
+                    stopped: toward,
+                },
+            );
+        }
+        let stop_ticks = ((cmd.v.abs() / l.a_max) / l.dt).ceil() as usize + 2;
+        let along_plan = self.clearance(
+            map,
+            pose,
+            std::iter::once(cmd).chain(plan.iter().skip(1).copied()),
+        );
+        let held = self.clearance(map, pose, std::iter::repeat_n(cmd, stop_ticks));
+        let clear = along_plan.min(held);
+        let v_allowed = if clear < STOP_CLEARANCE_M {
+            0.0
+        } else {
+            (2.0 * l.a_max * (clear - STOP_CLEARANCE_M)).sqrt()
+        };
+        if cmd.v.abs() <= v_allowed {
+            return (
+                cmd,
+                SafetyVerdict {
+                    clear_m: clear,
+                    limited: false,
+                    stopped: false,
+                },
+            );
+        }
+        let v = cmd.v.signum() * v_allowed;
+        (
+            Twist { v, w: cmd.w },
+            SafetyVerdict {
+                clear_m: clear,
+                limited: true,
+                stopped: v == 0.0,
+            },
+        )
+    }
+}
+
+fn clamp_cell(spec: &crate::map::GridSpec, x: f32, y: f32) -> (usize, usize) {
+    let c = ((x - spec.origin[0]) / spec.resolution)
+        .floor()
+        .clamp(0.0, (spec.cols - 1) as f32) as usize;
+    let rb = ((y - spec.origin[1]) / spec.resolution)
+        .floor()
+        .clamp(0.0, (spec.rows - 1) as f32) as usize;
+    (spec.rows - 1 - rb, c)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::map::GridSpec;
+
+    fn wall_map() -> WorldMap {
+        let spec = GridSpec {
+            rows: 40,
+            cols: 60,
+            resolution: 0.05,
+            origin: [0.0, 0.0],
+        };
+        let mut m = WorldMap::new(spec, 1, 1, 1);
+        for r in 0..40 {
+            for c in 0..60 {
+                let class = if c >= 50 {
+                    CellClass::Obstacle
+                } else {
+                    CellClass::Navigable
+                };
+                m.set_class((r, c), class);
+            }
+        }
+        m
+    }
+
+    fn limits() -> Limits {
+        Limits {
+            v_max: 0.31,
+            w_max: 1.9,
+            a_max: 0.9,
+            alpha_max: 3.2,
+            dt: 0.05,
+        }
+    }
+
+    #[test]
+    fn slows_then_stops_in_front_of_a_wall_and_lets_the_robot_turn_or_back_off() {
+        let m = wall_map(); // wall from x = 2.5
+        let s = SafetyLayer::new(0.17, 0.03, 0.05, limits());
+        let fwd = Twist { v: 0.31, w: 0.0 };
+        let far = Pose2 {
+            x: 1.0,
+            y: 1.0,
+            yaw: 0.0,
+        };
+        let (t, v) = s.check(&m, far, &[fwd; 10], fwd);
+        assert_eq!(t, fwd);
+        assert!(!v.limited && v.clear_m.is_infinite());
+        let near = Pose2 {
+            x: 2.25,
+            y: 1.0,
+            yaw: 0.0,
+        };
+        let (t, v) = s.check(&m, near, &[fwd; 10], fwd);
+        assert!(v.limited && t.v < 0.31, "{t:?} {v:?}");
+        assert!(
+            t.v * t.v / (2.0 * 0.9) <= v.clear_m + 1e-4,
+            "can brake within the clearance"
+        );
+        let touching = Pose2 {
+            x: 2.31,
+            y: 1.0,
+            yaw: 0.0,
+        };
+        let (t, v) = s.check(&m, touching, &[fwd; 10], Twist { v: 0.2, w: 0.5 });
+        assert!(v.stopped && t.v == 0.0 && t.w == 0.5, "{t:?}");
+        let (t, _) = s.check(&m, touching, &[], Twist { v: -0.1, w: 0.0 });
+        assert_eq!(t.v, -0.1, "backing away is allowed");
+        // A plan that claims to turn away does not hide the wall in front of a fast robot.
+        let swerve = [Twist { v: 0.31, w: 1.9 }; 10];
+        let (t, v) = s.check(&m, near, &swerve, fwd);
+        assert!(v.limited && t.v < 0.31);
+    }
+}
