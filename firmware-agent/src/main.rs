@@ -7,6 +7,8 @@ use instructnav_agent::inspect::scenario::Scenario;
 use instructnav_agent::Agent;
 use std::path::PathBuf;
 
+mod cli;
+
 #[derive(Parser)]
 #[command(
     name = "instructnav",
@@ -17,9 +19,6 @@ struct Cli {
     /// Agent config (TOML); the compiled-in defaults when omitted.
     #[arg(long, global = true)]
     config: Option<PathBuf>,
-    /// Robot config (TOML), overriding the one the agent config names.
-    #[arg(long, global = true)]
-    robot: Option<PathBuf>,
     /// Log filter (tracing EnvFilter syntax), e.g. `info` or `instructnav_agent=debug`.
     #[arg(long, global = true, default_value = "warn")]
     log: String,
@@ -34,6 +33,55 @@ enum Cmd {
         #[command(subcommand)]
         what: DebugCmd,
     },
+    /// The simulator: procedural houses, episodes, baselines.
+    Sim {
+        /// Simulator config (TOML); `config/sim/objectnav.toml`'s values when omitted.
+        #[arg(long, global = true)]
+        sim_config: Option<PathBuf>,
+        #[command(subcommand)]
+        what: SimCmd,
+    },
+}
+
+#[derive(Subcommand)]
+enum SimCmd {
+    /// Renders one view of a house: rgb.png, depth.png (16-bit mm), labels.png, topdown.png.
+    Render {
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        out: PathBuf,
+        /// Camera pose `x,y,yaw` (metres, radians); the living room's centre when omitted.
+        #[arg(long, value_delimiter = ',', num_args = 3)]
+        pose: Option<Vec<f32>>,
+    },
+    /// Generates a named suite (objnav-mini, vln-mini, ddn-mini, objnav-val, vln-val, ddn-val) as JSON.
+    Episodes {
+        #[arg(long)]
+        suite: String,
+        #[arg(long, default_value_t = 2024)]
+        seed: u64,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Runs a policy over a suite and writes per-episode JSON, top-down PNGs and summary.json.
+    Run {
+        #[arg(long)]
+        suite: Option<String>,
+        /// A suite file written by `sim episodes` (instead of --suite).
+        #[arg(long)]
+        episodes: Option<PathBuf>,
+        #[arg(long, default_value_t = 2024)]
+        seed: u64,
+        /// shortest-path (privileged upper bound) or random.
+        #[arg(long, default_value = "shortest-path")]
+        policy: String,
+        /// discrete (Habitat actions) or continuous (20 Hz unicycle).
+        #[arg(long, default_value = "discrete")]
+        robot: String,
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 #[derive(Subcommand)]
@@ -46,7 +94,11 @@ enum DebugCmd {
         out: PathBuf,
     },
     /// Checks the configuration and prints the bytes of every arena `Agent::new` allocates.
-    Memory,
+    Memory {
+        /// Robot config (TOML), overriding the one the agent config names.
+        #[arg(long)]
+        robot: Option<PathBuf>,
+    },
     /// Runs the velocity smoother over a CSV of references (`t,v_ref,w_ref` at the control rate) and
     /// writes `t,v,w,solve_us,status`.
     Smooth {
@@ -57,12 +109,15 @@ enum DebugCmd {
         /// `qp` (default: the configured QP) or `clamp` (Nav2-style per-axis limits).
         #[arg(long, default_value = "qp")]
         smoother: String,
+        /// Robot config (TOML) whose limits apply, overriding the one the agent config names.
+        #[arg(long)]
+        robot: Option<PathBuf>,
     },
 }
 
-fn load_config(cli: &Cli) -> Result<AgentConfig> {
-    Ok(match (&cli.config, &cli.robot) {
-        (Some(a), r) => AgentConfig::load(a, r.as_deref())?,
+fn load_config(cli: &Cli, robot: Option<&PathBuf>) -> Result<AgentConfig> {
+    Ok(match (&cli.config, robot) {
+        (Some(a), r) => AgentConfig::load(a, r.map(|p| p.as_path()))?,
         (None, Some(r)) => {
             let robot = std::fs::read_to_string(r)
                 .with_context(|| format!("cannot read {}", r.display()))?;
@@ -86,6 +141,51 @@ fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     match &cli.cmd {
+        Cmd::Sim { sim_config, what } => {
+            let cfg = cli::sim::load_sim_config(sim_config.as_deref())?;
+            match what {
+                SimCmd::Render { seed, out, pose } => {
+                    let pose = pose.as_ref().map(|p| [p[0], p[1], p[2]]);
+                    cli::sim::render_cmd(*seed, out, &cfg, pose)?;
+                }
+                SimCmd::Episodes { suite, seed, out } => {
+                    cli::sim::episodes_cmd(suite, *seed, out, &cfg)?
+                }
+                SimCmd::Run {
+                    suite,
+                    episodes,
+                    seed,
+                    policy,
+                    robot,
+                    out,
+                } => {
+                    let s = match (suite, episodes) {
+                        (_, Some(f)) => instructnav_sim::Suite::load(f)?,
+                        (Some(name), None) => instructnav_sim::Suite::generate(name, *seed, &cfg)?,
+                        (None, None) => anyhow::bail!("give --suite NAME or --episodes FILE.json"),
+                    };
+                    let mut p = cli::sim::baseline_policy(policy, *seed)?;
+                    let mode = cli::sim::parse_robot(robot)?;
+                    let sum = cli::sim::run_cmd(&s, p.as_mut(), mode, &cfg, out)?;
+                    println!(
+                        "{} ({} episodes, policy {}{}): SR {:.3}  SPL {:.3}  NE {:.2} m  TL {:.2} m  OSR {:.3}",
+                        sum.suite,
+                        sum.episodes,
+                        sum.policy,
+                        if sum.privileged { ", privileged upper bound" } else { "" },
+                        sum.sr,
+                        sum.spl,
+                        sum.ne,
+                        sum.tl,
+                        sum.osr
+                    );
+                    println!(
+                        "wrote {}/summary.json, episodes/*.json, topdown/*.png",
+                        out.display()
+                    );
+                }
+            }
+        }
         Cmd::Debug { what } => match what {
             DebugCmd::ValueMaps { scenario, out } => {
                 let s = Scenario::load(scenario)?;
@@ -112,11 +212,12 @@ fn main() -> Result<()> {
                 refs,
                 out,
                 smoother,
+                robot,
             } => {
                 use instructnav_agent::control::qp::{QpParams, QpSmoother};
                 use instructnav_agent::control::Limits;
                 use instructnav_agent::inspect::smooth::{parse_refs, smooth_rows};
-                let cfg = load_config(&cli)?;
+                let cfg = load_config(&cli, robot.as_ref())?;
                 let text = std::fs::read_to_string(refs)
                     .with_context(|| format!("cannot read {}", refs.display()))?;
                 let (rows, bad) = parse_refs(&text);
@@ -158,8 +259,8 @@ fn main() -> Result<()> {
                     out.display()
                 );
             }
-            DebugCmd::Memory => {
-                let cfg = load_config(&cli)?;
+            DebugCmd::Memory { robot } => {
+                let cfg = load_config(&cli, robot.as_ref())?;
                 let agent = Agent::new(&cfg)?;
                 println!(
                     "config OK: {} + {}\narenas:\n{}",

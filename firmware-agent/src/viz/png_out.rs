@@ -1,65 +1,8 @@
-//! PNG output: RGB8 pictures and 16-bit grey images, through the `png` crate.
+//! PNG rendering of value maps; files are written with the simulator crate's PNG writer.
 
 use super::jet;
 use crate::map::{Cell, CellClass, GridSpec, WorldMap};
-use std::path::Path;
-
-#[derive(Debug, thiserror::Error)]
-pub enum PngError {
-    #[error("cannot write {path}: {source}")]
-    Io {
-        path: String,
-        #[source]
-        source: std::io::Error,
-    },
-    #[error("cannot encode {path}: {source}")]
-    Encode {
-        path: String,
-        #[source]
-        source: png::EncodingError,
-    },
-}
-
-fn write_png(
-    path: &Path,
-    w: usize,
-    h: usize,
-    color: png::ColorType,
-    depth: png::BitDepth,
-    data: &[u8],
-) -> Result<(), PngError> {
-    let p = path.display().to_string();
-    let file = std::fs::File::create(path).map_err(|source| PngError::Io {
-        path: p.clone(),
-        source,
-    })?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w as u32, h as u32);
-    enc.set_color(color);
-    enc.set_depth(depth);
-    let mut wr = enc.write_header().map_err(|source| PngError::Encode {
-        path: p.clone(),
-        source,
-    })?;
-    wr.write_image_data(data)
-        .map_err(|source| PngError::Encode { path: p, source })
-}
-
-pub fn write_rgb_png(path: &Path, w: usize, h: usize, rgb: &[u8]) -> Result<(), PngError> {
-    write_png(path, w, h, png::ColorType::Rgb, png::BitDepth::Eight, rgb)
-}
-
-/// 16-bit grey, values as given (e.g. depth in millimetres).
-pub fn write_gray16_png(path: &Path, w: usize, h: usize, values: &[u16]) -> Result<(), PngError> {
-    let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_be_bytes()).collect();
-    write_png(
-        path,
-        w,
-        h,
-        png::ColorType::Grayscale,
-        png::BitDepth::Sixteen,
-        &bytes,
-    )
-}
+pub use instructnav_sim::image::{write_gray16_png, write_rgb_png, PngError};
 
 /// A value map drawn over the map classes: navigable cells in jet colours (value / max), obstacles
 /// dark grey, unknown black; the path white, the robot green, the waypoint magenta.

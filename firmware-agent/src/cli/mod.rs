@@ -1,0 +1,3 @@
+//! Command implementations behind `main.rs`'s argument parsing.
+
+pub mod sim;

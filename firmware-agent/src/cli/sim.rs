@@ -1,0 +1,191 @@
+//! `instructnav sim ...`: render a house, write a suite, run a policy over a suite.
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use instructnav_sim::categories::CATEGORIES;
+use instructnav_sim::house::House;
+use instructnav_sim::image::{write_gray16_png, write_rgb_png};
+use instructnav_sim::metrics::EpisodeResult;
+use instructnav_sim::policy::{Policy, RandomPolicy, RobotMode, ShortestPath};
+use instructnav_sim::render::{render, Frame, CAT_CEILING, CAT_DOORWAY, CAT_FLOOR, CAT_WALL};
+use instructnav_sim::runner::{run_episode, HouseCache};
+use instructnav_sim::scene::Scene;
+use instructnav_sim::topdown::{render_topdown, Overlay};
+use instructnav_sim::{SimConfig, Suite};
+use std::path::Path;
+
+pub fn load_sim_config(file: Option<&Path>) -> Result<SimConfig> {
+    Ok(match file {
+        Some(f) => SimConfig::load(f)?,
+        None => SimConfig::default(),
+    })
+}
+
+/// Colour of a category id in `labels.png`.
+fn label_colour(k: u16) -> [u8; 3] {
+    match k {
+        0 => [0, 0, 0],
+        k if (k as usize) <= CATEGORIES.len() => CATEGORIES[k as usize - 1].color,
+        k if k == CAT_DOORWAY => [140, 90, 40],
+        k if k == CAT_WALL => [200, 200, 200],
+        k if k == CAT_FLOOR => [110, 90, 70],
+        k if k == CAT_CEILING => [250, 250, 250],
+        _ => [255, 0, 255],
+    }
+}
+
+/// `sim render`: rgb.png, depth.png (16-bit mm), labels.png, topdown.png.
+pub fn render_cmd(seed: u64, out: &Path, cfg: &SimConfig, pose: Option<[f32; 3]>) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let house = House::generate(seed, &cfg.house, cfg.robot.radius_m);
+    let scene = Scene::new(&house);
+    let pose = match pose {
+        Some(p) => p,
+        None => {
+            // The living room's centre (nearest free cell), facing +x.
+            let living = house
+                .rooms
+                .iter()
+                .find(|r| r.kind == instructnav_sim::house::RoomType::LivingRoom)
+                .unwrap_or(&house.rooms[0]);
+            let [x, y] = living.center();
+            let i = house
+                .nav
+                .nearest_free(x, y, 3.0)
+                .context("the living room has no free floor")?;
+            let (r, c) = house.grid.cell(i);
+            let [x, y] = house.grid.center(r, c);
+            [x, y, 0.0]
+        }
+    };
+    let mut frame = Frame::new(cfg.camera.width, cfg.camera.height);
+    render(&scene, &house, &cfg.camera, pose, 0, &mut frame);
+    let (w, h) = (frame.width, frame.height);
+    write_rgb_png(&out.join("rgb.png"), w, h, &frame.rgb)?;
+    let mm: Vec<u16> = frame
+        .depth
+        .iter()
+        .map(|d| (d * 1000.0).round().clamp(0.0, 65535.0) as u16)
+        .collect();
+    write_gray16_png(&out.join("depth.png"), w, h, &mm)?;
+    let labels: Vec<u8> = frame
+        .category
+        .iter()
+        .flat_map(|&k| label_colour(k))
+        .collect();
+    write_rgb_png(&out.join("labels.png"), w, h, &labels)?;
+    let path = [
+        [pose[0], pose[1]],
+        [pose[0] + 0.6 * pose[2].cos(), pose[1] + 0.6 * pose[2].sin()],
+    ];
+    let (tw, th, top) = render_topdown(
+        &house,
+        2,
+        Some(&Overlay {
+            path: &path,
+            goals: &[],
+            goal_point: None,
+        }),
+    );
+    write_rgb_png(&out.join("topdown.png"), tw, th, &top)?;
+    println!(
+        "house {seed}: {:.1} m x {:.1} m, {} rooms ({}), {} doors, {} objects; camera at ({:.2}, {:.2}, yaw {:.2})",
+        house.size[0],
+        house.size[1],
+        house.rooms.len(),
+        house.rooms.iter().map(|r| r.kind.name()).collect::<Vec<_>>().join(", "),
+        house.doors.len(),
+        house.objects.len(),
+        pose[0],
+        pose[1],
+        pose[2]
+    );
+    println!(
+        "wrote rgb.png, depth.png (16-bit, mm), labels.png, topdown.png to {}",
+        out.display()
+    );
+    Ok(())
+}
+
+pub fn episodes_cmd(suite: &str, seed: u64, out: &Path, cfg: &SimConfig) -> Result<()> {
+    let s = Suite::generate(suite, seed, cfg)?;
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    std::fs::write(out, serde_json::to_string_pretty(&s)? + "\n")
+        .with_context(|| format!("cannot write {}", out.display()))?;
+    println!(
+        "{} episodes of {suite} (seed {seed}) -> {}",
+        s.episodes.len(),
+        out.display()
+    );
+    Ok(())
+}
+
+pub fn baseline_policy(name: &str, seed: u64) -> Result<Box<dyn Policy>> {
+    Ok(match name {
+        "shortest-path" => Box::new(ShortestPath::default()),
+        "random" => Box::new(RandomPolicy::new(seed)),
+        other => anyhow::bail!("unknown --policy `{other}` (expected shortest-path or random)"),
+    })
+}
+
+pub fn parse_robot(name: &str) -> Result<RobotMode> {
+    Ok(match name {
+        "discrete" => RobotMode::Discrete,
+        "continuous" => RobotMode::Continuous,
+        other => anyhow::bail!("unknown --robot `{other}` (expected discrete or continuous)"),
+    })
+}
+
+/// Runs `policy` over `suite`, writing `episodes/<id>.json`, `topdown/<id>.png` and `summary.json`.
+pub fn run_cmd(
+    suite: &Suite,
+    policy: &mut dyn Policy,
+    mode: RobotMode,
+    cfg: &SimConfig,
+    out: &Path,
+) -> Result<instructnav_sim::metrics::Summary> {
+    let ep_dir = out.join("episodes");
+    let top_dir = out.join("topdown");
+    for d in [&ep_dir, &top_dir] {
+        std::fs::create_dir_all(d).with_context(|| format!("cannot create {}", d.display()))?;
+    }
+    let bar = ProgressBar::new(suite.episodes.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} episodes  {msg}  ETA {eta}")
+            .expect("valid template"),
+    );
+    let mut cache = HouseCache::default();
+    let mut results: Vec<EpisodeResult> = Vec::new();
+    for ep in &suite.episodes {
+        let (house, scene) = cache.get(ep.house_seed, cfg);
+        let r = run_episode(ep, house, scene, policy, mode, cfg, &mut ())?;
+        let file = ep_dir.join(format!("{}.json", ep.id));
+        std::fs::write(&file, serde_json::to_string_pretty(&r)? + "\n")
+            .with_context(|| format!("cannot write {}", file.display()))?;
+        let ov = Overlay {
+            path: &r.path,
+            goals: &ep.goal.instances,
+            goal_point: ep.goal.point,
+        };
+        let (w, h, px) = render_topdown(house, 2, Some(&ov));
+        write_rgb_png(&top_dir.join(format!("{}.png", ep.id)), w, h, &px)?;
+        results.push(r);
+        let sr = results.iter().filter(|r| r.success).count() as f32 / results.len() as f32;
+        bar.set_message(format!("SR so far {sr:.2}"));
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let summary = instructnav_sim::metrics::summarize(
+        &suite.suite,
+        suite.seed,
+        &policy.name(),
+        policy.privileged(),
+        &results,
+    );
+    let file = out.join("summary.json");
+    std::fs::write(&file, serde_json::to_string_pretty(&summary)? + "\n")
+        .with_context(|| format!("cannot write {}", file.display()))?;
+    Ok(summary)
+}

@@ -1,0 +1,189 @@
+//! Simulator configuration (`config/sim/*.toml`), validated like the agent's.
+
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+pub const EMBEDDED_SIM_TOML: &str = include_str!("../../config/sim/objectnav.toml");
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimConfigError {
+    #[error("cannot read {file}: {source}")]
+    Io {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("invalid sim config {file}: {message}")]
+    Parse { file: PathBuf, message: String },
+    #[error("{file}: key `{key}` = {value} is out of range [{lo}, {hi}]")]
+    OutOfRange {
+        file: PathBuf,
+        key: &'static str,
+        value: f64,
+        lo: f64,
+        hi: f64,
+    },
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    pub camera: CameraSpec,
+    pub robot: RobotSpec,
+    pub house: HouseSpec,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSpec {
+    pub width: usize,
+    pub height: usize,
+    pub hfov_deg: f32,
+    pub height_m: f32,
+    pub depth_min_m: f32,
+    pub depth_max_m: f32,
+    pub depth_noise_std_m: f32,
+    pub rgb_noise: u8,
+}
+
+impl CameraSpec {
+    /// Focal length in pixels (square pixels).
+    pub fn focal(&self) -> f32 {
+        self.width as f32 / 2.0 / (self.hfov_deg.to_radians() / 2.0).tan()
+    }
+}
+
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSpec {
+    pub radius_m: f32,
+    pub forward_step_m: f32,
+    pub turn_deg: f32,
+    pub max_linear_mps: f32,
+    pub max_angular_rps: f32,
+    pub rate_hz: f32,
+    pub max_steps: usize,
+    pub max_seconds: f32,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct HouseSpec {
+    pub min_size_m: [f32; 2],
+    pub max_size_m: [f32; 2],
+    pub min_room_m: f32,
+    pub rooms: [usize; 2],
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self::from_str(
+            EMBEDDED_SIM_TOML,
+            Path::new("<embedded>/config/sim/objectnav.toml"),
+        )
+        .expect("shipped sim config is valid")
+    }
+}
+
+impl SimConfig {
+    pub fn load(file: &Path) -> Result<Self, SimConfigError> {
+        let text = std::fs::read_to_string(file).map_err(|source| SimConfigError::Io {
+            file: file.to_path_buf(),
+            source,
+        })?;
+        Self::from_str(&text, file)
+    }
+
+    #[allow(clippy::should_implement_trait)]
+    pub fn from_str(text: &str, file: &Path) -> Result<Self, SimConfigError> {
+        let c: SimConfig = toml::from_str(text).map_err(|e| SimConfigError::Parse {
+            file: file.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let f = file;
+        let cam = &c.camera;
+        check(f, "camera.width", cam.width as f64, 8.0, 8192.0)?;
+        check(f, "camera.height", cam.height as f64, 8.0, 8192.0)?;
+        check(f, "camera.hfov_deg", cam.hfov_deg as f64, 10.0, 170.0)?;
+        check(f, "camera.height_m", cam.height_m as f64, 0.05, 2.4)?;
+        check(f, "camera.depth_min_m", cam.depth_min_m as f64, 0.0, 10.0)?;
+        check(
+            f,
+            "camera.depth_max_m",
+            cam.depth_max_m as f64,
+            cam.depth_min_m as f64 + 0.1,
+            100.0,
+        )?;
+        check(
+            f,
+            "camera.depth_noise_std_m",
+            cam.depth_noise_std_m as f64,
+            0.0,
+            1.0,
+        )?;
+        let r = &c.robot;
+        check(f, "robot.radius_m", r.radius_m as f64, 0.05, 0.5)?;
+        check(
+            f,
+            "robot.forward_step_m",
+            r.forward_step_m as f64,
+            0.01,
+            2.0,
+        )?;
+        check(f, "robot.turn_deg", r.turn_deg as f64, 1.0, 180.0)?;
+        check(
+            f,
+            "robot.max_linear_mps",
+            r.max_linear_mps as f64,
+            0.01,
+            5.0,
+        )?;
+        check(
+            f,
+            "robot.max_angular_rps",
+            r.max_angular_rps as f64,
+            0.01,
+            20.0,
+        )?;
+        check(f, "robot.rate_hz", r.rate_hz as f64, 1.0, 1000.0)?;
+        check(f, "robot.max_steps", r.max_steps as f64, 1.0, 1e6)?;
+        check(f, "robot.max_seconds", r.max_seconds as f64, 1.0, 1e5)?;
+        let h = &c.house;
+        for (i, key) in [(0, "house.min_size_m[0]"), (1, "house.min_size_m[1]")] {
+            check(f, key, h.min_size_m[i] as f64, 4.0, 60.0)?;
+        }
+        for (i, key) in [(0, "house.max_size_m[0]"), (1, "house.max_size_m[1]")] {
+            check(f, key, h.max_size_m[i] as f64, h.min_size_m[i] as f64, 60.0)?;
+        }
+        check(f, "house.min_room_m", h.min_room_m as f64, 2.0, 10.0)?;
+        check(f, "house.rooms[0]", h.rooms[0] as f64, 4.0, 20.0)?;
+        check(
+            f,
+            "house.rooms[1]",
+            h.rooms[1] as f64,
+            h.rooms[0] as f64,
+            20.0,
+        )?;
+        Ok(c)
+    }
+}
+
+fn check(
+    file: &Path,
+    key: &'static str,
+    value: f64,
+    lo: f64,
+    hi: f64,
+) -> Result<(), SimConfigError> {
+    if value.is_finite() && value >= lo && value <= hi {
+        Ok(())
+    } else {
+        Err(SimConfigError::OutOfRange {
+            file: file.to_path_buf(),
+            key,
+            value,
+            lo,
+            hi,
+        })
+    }
+}
