@@ -23,4 +23,5 @@ pub mod values;
 
 pub use agent::{Agent, AgentError, Decision, MemoryReport, PlanOutcome};
 pub mod inspect;
+pub mod io;
 pub mod viz;

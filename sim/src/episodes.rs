@@ -508,7 +508,13 @@ fn describe_path(
         let before = angle_of(behind(k, 0.8), pts[k]);
         let after = angle_of(pts[k], at(k, 1.5));
         let last = n + 1 == seq.len();
-        let name = house.rooms[room].kind.name();
+        let kind = house.rooms[room].kind;
+        // Two rooms of one type in a row: "the next bedroom".
+        let name = if house.rooms[seq[n - 1].0].kind == kind {
+            format!("next {}", kind.name())
+        } else {
+            kind.name().to_string()
+        };
         let turn = turn_phrase(after - before);
         match (turn, last) {
             (Some(t), true) => parts.push(format!("{t} and enter the {name}")),

@@ -1,0 +1,65 @@
+//! Simulator adapter: the agent sees the simulator exactly as it would see the robot's sensors.
+//!
+//! The sim's pinhole camera (focal `f`, principal point at the image centre, `height_m` above the
+//! floor, looking along the robot heading) becomes the agent's camera config; a rendered frame becomes
+//! a borrowed [`Frame`] with f32 depth and the instance label image (one label per object instance,
+//! `doorway` for door frames) — no copies.
+
+use crate::config::AgentConfig;
+use crate::frame::{DepthView, Frame, Semantics};
+use crate::values::Pose2;
+use instructnav_sim::render::Frame as SimFrame;
+use instructnav_sim::robot::RobotState;
+use instructnav_sim::SimConfig;
+
+/// `base` with the camera replaced by the simulator's and the robot radius and limits by its robot.
+pub fn agent_config_for(sim: &SimConfig, base: &AgentConfig) -> AgentConfig {
+    let mut cfg = base.clone();
+    let c = &sim.camera;
+    let f = c.focal();
+    cfg.camera.width = c.width;
+    cfg.camera.height = c.height;
+    cfg.camera.fx = f;
+    cfg.camera.fy = f;
+    cfg.camera.cx = c.width as f32 / 2.0;
+    cfg.camera.cy = c.height as f32 / 2.0;
+    cfg.camera.depth_min_m = c.depth_min_m;
+    cfg.camera.depth_max_m = c.depth_max_m;
+    cfg.camera.extrinsic.xyz = [0.0, 0.0, c.height_m];
+    cfg.camera.extrinsic.rpy = [0.0, 0.0, 0.0];
+    cfg.robot.radius_m = sim.robot.radius_m;
+    cfg.robot.max_linear_mps = sim.robot.max_linear_mps;
+    cfg.robot.max_angular_rps = sim.robot.max_angular_rps;
+    cfg.robot.control_rate_hz = sim.robot.rate_hz;
+    cfg
+}
+
+pub fn pose_of(state: &RobotState) -> Pose2 {
+    Pose2 {
+        x: state.x,
+        y: state.y,
+        yaw: state.yaw,
+    }
+}
+
+/// A borrowed agent frame over a rendered sim frame; `labels` from
+/// [`instructnav_sim::render::instance_labels`].
+pub fn frame<'a>(
+    f: &'a SimFrame,
+    labels: &'a [&'a str],
+    state: &RobotState,
+    stamp: f64,
+) -> Frame<'a> {
+    Frame {
+        stamp,
+        pose: pose_of(state),
+        width: f.width,
+        height: f.height,
+        depth: DepthView::Metres(&f.depth),
+        rgb: Some(&f.rgb),
+        semantics: Semantics::LabelImage {
+            ids: &f.instance,
+            labels,
+        },
+    }
+}
