@@ -73,9 +73,21 @@ enum SimCmd {
         episodes: Option<PathBuf>,
         #[arg(long, default_value_t = 2024)]
         seed: u64,
-        /// shortest-path (privileged upper bound) or random.
-        #[arg(long, default_value = "shortest-path")]
-        policy: String,
+        /// A baseline instead of the agent: shortest-path (privileged upper bound) or random.
+        #[arg(long)]
+        policy: Option<String>,
+        /// The agent's planner: heuristic (no model) or oracle (privileged upper bound).
+        #[arg(long)]
+        dcon: Option<String>,
+        /// The agent's intuition source: none or oracle (privileged).
+        #[arg(long, default_value = "none")]
+        intuition: String,
+        /// Ablations (paper Table 4): dcon, semantic, action, trajectory, intuition; comma-separated.
+        #[arg(long, value_delimiter = ',')]
+        without: Vec<String>,
+        /// Value-map pictures per decision: none, fused or all.
+        #[arg(long, default_value = "all")]
+        maps: String,
         /// discrete (Habitat actions) or continuous (20 Hz unicycle).
         #[arg(long, default_value = "discrete")]
         robot: String,
@@ -156,6 +168,10 @@ fn main() -> Result<()> {
                     episodes,
                     seed,
                     policy,
+                    dcon,
+                    intuition,
+                    without,
+                    maps,
                     robot,
                     out,
                 } => {
@@ -164,25 +180,47 @@ fn main() -> Result<()> {
                         (Some(name), None) => instructnav_sim::Suite::generate(name, *seed, &cfg)?,
                         (None, None) => anyhow::bail!("give --suite NAME or --episodes FILE.json"),
                     };
-                    let mut p = cli::sim::baseline_policy(policy, *seed)?;
                     let mode = cli::sim::parse_robot(robot)?;
-                    let sum = cli::sim::run_cmd(&s, p.as_mut(), mode, &cfg, out)?;
+                    let (mut p, extra) = match (policy, dcon) {
+                        (Some(_), Some(_)) => anyhow::bail!(
+                            "give --policy (a baseline) or --dcon (the agent), not both"
+                        ),
+                        (Some(name), None) => (
+                            cli::sim::baseline_policy(name, *seed)?,
+                            serde_json::json!({}),
+                        ),
+                        (None, d) => {
+                            let d = d.as_deref().unwrap_or("heuristic");
+                            if mode != instructnav_sim::policy::RobotMode::Discrete {
+                                anyhow::bail!("--robot continuous for the agent is not wired yet (see docs/benchmarks.md); use --robot discrete");
+                            }
+                            let agent_cfg = load_config(&cli, None)?;
+                            let extra = serde_json::json!({"dcon": d, "intuition": intuition, "without": without});
+                            (
+                                cli::sim::agent_policy(
+                                    &agent_cfg, &cfg, d, intuition, without, maps, out,
+                                )?,
+                                extra,
+                            )
+                        }
+                    };
+                    let sum = cli::sim::run_cmd(&s, p.as_mut(), mode, &cfg, out, extra)?;
+                    let f = |k: &str| sum[k].as_f64().unwrap_or(f64::NAN);
                     println!(
-                        "{} ({} episodes, policy {}{}): SR {:.3}  SPL {:.3}  NE {:.2} m  TL {:.2} m  OSR {:.3}",
-                        sum.suite,
-                        sum.episodes,
-                        sum.policy,
-                        if sum.privileged { ", privileged upper bound" } else { "" },
-                        sum.sr,
-                        sum.spl,
-                        sum.ne,
-                        sum.tl,
-                        sum.osr
+                        "{} ({} episodes, {}{}): SR {:.3}  SPL {:.3}  NE {:.2} m  TL {:.2} m  OSR {:.3}  ({} decisions, {} fallbacks)",
+                        sum["suite"].as_str().unwrap_or(""),
+                        sum["episodes"],
+                        sum["policy"].as_str().unwrap_or(""),
+                        if sum["privileged"] == true { ", privileged upper bound" } else { "" },
+                        f("sr"),
+                        f("spl"),
+                        f("ne"),
+                        f("tl"),
+                        f("osr"),
+                        sum["decisions"],
+                        sum["fallbacks"]
                     );
-                    println!(
-                        "wrote {}/summary.json, episodes/*.json, topdown/*.png",
-                        out.display()
-                    );
+                    println!("wrote {0}/summary.json, {0}/decisions.jsonl, episodes/*.json, topdown/*.png, maps/", out.display());
                 }
             }
         }

@@ -75,11 +75,15 @@ proptest! {
             prop_assert!(v.fused[i] >= 0.0 && v.fused[i] <= 4.0 + 1e-5);
             if !nav { prop_assert_eq!(v.fused[i], 0.0); }
         }
-        let any_nav = (0..spec.len()).any(|i| map.is_navigable(i));
-        prop_assert_eq!(wp.is_some(), any_nav);
+        // The waypoint is the best cell the robot can reach.
+        for i in 0..spec.len() {
+            prop_assert!(!v.reachable[i] || map.is_navigable(i), "reachable cells are navigable");
+        }
+        let any_reachable = (0..spec.len()).any(|i| v.reachable[i]);
+        prop_assert_eq!(wp.is_some(), any_reachable);
         if let Some(w) = wp {
-            prop_assert!(map.is_navigable(spec.index(w.row, w.col)));
-            prop_assert!((0..spec.len()).all(|i| v.fused[i] <= w.value));
+            prop_assert!(v.reachable[spec.index(w.row, w.col)]);
+            prop_assert!((0..spec.len()).all(|i| !v.reachable[i] || v.fused[i] <= w.value));
         }
     }
 }

@@ -8,6 +8,8 @@ pub struct Overlay<'a> {
     pub path: &'a [[f32; 2]],
     pub goals: &'a [usize],
     pub goal_point: Option<[f32; 2]>,
+    /// Extra points (the agent's chosen waypoints), drawn orange.
+    pub marks: &'a [[f32; 2]],
 }
 
 /// RGB picture at `scale` pixels per 0.05 m cell; returns (width, height, pixels). North (+y) is up.
@@ -116,6 +118,9 @@ pub fn render_topdown(
                 ];
                 disc(&mut px, p, [30, 30, 200], (scale / 2) as isize);
             }
+        }
+        for &m in ov.marks {
+            disc(&mut px, m, [255, 140, 0], 2 * scale as isize);
         }
         if let Some(p) = ov.goal_point {
             disc(&mut px, p, [230, 0, 0], 3 * scale as isize);

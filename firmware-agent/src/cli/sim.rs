@@ -2,6 +2,9 @@
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
+use instructnav_agent::config::AgentConfig;
+use instructnav_agent::dcon::planner::{HeuristicPlanner, OraclePlanner, Planner};
+use instructnav_agent::io::sim_agent::{Ablation, AgentPolicy, IntuitionSource, MapPictures};
 use instructnav_sim::categories::CATEGORIES;
 use instructnav_sim::house::House;
 use instructnav_sim::image::{write_gray16_png, write_rgb_png};
@@ -85,6 +88,7 @@ pub fn render_cmd(seed: u64, out: &Path, cfg: &SimConfig, pose: Option<[f32; 3]>
             path: &path,
             goals: &[],
             goal_point: None,
+            marks: &[],
         }),
     );
     write_rgb_png(&out.join("topdown.png"), tw, th, &top)?;
@@ -122,7 +126,34 @@ pub fn episodes_cmd(suite: &str, seed: u64, out: &Path, cfg: &SimConfig) -> Resu
     Ok(())
 }
 
-pub fn baseline_policy(name: &str, seed: u64) -> Result<Box<dyn Policy>> {
+/// A policy `sim run` can drive, with what it reports besides the metrics.
+pub trait RunnablePolicy: Policy {
+    /// Points to mark on the episode's top-down picture (the agent's waypoints).
+    fn marks(&self) -> Vec<[f32; 2]> {
+        Vec::new()
+    }
+    /// Decision records of the last episode, for `decisions.jsonl`.
+    fn take_records(&mut self) -> Vec<serde_json::Value> {
+        Vec::new()
+    }
+}
+
+impl RunnablePolicy for ShortestPath {}
+impl RunnablePolicy for RandomPolicy {}
+
+impl RunnablePolicy for instructnav_agent::io::sim_agent::AgentPolicy {
+    fn marks(&self) -> Vec<[f32; 2]> {
+        self.waypoints.clone()
+    }
+    fn take_records(&mut self) -> Vec<serde_json::Value> {
+        self.records
+            .drain(..)
+            .map(|r| serde_json::to_value(r).expect("records serialise"))
+            .collect()
+    }
+}
+
+pub fn baseline_policy(name: &str, seed: u64) -> Result<Box<dyn RunnablePolicy>> {
     Ok(match name {
         "shortest-path" => Box::new(ShortestPath::default()),
         "random" => Box::new(RandomPolicy::new(seed)),
@@ -139,13 +170,17 @@ pub fn parse_robot(name: &str) -> Result<RobotMode> {
 }
 
 /// Runs `policy` over `suite`, writing `episodes/<id>.json`, `topdown/<id>.png` and `summary.json`.
+/// Runs `policy` over `suite`, writing `episodes/<id>.json`, `topdown/<id>.png`, `decisions.jsonl`
+/// (agent policies) and `summary.json`; returns the summary as written.
 pub fn run_cmd(
     suite: &Suite,
-    policy: &mut dyn Policy,
+    policy: &mut dyn RunnablePolicy,
     mode: RobotMode,
     cfg: &SimConfig,
     out: &Path,
-) -> Result<instructnav_sim::metrics::Summary> {
+    extra: serde_json::Value,
+) -> Result<serde_json::Value> {
+    use std::io::Write;
     let ep_dir = out.join("episodes");
     let top_dir = out.join("topdown");
     for d in [&ep_dir, &top_dir] {
@@ -158,9 +193,25 @@ pub fn run_cmd(
     );
     let mut cache = HouseCache::default();
     let mut results: Vec<EpisodeResult> = Vec::new();
+    let log_path = out.join("decisions.jsonl");
+    let mut log = std::io::BufWriter::new(
+        std::fs::File::create(&log_path)
+            .with_context(|| format!("cannot write {}", log_path.display()))?,
+    );
+    let (mut decisions, mut fallbacks, mut latencies) = (0usize, 0usize, Vec::new());
     for ep in &suite.episodes {
         let (house, scene) = cache.get(ep.house_seed, cfg);
         let r = run_episode(ep, house, scene, policy, mode, cfg, &mut ())?;
+        for rec in policy.take_records() {
+            decisions += 1;
+            fallbacks += rec.get("fallback").is_some_and(|f| !f.is_null()) as usize;
+            latencies.extend(rec.get("latency_ms").and_then(|l| l.as_f64()));
+            writeln!(log, "{rec}")
+                .with_context(|| format!("cannot write {}", log_path.display()))?;
+        }
+        log.flush()
+            .with_context(|| format!("cannot write {}", log_path.display()))?;
+        let marks = policy.marks();
         let file = ep_dir.join(format!("{}.json", ep.id));
         std::fs::write(&file, serde_json::to_string_pretty(&r)? + "\n")
             .with_context(|| format!("cannot write {}", file.display()))?;
@@ -168,6 +219,7 @@ pub fn run_cmd(
             path: &r.path,
             goals: &ep.goal.instances,
             goal_point: ep.goal.point,
+            marks: &marks,
         };
         let (w, h, px) = render_topdown(house, 2, Some(&ov));
         write_rgb_png(&top_dir.join(format!("{}.png", ep.id)), w, h, &px)?;
@@ -184,8 +236,73 @@ pub fn run_cmd(
         policy.privileged(),
         &results,
     );
+    let mut value = serde_json::to_value(&summary)?;
+    latencies.sort_by(f64::total_cmp);
+    let obj = value.as_object_mut().expect("summary is an object");
+    obj.insert("robot".into(), serde_json::to_value(mode)?);
+    obj.insert("decisions".into(), decisions.into());
+    obj.insert("fallbacks".into(), fallbacks.into());
+    obj.insert(
+        "decision_latency_ms_median".into(),
+        latencies.get(latencies.len() / 2).copied().into(),
+    );
+    if let serde_json::Value::Object(more) = extra {
+        obj.extend(more);
+    }
     let file = out.join("summary.json");
-    std::fs::write(&file, serde_json::to_string_pretty(&summary)? + "\n")
+    std::fs::write(&file, serde_json::to_string_pretty(&value)? + "\n")
         .with_context(|| format!("cannot write {}", file.display()))?;
-    Ok(summary)
+    Ok(value)
+}
+
+/// The agent as a policy: `--dcon heuristic|oracle`, `--intuition none|oracle`, `--without ...`.
+pub fn agent_policy(
+    base: &AgentConfig,
+    sim: &SimConfig,
+    dcon: &str,
+    intuition: &str,
+    without: &[String],
+    maps: &str,
+    out: &Path,
+) -> Result<Box<dyn RunnablePolicy>> {
+    let planner: Box<dyn Planner> = match dcon {
+        "heuristic" => Box::new(HeuristicPlanner::default()),
+        "oracle" => Box::new(OraclePlanner::default()),
+        "local" | "remote" | "cassette" => anyhow::bail!("--dcon {dcon}: the model backends are not built yet (issue: local and remote LLM / VLM backends); use heuristic or oracle"),
+        other => anyhow::bail!("unknown --dcon `{other}` (expected heuristic or oracle)"),
+    };
+    let intuition = match intuition {
+        "none" => IntuitionSource::None,
+        "oracle" => IntuitionSource::Oracle,
+        "local" | "remote" => anyhow::bail!(
+            "--intuition {intuition}: the vision backends are not built yet; use none or oracle"
+        ),
+        other => anyhow::bail!("unknown --intuition `{other}` (expected none or oracle)"),
+    };
+    let mut ablation = Ablation::default();
+    for w in without {
+        match w.as_str() {
+            "dcon" => ablation.dcon = true,
+            "semantic" => ablation.semantic = true,
+            "action" => ablation.action = true,
+            "trajectory" => ablation.trajectory = true,
+            "intuition" => ablation.intuition = true,
+            other => anyhow::bail!("unknown --without `{other}` (expected dcon, semantic, action, trajectory or intuition)"),
+        }
+    }
+    let maps = match maps {
+        "none" => MapPictures::None,
+        "fused" => MapPictures::Fused,
+        "all" => MapPictures::All,
+        other => anyhow::bail!("unknown --maps `{other}` (expected none, fused or all)"),
+    };
+    let cfg = instructnav_agent::io::sim::agent_config_for(sim, base);
+    Ok(Box::new(AgentPolicy::new(
+        &cfg,
+        planner,
+        intuition,
+        ablation,
+        maps,
+        Some(out.join("maps")),
+    )?))
 }

@@ -1,6 +1,10 @@
-//! Dynamic Chain-of-Navigation: the actions an answer may name, and (with the DCoN work) prompt
-//! building, answer parsing and landmark alignment.
+//! Dynamic Chain-of-Navigation: the action vocabulary, prompts, answer parsing, landmark alignment
+//! and the planning backends that need no model.
 
 pub mod action;
+pub mod align;
+pub mod parse;
+pub mod planner;
+pub mod prompt;
 
 pub use action::{NavAction, DOORWAY};

@@ -271,6 +271,22 @@ impl WorldMap {
         b.iter().chain(a.iter())
     }
 
+    /// Distance (metres) from `(x, y)` to the nearest cell owned by an instance of `label`, over the
+    /// seen window (infinite if none).
+    pub fn distance_to_label(&self, label: LabelId, x: f32, y: f32) -> f32 {
+        let w = self.bounds;
+        let mut best = f32::INFINITY;
+        for r in w.r0..w.r1 {
+            for c in w.c0..w.c1 {
+                if self.object_label(self.spec.index(r, c)) == Some(label) {
+                    let [cx, cy] = self.spec.center(r, c);
+                    best = best.min((cx - x).hypot(cy - y));
+                }
+            }
+        }
+        best
+    }
+
     /// Distinct labels of instances that still own cells, in label-id order (no allocation: an
     /// iterator over the label table).
     pub fn observed_labels(&self) -> impl Iterator<Item = (LabelId, &str)> + '_ {

@@ -3,7 +3,8 @@
 //! Paper profile: `m = w_i m_i + w_a m_a + w_t m_t + w_s m_s` on navigable cells, 0 elsewhere.
 //! Reference-code profile (the authors' released code): `m = 0.25 (m_s + m_a + m_i + m_t)`, clipped to
 //! [0.1, 1] on navigable cells, then 0 within 0.25 m of an obstacle.
-//! The waypoint is the navigable argmax; ties go to the cell nearest the robot, then row-major order.
+//! The waypoint is the argmax over the navigable cells the robot can reach; ties go to the cell
+//! nearest the robot, then row-major order.
 
 use super::{
     for_window, Pose2, ValueMaps, Waypoint, Weights, REFERENCE_CLIP, REFERENCE_OBSTACLE_CLEARANCE_M,

@@ -109,6 +109,10 @@ pub struct ValueMaps {
     row_buf: Vec<f32>,
     /// 1 on navigable cells, 0 elsewhere, for the current window.
     pub navigable: Vec<bool>,
+    /// Navigable cells connected to the robot's cell (8-connected, no corner cutting): the only
+    /// waypoint candidates, since a waypoint the robot cannot reach is no plan.
+    pub reachable: Vec<bool>,
+    queue: Vec<u32>,
     dist: Vec<f32>,
     edt: EdtScratch,
     window: Window,
@@ -133,6 +137,8 @@ impl ValueMaps {
             fused: vec![0.0; n],
             obstacle_dist: vec![f32::INFINITY; n],
             navigable: vec![false; n],
+            reachable: vec![false; n],
+            queue: Vec::with_capacity(n),
             dist: vec![0.0; n],
             edt: EdtScratch::new(&spec),
             window: Window {
@@ -255,7 +261,67 @@ impl ValueMaps {
             q.weights
         };
         fusion::fuse(self, win, weights, reference);
-        fusion::argmax(&self.fused, &self.navigable, &spec, win, q.robot)
+        self.flood_reachable(win, q.robot);
+        fusion::argmax(&self.fused, &self.reachable, &spec, win, q.robot)
+    }
+
+    /// Marks the navigable cells of `win` connected to the robot's cell (breadth-first, in the
+    /// preallocated queue). A robot off the grid reaches nothing.
+    fn flood_reachable(&mut self, win: Window, robot: Pose2) {
+        let spec = self.spec;
+        for_window(win, &spec, |i| self.reachable[i] = false);
+        let Some((r0, c0)) = spec.cell_of(robot.x, robot.y) else {
+            return;
+        };
+        if !win.contains((r0, c0)) {
+            return;
+        }
+        let start = spec.index(r0, c0);
+        self.queue.clear();
+        self.queue.push(start as u32);
+        self.reachable[start] = true;
+        let ok = |i: usize, nav: &[bool]| nav[i] || i == start;
+        let mut head = 0;
+        while head < self.queue.len() {
+            let i = self.queue[head] as usize;
+            head += 1;
+            let (r, c) = spec.cell_of_index(i);
+            for (dr, dc) in [
+                (-1i32, 0i32),
+                (1, 0),
+                (0, -1),
+                (0, 1),
+                (-1, -1),
+                (-1, 1),
+                (1, -1),
+                (1, 1),
+            ] {
+                let (nr, nc) = (r as i32 + dr, c as i32 + dc);
+                if nr < win.r0 as i32
+                    || nc < win.c0 as i32
+                    || nr >= win.r1 as i32
+                    || nc >= win.c1 as i32
+                {
+                    continue;
+                }
+                let j = spec.index(nr as usize, nc as usize);
+                if self.reachable[j] || !ok(j, &self.navigable) {
+                    continue;
+                }
+                if dr != 0 && dc != 0 {
+                    let a = spec.index(r, nc as usize);
+                    let b = spec.index(nr as usize, c);
+                    if !(ok(a, &self.navigable) && ok(b, &self.navigable)) {
+                        continue;
+                    }
+                }
+                self.reachable[j] = true;
+                // Capacity is the grid size and each cell enters once: never reallocates.
+                self.queue.push(j as u32);
+            }
+        }
+        // The robot's own cell is a candidate only if it is navigable.
+        self.reachable[start] = self.navigable[start];
     }
 
     /// New episode: same grid size, possibly a new origin; clears every map in place.
@@ -284,6 +350,7 @@ impl ValueMaps {
             self.intuition[i] = 0.0;
             self.fused[i] = 0.0;
             self.navigable[i] = false;
+            self.reachable[i] = false;
             self.obstacle_dist[i] = f32::INFINITY;
         });
     }

@@ -6,4 +6,4 @@ pub mod png_out;
 
 pub use colormap::jet;
 pub use npy::write_npy_f32;
-pub use png_out::{render_grid, write_gray16_png, write_rgb_png, GridPicture};
+pub use png_out::{render_grid, render_window, write_gray16_png, write_rgb_png, GridPicture};

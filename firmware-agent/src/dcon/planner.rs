@@ -1,0 +1,257 @@
+//! Planning backends behind one trait: given the rendered DCoN prompt (and the request it came from),
+//! answer with text that [`super::parse::parse_dcon`] reads. LLM backends (local, remote, cassette)
+//! implement it with a model; the two here need none:
+//!
+//! - [`HeuristicPlanner`]: instruction words and observed labels matched by keywords, synonyms and a
+//!   small table of what satisfies common needs; Explore otherwise. A real baseline and the fallback.
+//! - [`OraclePlanner`]: simulator only, privileged — it is told the goal categories; an upper bound on
+//!   planning, labelled as such in every output.
+
+use super::align::{align, normalise};
+use super::prompt::DecisionRequest;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PlannerError {
+    #[error("planner {name} failed: {message}")]
+    Failed { name: String, message: String },
+}
+
+pub trait Planner {
+    fn name(&self) -> String;
+    /// Reads privileged simulator state (an upper bound, not a result).
+    fn privileged(&self) -> bool {
+        false
+    }
+    /// A new episode with this instruction.
+    fn reset(&mut self, instruction: &str);
+    fn answer(&mut self, req: &DecisionRequest, prompt: &str) -> Result<String, PlannerError>;
+}
+
+/// Human needs and the objects that usually satisfy them, in a normal home.
+const NEEDS: &[(&[&str], &[&str])] = &[
+    (
+        &["thirsty", "drink", "water"],
+        &["bottle", "cup", "fridge", "kettle", "sink"],
+    ),
+    (
+        &["hungry", "eat", "snack", "food"],
+        &["fruit bowl", "fridge", "microwave", "oven"],
+    ),
+    (&["movie", "watch", "tv", "film"], &["tv monitor", "laptop"]),
+    (&["wash my hands", "wash hands"], &["sink"]),
+    (&["read"], &["book", "bookshelf"]),
+    (
+        &["tired", "lie down", "sleep", "nap", "rest"],
+        &["bed", "sofa"],
+    ),
+    (&["toilet", "bathroom", "pee"], &["toilet"]),
+    (&["work", "computer", "email"], &["laptop", "desk"]),
+    (&["bath", "shower"], &["bathtub"]),
+    (&["sit"], &["sofa", "chair", "armchair", "stool"]),
+    (&["dry my hands", "towel"], &["towel"]),
+    (&["laundry", "wash my clothes"], &["washing machine"]),
+];
+
+/// Objects the heuristic recognises when an instruction names them.
+const OBJECTS: &[&str] = &[
+    "chair",
+    "bed",
+    "plant",
+    "toilet",
+    "tv monitor",
+    "sofa",
+    "bottle",
+    "cup",
+    "fridge",
+    "sink",
+    "book",
+    "laptop",
+    "lamp",
+    "oven",
+    "dining table",
+    "bathtub",
+    "wardrobe",
+    "nightstand",
+    "desk",
+    "bookshelf",
+    "cabinet",
+    "coffee table",
+    "microwave",
+    "kettle",
+    "towel",
+    "washing machine",
+    "trash can",
+    "counter",
+    "stool",
+    "fruit bowl",
+    "pillow",
+    "armchair",
+];
+
+fn answer_json(reason: &str, action: &str, landmark: &str, flag: bool) -> String {
+    serde_json::json!({"Reason": reason, "Action": action, "Landmark": landmark, "Flag": flag})
+        .to_string()
+}
+
+/// Approach the first target that is observed (final target: Flag), else Explore.
+fn target_or_explore(targets: &[String], req: &DecisionRequest) -> String {
+    for t in targets {
+        if let Some(label) = align(t, &req.observed, None, 1.0) {
+            return answer_json(
+                &format!("{label} is observed and matches the goal"),
+                "Approach",
+                label,
+                true,
+            );
+        }
+    }
+    answer_json("no goal object observed yet", "Explore", "", false)
+}
+
+#[derive(Debug, Default)]
+pub struct HeuristicPlanner {
+    targets: Vec<String>,
+    exit_first: bool,
+    decisions: usize,
+}
+
+impl HeuristicPlanner {
+    /// The objects an instruction points to, in priority order.
+    pub fn targets_of(instruction: &str) -> (Vec<String>, bool) {
+        let lower = normalise(instruction).trim_end_matches('.').to_string();
+        let mut targets: Vec<String> = Vec::new();
+        let mut push = |t: &str| {
+            let t = t.to_string();
+            if !targets.contains(&t) {
+                targets.push(t);
+            }
+        };
+        // Step-by-step instructions end where to stop; that object is the goal.
+        for marker in ["stop next to ", "stop at ", "stop by ", "stop near "] {
+            if let Some(pos) = lower.rfind(marker) {
+                push(normalise(&lower[pos + marker.len()..]).as_str());
+            }
+        }
+        for marker in ["find ", "go to ", "look for "] {
+            if let Some(pos) = lower.find(marker) {
+                let rest = normalise(&lower[pos + marker.len()..]);
+                let obj = rest
+                    .split([',', '.'])
+                    .next()
+                    .unwrap_or("")
+                    .trim()
+                    .to_string();
+                if !obj.is_empty() {
+                    push(&obj);
+                }
+            }
+        }
+        for (words, objects) in NEEDS {
+            if words.iter().any(|w| lower.contains(w)) {
+                for o in *objects {
+                    push(o);
+                }
+            }
+        }
+        for o in OBJECTS {
+            if lower.contains(o) {
+                push(o);
+            }
+        }
+        let exit_first = lower.starts_with("exit")
+            || lower
+                .split(',')
+                .next()
+                .is_some_and(|c| c.contains("exit the"));
+        (targets, exit_first)
+    }
+}
+
+impl Planner for HeuristicPlanner {
+    fn name(&self) -> String {
+        "heuristic".into()
+    }
+    fn reset(&mut self, instruction: &str) {
+        (self.targets, self.exit_first) = Self::targets_of(instruction);
+        self.decisions = 0;
+    }
+    fn answer(&mut self, req: &DecisionRequest, _prompt: &str) -> Result<String, PlannerError> {
+        self.decisions += 1;
+        if self.exit_first && self.decisions == 1 {
+            return Ok(answer_json(
+                "the instruction starts by leaving the room",
+                "Exit",
+                "doorway",
+                false,
+            ));
+        }
+        Ok(target_or_explore(&self.targets, req))
+    }
+}
+
+/// Knows the goal categories (simulator only).
+#[derive(Debug, Default)]
+pub struct OraclePlanner {
+    pub goals: Vec<String>,
+}
+
+impl Planner for OraclePlanner {
+    fn name(&self) -> String {
+        "oracle".into()
+    }
+    fn privileged(&self) -> bool {
+        true
+    }
+    fn reset(&mut self, _instruction: &str) {}
+    fn answer(&mut self, req: &DecisionRequest, _prompt: &str) -> Result<String, PlannerError> {
+        Ok(target_or_explore(&self.goals, req))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dcon::parse::parse_dcon;
+    use crate::dcon::NavAction;
+
+    fn req(observed: &[&str]) -> DecisionRequest {
+        DecisionRequest {
+            instruction: String::new(),
+            previous: vec![],
+            observed: observed.iter().map(|s| s.to_string()).collect(),
+        }
+    }
+
+    #[test]
+    fn heuristic_targets_for_the_three_instruction_types() {
+        assert_eq!(
+            HeuristicPlanner::targets_of("Find the tv monitor.").0[0],
+            "tv monitor"
+        );
+        let (t, exit) = HeuristicPlanner::targets_of(
+            "Exit the bedroom, turn left, walk past the sofa and stop next to the fridge.",
+        );
+        assert_eq!(t[0], "fridge");
+        assert!(t.contains(&"sofa".to_string()) && exit);
+        let (t, exit) = HeuristicPlanner::targets_of("I am thirsty.");
+        assert_eq!(&t[..2], ["bottle", "cup"]);
+        assert!(!exit);
+    }
+
+    #[test]
+    fn heuristic_explores_until_the_goal_is_observed() {
+        let mut p = HeuristicPlanner::default();
+        p.reset("Find the sofa.");
+        let a = parse_dcon(&p.answer(&req(&["plant"]), "").unwrap()).unwrap();
+        assert_eq!(a.action, NavAction::Explore);
+        let a = parse_dcon(&p.answer(&req(&["plant", "sofa"]), "").unwrap()).unwrap();
+        assert_eq!(
+            (a.action, a.landmark.as_deref(), a.flag),
+            (NavAction::Approach, Some("sofa"), true)
+        );
+        let mut p = HeuristicPlanner::default();
+        p.reset("Exit the kitchen and stop next to the bed.");
+        let a = parse_dcon(&p.answer(&req(&[]), "").unwrap()).unwrap();
+        assert_eq!(a.action, NavAction::Exit);
+    }
+}

@@ -1,0 +1,502 @@
+//! The agent as a simulator policy: the product's main job, an instruction in and an episode out.
+//!
+//! Per step: the rendered frame is observed (mapping). The episode starts with a look-around (12
+//! turns of 30°, as the authors do). A decision is taken at the start and whenever a trigger fires —
+//! the waypoint is reached, there is no path, the path is blocked, the robot has moved 3 m since the
+//! last plan, or it is stuck — and then: the DCoN prompt is rendered, the planner answers, the answer
+//! is parsed (a failure falls back to Explore and is recorded), the landmark is aligned to an observed
+//! label (unobserved → the step explores), the intuition source may pick a view direction, and the
+//! agent computes the value maps, the waypoint and the A* path. Between decisions the discrete robot
+//! tracks the path rotate-then-forward (turn while the heading error to a point 0.5 m ahead exceeds
+//! 15°, else step forward). The episode stops when the plan's Flag is set and the aligned landmark is
+//! within reach (0.8 m).
+
+use crate::config::AgentConfig;
+use crate::dcon::align::align;
+use crate::dcon::parse::parse_dcon;
+use crate::dcon::planner::{OraclePlanner, Planner};
+use crate::dcon::prompt::{DecisionRequest, Templates};
+use crate::dcon::NavAction;
+use crate::io::sim::{frame, pose_of};
+use crate::values::Weights;
+use crate::viz::{render_window, write_rgb_png, GridPicture};
+use crate::{Agent, Decision};
+use instructnav_sim::policy::{Command, Policy, StepContext};
+use instructnav_sim::render::instance_labels;
+use instructnav_sim::robot::DiscreteAction;
+use instructnav_sim::{Episode, House};
+use serde::Serialize;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Where the intuition map's direction comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IntuitionSource {
+    None,
+    /// Privileged: the view (of 12, 30° apart) closest to the shortest path's direction.
+    Oracle,
+}
+
+/// Sources removed for the paper's Table 4 ablations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Ablation {
+    /// No dynamic re-planning: the first answer is reused at every later decision.
+    pub dcon: bool,
+    pub semantic: bool,
+    pub action: bool,
+    pub trajectory: bool,
+    pub intuition: bool,
+}
+
+/// Which value-map pictures to write per decision.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MapPictures {
+    None,
+    Fused,
+    All,
+}
+
+/// One decision, as written to `decisions.jsonl`.
+#[derive(Debug, Clone, Serialize)]
+pub struct DecisionRecord {
+    pub episode: String,
+    pub step: usize,
+    pub time_s: f32,
+    pub trigger: &'static str,
+    pub planner: String,
+    pub privileged: bool,
+    pub prompt: String,
+    pub answer: String,
+    pub parse_error: Option<String>,
+    pub action: NavAction,
+    pub landmark: Option<String>,
+    pub aligned_landmark: Option<String>,
+    pub flag: bool,
+    pub fallback: Option<String>,
+    pub latency_ms: f64,
+    pub intuition_yaw: Option<f32>,
+    pub waypoint: Option<[f32; 2]>,
+    pub path_cells: usize,
+    pub plan_error: Option<String>,
+}
+
+pub struct AgentPolicy {
+    agent: Agent,
+    planner: Box<dyn Planner>,
+    oracle: bool,
+    intuition: IntuitionSource,
+    ablation: Ablation,
+    templates: Templates,
+    maps: MapPictures,
+    maps_dir: Option<PathBuf>,
+    labels: Vec<&'static str>,
+    // Episode state.
+    episode: String,
+    instruction: String,
+    previous: Vec<(NavAction, Option<String>)>,
+    look_left: usize,
+    flag: bool,
+    target: Option<String>,
+    first_answer: Option<String>,
+    last_plan_pos: [f32; 2],
+    last_pos: [f32; 2],
+    last_was_forward: bool,
+    stuck: usize,
+    pub records: Vec<DecisionRecord>,
+    pub waypoints: Vec<[f32; 2]>,
+}
+
+/// Within this distance of the aligned landmark a flagged plan stops the episode.
+const REACH_M: f32 = 0.8;
+
+impl AgentPolicy {
+    pub fn new(
+        cfg: &AgentConfig,
+        planner: Box<dyn Planner>,
+        intuition: IntuitionSource,
+        ablation: Ablation,
+        maps: MapPictures,
+        maps_dir: Option<PathBuf>,
+    ) -> Result<Self, crate::AgentError> {
+        let mut agent = Agent::new(cfg)?;
+        let v = &cfg.values;
+        agent.set_weights(Weights {
+            semantic: if ablation.semantic { 0.0 } else { v.w_semantic },
+            action: if ablation.action { 0.0 } else { v.w_action },
+            trajectory: if ablation.trajectory {
+                0.0
+            } else {
+                v.w_trajectory
+            },
+            intuition: if ablation.intuition {
+                0.0
+            } else {
+                v.w_intuition
+            },
+        });
+        let oracle = planner.name() == "oracle";
+        Ok(Self {
+            agent,
+            planner,
+            oracle,
+            intuition,
+            ablation,
+            templates: Templates::default(),
+            maps,
+            maps_dir,
+            labels: Vec::new(),
+            episode: String::new(),
+            instruction: String::new(),
+            previous: Vec::new(),
+            look_left: 0,
+            flag: false,
+            target: None,
+            first_answer: None,
+            last_plan_pos: [0.0; 2],
+            last_pos: [0.0; 2],
+            last_was_forward: false,
+            stuck: 0,
+            records: Vec::new(),
+            waypoints: Vec::new(),
+        })
+    }
+
+    pub fn with_templates(mut self, t: Templates) -> Self {
+        self.templates = t;
+        self
+    }
+
+    pub fn agent(&self) -> &Agent {
+        &self.agent
+    }
+
+    fn observed(&self) -> Vec<String> {
+        self.agent
+            .map
+            .observed_labels()
+            .map(|(_, n)| n.to_string())
+            .collect()
+    }
+
+    fn target_reached(&self) -> bool {
+        let Some(t) = &self.target else { return false };
+        let Some(id) = self.agent.map.labels.find(t) else {
+            return false;
+        };
+        let p = self.agent.pose();
+        self.agent.map.distance_to_label(id, p.x, p.y) <= REACH_M
+    }
+
+    fn path_end(&self) -> Option<[f32; 2]> {
+        let spec = self.agent.map.spec;
+        self.agent.path().last().map(|&(r, c)| spec.center(r, c))
+    }
+
+    fn trigger(&self) -> Option<&'static str> {
+        let p = self.agent.pose();
+        let Some(out) = self.agent.last_outcome() else {
+            return Some("start");
+        };
+        if out.error.is_some() || self.agent.path().len() < 2 {
+            return Some("no_path");
+        }
+        if self
+            .path_end()
+            .is_some_and(|e| (e[0] - p.x).hypot(e[1] - p.y) < 0.35)
+        {
+            return Some("waypoint_reached");
+        }
+        if (p.x - self.last_plan_pos[0]).hypot(p.y - self.last_plan_pos[1]) >= 3.0 {
+            return Some("moved_3m");
+        }
+        if self.stuck >= 2 {
+            return Some("stuck");
+        }
+        let spec = self.agent.map.spec;
+        let blocked = self
+            .agent
+            .path()
+            .iter()
+            .take(12)
+            .skip(1)
+            .any(|&(r, c)| !self.agent.map.is_navigable(spec.index(r, c)));
+        blocked.then_some("path_blocked")
+    }
+
+    /// The view (of 12, 30° apart around the robot's heading) nearest the shortest path's direction.
+    fn oracle_yaw(&self, ctx: &StepContext) -> Option<f32> {
+        let nav = &ctx.house.nav;
+        let s = ctx.state;
+        let i = nav.nearest_free(s.x, s.y, 0.3)?;
+        let cells = nav.descend(&ctx.field.dist, i, 2.0);
+        let (r, c) = ctx.house.grid.cell(*cells.last()?);
+        let [tx, ty] = ctx.house.grid.center(r, c);
+        if (tx - s.x).hypot(ty - s.y) < 0.2 {
+            return None;
+        }
+        let want = (ty - s.y).atan2(tx - s.x);
+        let step = std::f32::consts::TAU / 12.0;
+        let k = ((want - s.yaw) / step).round();
+        Some(s.yaw + k * step)
+    }
+
+    fn decide(&mut self, trigger: &'static str, ctx: &StepContext) {
+        let req = DecisionRequest {
+            instruction: self.instruction.clone(),
+            previous: self.previous.clone(),
+            observed: self.observed(),
+        };
+        let prompt = req.render(&self.templates.dcon);
+        let t0 = Instant::now();
+        let reused = self.ablation.dcon && self.first_answer.is_some();
+        let answer = match (&self.first_answer, reused) {
+            (Some(a), true) => Ok(a.clone()),
+            _ => self
+                .planner
+                .answer(&req, &prompt)
+                .map_err(|e| e.to_string()),
+        };
+        let latency_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let (text, mut fallback) = match answer {
+            Ok(t) => (t, None),
+            Err(e) => (String::new(), Some(format!("planner error: {e}"))),
+        };
+        if self.first_answer.is_none() && fallback.is_none() {
+            self.first_answer = Some(text.clone());
+        }
+        let parsed = parse_dcon(&text);
+        let parse_error = parsed.as_ref().err().map(|e| e.to_string());
+        let (mut action, landmark, flag) = match &parsed {
+            Ok(a) => (a.action, a.landmark.clone(), a.flag),
+            Err(e) => {
+                fallback.get_or_insert(format!("unparsable answer ({e}): Explore"));
+                (NavAction::Explore, None, false)
+            }
+        };
+        let (norm_action, norm_landmark) = action.normalise(landmark.as_deref());
+        let aligned = norm_landmark
+            .and_then(|l| align(l, &req.observed, None, 1.0))
+            .map(str::to_string);
+        if norm_action == NavAction::Approach && aligned.is_none() {
+            fallback.get_or_insert(format!(
+                "landmark {:?} not observed: Explore",
+                norm_landmark.unwrap_or("")
+            ));
+            action = NavAction::Explore;
+        }
+        let intuition_yaw = match self.intuition {
+            IntuitionSource::Oracle if !self.ablation.intuition => self.oracle_yaw(ctx),
+            _ => None,
+        };
+        let mut out = self.agent.apply(&Decision {
+            action,
+            landmark: aligned.as_deref(),
+            intuition_yaw,
+        });
+        if out.error.is_some() && action != NavAction::Explore {
+            fallback.get_or_insert(format!("no path for {action}: Explore"));
+            out = self.agent.apply(&Decision {
+                action: NavAction::Explore,
+                landmark: None,
+                intuition_yaw,
+            });
+        }
+        self.flag = flag && aligned.is_some();
+        self.target = aligned.clone();
+        self.previous.push((action, landmark.clone()));
+        let p = self.agent.pose();
+        self.last_plan_pos = [p.x, p.y];
+        self.stuck = 0;
+        if let Some(w) = out.waypoint {
+            self.waypoints.push([w.x, w.y]);
+        }
+        let k = self
+            .records
+            .iter()
+            .filter(|r| r.episode == self.episode)
+            .count();
+        self.write_maps(k);
+        self.records.push(DecisionRecord {
+            episode: self.episode.clone(),
+            step: ctx.step,
+            time_s: ctx.time,
+            trigger,
+            planner: self.planner.name(),
+            privileged: self.planner.privileged(),
+            prompt,
+            answer: text,
+            parse_error,
+            action,
+            landmark,
+            aligned_landmark: aligned,
+            flag: self.flag,
+            fallback,
+            latency_ms,
+            intuition_yaw,
+            waypoint: out.waypoint.map(|w| [w.x, w.y]),
+            path_cells: out.path_cells,
+            plan_error: out.error.map(|e| e.to_string()),
+        });
+    }
+
+    fn write_maps(&self, k: usize) {
+        let (Some(dir), true) = (&self.maps_dir, self.maps != MapPictures::None) else {
+            return;
+        };
+        let dir = dir.join(&self.episode);
+        if std::fs::create_dir_all(&dir).is_err() {
+            return;
+        }
+        let v = &self.agent.values;
+        let spec = self.agent.map.spec;
+        let robot = spec.cell_of(self.agent.pose().x, self.agent.pose().y);
+        let waypoint = self
+            .agent
+            .last_outcome()
+            .and_then(|o| o.waypoint)
+            .map(|w| (w.row, w.col));
+        let maps: [(&str, &[f32]); 5] = [
+            ("fused", &v.fused),
+            ("semantic", &v.semantic),
+            ("action", &v.action),
+            ("trajectory", &v.trajectory),
+            ("intuition", &v.intuition),
+        ];
+        let n = if self.maps == MapPictures::All { 5 } else { 1 };
+        for (name, data) in maps.iter().take(n) {
+            let pic = GridPicture {
+                map: &self.agent.map,
+                values: data,
+                robot,
+                waypoint,
+                path: if *name == "fused" {
+                    self.agent.path()
+                } else {
+                    &[]
+                },
+            };
+            let (w, h, px) = render_window(&pic, self.agent.map.bounds(), 2);
+            if let Err(e) = write_rgb_png(&dir.join(format!("{k:03}-{name}.png")), w, h, &px) {
+                tracing::warn!("{e}");
+            }
+        }
+    }
+
+    /// Rotate-then-forward toward the point 0.5 m down the path from its point nearest the robot.
+    fn follow(&self) -> DiscreteAction {
+        let spec = self.agent.map.spec;
+        let p = self.agent.pose();
+        let pts = self.agent.path();
+        let d = |&(r, c): &(usize, usize)| {
+            let q = spec.center(r, c);
+            (q[0] - p.x).hypot(q[1] - p.y)
+        };
+        let nearest = (0..pts.len())
+            .min_by(|&a, &b| d(&pts[a]).total_cmp(&d(&pts[b])))
+            .unwrap_or(0);
+        let target = pts[nearest.min(pts.len())..]
+            .iter()
+            .find(|q| d(q) >= 0.5)
+            .map(|&(r, c)| spec.center(r, c))
+            .or_else(|| self.path_end());
+        let Some([tx, ty]) = target else {
+            return DiscreteAction::TurnLeft;
+        };
+        let err = crate::values::wrap_angle((ty - p.y).atan2(tx - p.x) - p.yaw);
+        let half = 15f32.to_radians() + 1e-3;
+        if err > half {
+            DiscreteAction::TurnLeft
+        } else if err < -half {
+            DiscreteAction::TurnRight
+        } else {
+            DiscreteAction::MoveForward
+        }
+    }
+}
+
+impl Policy for AgentPolicy {
+    fn name(&self) -> String {
+        let i = match self.intuition {
+            IntuitionSource::None => "none",
+            IntuitionSource::Oracle => "oracle",
+        };
+        format!("instructnav(dcon={}, intuition={i})", self.planner.name())
+    }
+    fn privileged(&self) -> bool {
+        self.planner.privileged() || self.intuition == IntuitionSource::Oracle
+    }
+    fn wants_frames(&self) -> bool {
+        true
+    }
+    fn reset(&mut self, ep: &Episode, house: &House) {
+        self.labels = instance_labels(house);
+        self.episode = ep.id.clone();
+        self.instruction = ep.instruction.clone();
+        if self.oracle {
+            self.planner = Box::new(OraclePlanner {
+                goals: ep.goal.categories.clone(),
+            });
+        }
+        self.planner.reset(&ep.instruction);
+        self.agent.reset(crate::values::Pose2 {
+            x: ep.start[0],
+            y: ep.start[1],
+            yaw: ep.start[2],
+        });
+        self.previous.clear();
+        self.look_left = 12;
+        self.flag = false;
+        self.target = None;
+        self.first_answer = None;
+        self.last_plan_pos = [ep.start[0], ep.start[1]];
+        self.last_pos = self.last_plan_pos;
+        self.last_was_forward = false;
+        self.stuck = 0;
+        self.waypoints.clear();
+    }
+    fn act(&mut self, ctx: &StepContext) -> Command {
+        let s = ctx.state;
+        if let Some(f) = ctx.frame {
+            if let Err(e) = self
+                .agent
+                .observe(&frame(f, &self.labels, s, ctx.time as f64))
+            {
+                tracing::warn!("{}: frame rejected: {e}", self.episode);
+            }
+        } else {
+            self.agent.update_pose(pose_of(s), ctx.time as f64);
+        }
+        if self.last_was_forward && (s.x - self.last_pos[0]).hypot(s.y - self.last_pos[1]) < 0.05 {
+            self.stuck += 1;
+        }
+        self.last_pos = [s.x, s.y];
+        if self.look_left > 0 {
+            self.look_left -= 1;
+            self.last_was_forward = false;
+            return Command::Discrete(DiscreteAction::TurnLeft);
+        }
+        if self.flag && self.target_reached() {
+            return Command::Discrete(DiscreteAction::Stop);
+        }
+        if let Some(t) = self.trigger() {
+            self.decide(t, ctx);
+            if self.flag && self.target_reached() {
+                return Command::Discrete(DiscreteAction::Stop);
+            }
+        }
+        let a = self.follow();
+        tracing::debug!(
+            "{} step {}: pose ({:.2}, {:.2}, {:.2}) path {} cells, end {:?}, stuck {}, action {a:?}",
+            self.episode,
+            ctx.step,
+            s.x,
+            s.y,
+            s.yaw,
+            self.agent.path().len(),
+            self.path_end(),
+            self.stuck
+        );
+        self.last_was_forward = a == DiscreteAction::MoveForward;
+        Command::Discrete(a)
+    }
+}
