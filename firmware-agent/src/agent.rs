@@ -486,6 +486,24 @@ impl Agent {
             .tick(now, self.pose, self.last_stamp, self.last_stamp, &self.map)
     }
 
+    /// A bump (the base's hazard sensor, or a forward move that did not move): the cells just ahead of
+    /// the footprint, within ±30° of the heading, become obstacles so the next plan goes around them.
+    pub fn observe_bump(&mut self, pose: Pose2) {
+        let spec = self.map.spec;
+        let r = self.cfg.robot.radius_m + spec.resolution;
+        for k in -3..=3 {
+            let a = pose.yaw + k as f32 * 10f32.to_radians();
+            for d in [r, r + spec.resolution] {
+                if let Some(cell) = spec.cell_of(pose.x + d * a.cos(), pose.y + d * a.sin()) {
+                    for _ in 0..(crate::map::world::EVIDENCE_MAX / crate::map::world::OBSTACLE_HIT)
+                    {
+                        self.map.mark_obstacle(cell);
+                    }
+                }
+            }
+        }
+    }
+
     /// Updates the pose between frames (odometry at a higher rate than the camera).
     pub fn update_pose(&mut self, pose: Pose2, stamp: f64) {
         if pose.x.is_finite() && pose.y.is_finite() && pose.yaw.is_finite() {

@@ -76,9 +76,13 @@ enum SimCmd {
         /// A baseline instead of the agent: shortest-path (privileged upper bound) or random.
         #[arg(long)]
         policy: Option<String>,
-        /// The agent's planner: heuristic (no model) or oracle (privileged upper bound).
+        /// The agent's planner: heuristic (no model), oracle (privileged upper bound), remote or
+        /// cassette (both need --backend).
         #[arg(long)]
         dcon: Option<String>,
+        /// Backend config for --dcon remote / cassette (config/backends/*.toml).
+        #[arg(long)]
+        backend: Option<PathBuf>,
         /// The agent's intuition source: none or oracle (privileged).
         #[arg(long, default_value = "none")]
         intuition: String,
@@ -169,6 +173,7 @@ fn main() -> Result<()> {
                     seed,
                     policy,
                     dcon,
+                    backend,
                     intuition,
                     without,
                     maps,
@@ -198,7 +203,14 @@ fn main() -> Result<()> {
                             let extra = serde_json::json!({"dcon": d, "intuition": intuition, "without": without});
                             (
                                 cli::sim::agent_policy(
-                                    &agent_cfg, &cfg, d, intuition, without, maps, out,
+                                    &agent_cfg,
+                                    &cfg,
+                                    d,
+                                    backend.as_deref(),
+                                    intuition,
+                                    without,
+                                    maps,
+                                    out,
                                 )?,
                                 extra,
                             )

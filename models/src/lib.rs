@@ -1,1 +1,42 @@
-//! LLM / VLM backends (see issue: local candle, remote, cassette). Filled by the models work.
+//! LLM / VLM backends for the InstructNav agent.
+//!
+//! One trait, [`TextBackend`]: chat messages (text and images) in, text out, with sampling options,
+//! stop strings, a token budget and a deadline. Implementations here: [`remote::RemoteBackend`]
+//! (OpenAI-compatible `/v1/chat/completions` or Azure OpenAI deployments) and the cassette
+//! ([`cassette::Recorder`] records every request and response to JSONL, [`cassette::Replay`] answers
+//! from it by request hash). Local candle models (GGUF Llama 3 / Gemma 3, LLaVA) come with the
+//! models work; they implement the same trait.
+
+pub mod cassette;
+pub mod chat;
+pub mod config;
+pub mod remote;
+
+pub use chat::{ChatMessage, ChatRequest, Completion, GenerateOptions, Part, Role, TextBackend};
+pub use config::{build_backend, BackendConfig};
+
+/// Backend errors, each naming the file, URL or key involved.
+#[derive(Debug, thiserror::Error)]
+pub enum BackendError {
+    #[error("cannot reach {url}: {message}")]
+    Unreachable { url: String, message: String },
+    #[error("{url} answered HTTP {status} after {attempts} attempt(s): {body}")]
+    Http {
+        url: String,
+        status: u16,
+        attempts: u32,
+        body: String,
+    },
+    #[error("{url} sent a response that is not a chat completion: {message}")]
+    BadResponse { url: String, message: String },
+    #[error("{url} did not answer within {seconds:.1} s")]
+    Timeout { url: String, seconds: f64 },
+    #[error("environment variable {var} (named by api_key_env) is not set")]
+    MissingKey { var: String },
+    #[error("cassette {file}: no recorded answer for request {hash}")]
+    CassetteMiss { file: String, hash: String },
+    #[error("cassette {file}: {message}")]
+    Cassette { file: String, message: String },
+    #[error("backend config {file}: {message}")]
+    Config { file: String, message: String },
+}

@@ -256,10 +256,12 @@ pub fn run_cmd(
 }
 
 /// The agent as a policy: `--dcon heuristic|oracle`, `--intuition none|oracle`, `--without ...`.
+#[allow(clippy::too_many_arguments)]
 pub fn agent_policy(
     base: &AgentConfig,
     sim: &SimConfig,
     dcon: &str,
+    backend: Option<&Path>,
     intuition: &str,
     without: &[String],
     maps: &str,
@@ -268,8 +270,13 @@ pub fn agent_policy(
     let planner: Box<dyn Planner> = match dcon {
         "heuristic" => Box::new(HeuristicPlanner::default()),
         "oracle" => Box::new(OraclePlanner::default()),
-        "local" | "remote" | "cassette" => anyhow::bail!("--dcon {dcon}: the model backends are not built yet (issue: local and remote LLM / VLM backends); use heuristic or oracle"),
-        other => anyhow::bail!("unknown --dcon `{other}` (expected heuristic or oracle)"),
+        "remote" | "cassette" => {
+            let file = backend.with_context(|| format!("--dcon {dcon} needs --backend FILE.toml (see config/backends/)"))?;
+            let b = instructnav_models::build_backend(file)?;
+            Box::new(instructnav_agent::dcon::planner::LlmPlanner::new(b, dcon))
+        }
+        "local" => anyhow::bail!("--dcon local: the candle backends are not built yet; use heuristic, oracle, remote or cassette"),
+        other => anyhow::bail!("unknown --dcon `{other}` (expected heuristic, oracle, remote or cassette)"),
     };
     let intuition = match intuition {
         "none" => IntuitionSource::None,

@@ -126,10 +126,17 @@ impl HeuristicPlanner {
                 targets.push(t);
             }
         };
-        // Step-by-step instructions end where to stop; that object is the goal.
+        // Step-by-step instructions end where to stop; that object is the goal, and the landmarks
+        // passed on the way are not.
+        let exit_first = lower.starts_with("exit")
+            || lower
+                .split(',')
+                .next()
+                .is_some_and(|c| c.contains("exit the"));
         for marker in ["stop next to ", "stop at ", "stop by ", "stop near "] {
             if let Some(pos) = lower.rfind(marker) {
                 push(normalise(&lower[pos + marker.len()..]).as_str());
+                return (targets, exit_first);
             }
         }
         for marker in ["find ", "go to ", "look for "] {
@@ -208,6 +215,83 @@ impl Planner for OraclePlanner {
     }
 }
 
+/// A language model behind [`instructnav_models::TextBackend`]: the rendered prompt is sent as one
+/// user message (greedy, seeded, the DCoN answer's JSON schema attached for servers that take it);
+/// an answer that does not parse is re-asked up to `reasks` times with the parse error quoted.
+pub struct LlmPlanner {
+    pub backend: Box<dyn instructnav_models::TextBackend>,
+    pub reasks: u32,
+    pub label: String,
+}
+
+impl LlmPlanner {
+    pub fn new(backend: Box<dyn instructnav_models::TextBackend>, label: &str) -> Self {
+        Self {
+            backend,
+            reasks: 2,
+            label: label.to_string(),
+        }
+    }
+
+    /// The JSON schema of a DCoN answer.
+    pub fn schema() -> serde_json::Value {
+        let actions: Vec<&str> = super::NavAction::ALL.iter().map(|a| a.name()).collect();
+        serde_json::json!({
+            "type": "object",
+            "properties": {
+                "Reason": {"type": "string"},
+                "Action": {"type": "string", "enum": actions},
+                "Landmark": {"type": "string"},
+                "Flag": {"type": "boolean"}
+            },
+            "required": ["Reason", "Action", "Landmark", "Flag"],
+            "additionalProperties": false
+        })
+    }
+}
+
+impl Planner for LlmPlanner {
+    fn name(&self) -> String {
+        self.label.clone()
+    }
+    fn reset(&mut self, _instruction: &str) {}
+    fn answer(&mut self, _req: &DecisionRequest, prompt: &str) -> Result<String, PlannerError> {
+        use instructnav_models::{ChatMessage, ChatRequest, GenerateOptions, Role};
+        let mut req = ChatRequest {
+            messages: vec![ChatMessage::text(Role::User, prompt)],
+            options: GenerateOptions {
+                max_tokens: 200,
+                json_schema: Some(Self::schema()),
+                ..GenerateOptions::default()
+            },
+        };
+        let mut last = String::new();
+        for _ in 0..=self.reasks {
+            let c = self
+                .backend
+                .generate(&req)
+                .map_err(|e| PlannerError::Failed {
+                    name: self.backend.name(),
+                    message: e.to_string(),
+                })?;
+            match super::parse::parse_dcon(&c.text) {
+                Ok(_) => return Ok(c.text),
+                Err(e) => {
+                    req.messages
+                        .push(ChatMessage::text(Role::Assistant, c.text.clone()));
+                    req.messages.push(ChatMessage::text(
+                        Role::User,
+                        format!("Your answer could not be read ({e}). Answer with only the JSON object in the prediction format."),
+                    ));
+                    last = c.text;
+                }
+            }
+        }
+        // The caller parses again, records the failure and falls back to Explore.
+        Ok(last)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -231,8 +315,8 @@ mod tests {
         let (t, exit) = HeuristicPlanner::targets_of(
             "Exit the bedroom, turn left, walk past the sofa and stop next to the fridge.",
         );
-        assert_eq!(t[0], "fridge");
-        assert!(t.contains(&"sofa".to_string()) && exit);
+        assert_eq!(t, ["fridge"], "landmarks passed on the way are not goals");
+        assert!(exit);
         let (t, exit) = HeuristicPlanner::targets_of("I am thirsty.");
         assert_eq!(&t[..2], ["bottle", "cup"]);
         assert!(!exit);

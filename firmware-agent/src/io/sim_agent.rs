@@ -468,6 +468,7 @@ impl Policy for AgentPolicy {
         }
         if self.last_was_forward && (s.x - self.last_pos[0]).hypot(s.y - self.last_pos[1]) < 0.05 {
             self.stuck += 1;
+            self.agent.observe_bump(pose_of(s));
         }
         self.last_pos = [s.x, s.y];
         if self.look_left > 0 {

@@ -1,0 +1,88 @@
+//! Backends from `config/backends/*.toml`.
+//!
+//! ```toml
+//! kind = "remote"            # or "cassette"
+//! record = "run.jsonl"       # optional: record every exchange (remote only)
+//! [remote]
+//! flavour = "openai"         # or "azure"
+//! base_url = "https://api.openai.com/v1"
+//! model = "gpt-4o"
+//! api_key_env = "OPENAI_API_KEY"
+//! ```
+
+use crate::cassette::{Recorder, Replay};
+use crate::chat::TextBackend;
+use crate::remote::{RemoteBackend, RemoteConfig};
+use crate::BackendError;
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Kind {
+    Remote,
+    Cassette,
+    Local,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BackendConfig {
+    pub kind: Kind,
+    /// Cassette to replay (`kind = "cassette"`), relative to the config file.
+    #[serde(default)]
+    pub cassette: Option<PathBuf>,
+    /// Record every exchange of a remote backend here, relative to the config file.
+    #[serde(default)]
+    pub record: Option<PathBuf>,
+    #[serde(default)]
+    pub remote: Option<RemoteConfig>,
+}
+
+impl BackendConfig {
+    pub fn load(file: &Path) -> Result<Self, BackendError> {
+        let err = |m: String| BackendError::Config {
+            file: file.display().to_string(),
+            message: m,
+        };
+        let text = std::fs::read_to_string(file).map_err(|e| err(e.to_string()))?;
+        toml::from_str(&text).map_err(|e| err(e.to_string()))
+    }
+}
+
+/// Builds the backend a config file describes.
+pub fn build_backend(file: &Path) -> Result<Box<dyn TextBackend>, BackendError> {
+    let cfg = BackendConfig::load(file)?;
+    let dir = file.parent().unwrap_or(Path::new("."));
+    let err = |m: &str| BackendError::Config {
+        file: file.display().to_string(),
+        message: m.into(),
+    };
+    match cfg.kind {
+        Kind::Remote => {
+            let remote = RemoteBackend::new(
+                cfg.remote
+                    .clone()
+                    .ok_or_else(|| err("kind = \"remote\" needs a [remote] table"))?,
+            )
+            .map_err(|e| match e {
+                BackendError::Config { message, .. } => err(&message),
+                other => other,
+            })?;
+            match &cfg.record {
+                Some(r) => Ok(Box::new(Recorder::new(remote, &dir.join(r))?)),
+                None => Ok(Box::new(remote)),
+            }
+        }
+        Kind::Cassette => {
+            let c = cfg
+                .cassette
+                .as_ref()
+                .ok_or_else(|| err("kind = \"cassette\" needs cassette = \"FILE.jsonl\""))?;
+            Ok(Box::new(Replay::load(&dir.join(c))?))
+        }
+        Kind::Local => Err(err(
+            "kind = \"local\": the candle backends are not built yet; use remote or cassette",
+        )),
+    }
+}

@@ -1,0 +1,318 @@
+//! OpenAI-compatible and Azure OpenAI chat endpoints.
+//!
+//! OpenAI-compatible: `POST {base_url}/chat/completions` with `{"model", "messages", ...}` and a
+//! `Bearer` key. Azure: `POST {endpoint}/openai/deployments/{deployment}/chat/completions?api-version=V`
+//! with an `api-key` header (as the authors' code used). Images go as base64 PNG data URLs; a JSON
+//! schema goes as `response_format` where the server supports it. The API key is read from the
+//! environment variable the config names, at construction, and is never logged or recorded.
+//! Retries: 429, 5xx and connection errors are retried up to `max_retries` times with jittered
+//! exponential backoff, within the request's deadline.
+
+use crate::chat::{ChatRequest, Completion, Part, TextBackend};
+use crate::BackendError;
+use serde::Deserialize;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Flavour {
+    Openai,
+    Azure,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RemoteConfig {
+    pub flavour: Flavour,
+    /// OpenAI-compatible base URL, e.g. `https://api.openai.com/v1` or `http://127.0.0.1:8080/v1`.
+    #[serde(default)]
+    pub base_url: Option<String>,
+    #[serde(default)]
+    pub model: Option<String>,
+    /// Azure: `https://NAME.openai.azure.com`, the deployment and the api-version.
+    #[serde(default)]
+    pub endpoint: Option<String>,
+    #[serde(default)]
+    pub deployment: Option<String>,
+    #[serde(default)]
+    pub api_version: Option<String>,
+    /// Environment variable holding the key (none for local servers that need no key).
+    #[serde(default)]
+    pub api_key_env: Option<String>,
+    #[serde(default = "default_timeout")]
+    pub timeout_s: f64,
+    #[serde(default = "default_retries")]
+    pub max_retries: u32,
+    #[serde(default = "default_backoff")]
+    pub backoff_ms: u64,
+    /// Send `response_format` with the JSON schema when the request has one.
+    #[serde(default)]
+    pub json_schema: bool,
+}
+
+fn default_timeout() -> f64 {
+    30.0
+}
+fn default_retries() -> u32 {
+    3
+}
+fn default_backoff() -> u64 {
+    250
+}
+
+pub struct RemoteBackend {
+    cfg: RemoteConfig,
+    url: String,
+    key: Option<String>,
+    agent: ureq::Agent,
+    jitter: u64,
+}
+
+impl RemoteBackend {
+    pub fn new(cfg: RemoteConfig) -> Result<Self, BackendError> {
+        let bad = |m: &str| BackendError::Config {
+            file: "<remote>".into(),
+            message: m.into(),
+        };
+        let url = match cfg.flavour {
+            Flavour::Openai => {
+                let base = cfg
+                    .base_url
+                    .as_deref()
+                    .ok_or_else(|| bad("flavour openai needs base_url"))?;
+                cfg.model
+                    .as_deref()
+                    .ok_or_else(|| bad("flavour openai needs model"))?;
+                format!("{}/chat/completions", base.trim_end_matches('/'))
+            }
+            Flavour::Azure => {
+                let e = cfg
+                    .endpoint
+                    .as_deref()
+                    .ok_or_else(|| bad("flavour azure needs endpoint"))?;
+                let d = cfg
+                    .deployment
+                    .as_deref()
+                    .ok_or_else(|| bad("flavour azure needs deployment"))?;
+                let v = cfg
+                    .api_version
+                    .as_deref()
+                    .ok_or_else(|| bad("flavour azure needs api_version"))?;
+                format!(
+                    "{}/openai/deployments/{d}/chat/completions?api-version={v}",
+                    e.trim_end_matches('/')
+                )
+            }
+        };
+        let key = match &cfg.api_key_env {
+            Some(var) => Some(
+                std::env::var(var).map_err(|_| BackendError::MissingKey { var: var.clone() })?,
+            ),
+            None => None,
+        };
+        // ring rather than rustls' aws-lc default: no C/cmake toolchain needed to build the robot image.
+        // rustls marks it deprecated only for lacking post-quantum key exchange.
+        #[allow(deprecated)]
+        let tls = ureq::tls::TlsConfig::builder()
+            .unversioned_rustls_crypto_provider(Arc::new(rustls::crypto::ring::default_provider()))
+            .build();
+        let agent: ureq::Agent = ureq::Agent::config_builder()
+            .http_status_as_error(false)
+            .timeout_global(Some(Duration::from_secs_f64(cfg.timeout_s.max(0.001))))
+            .tls_config(tls)
+            .build()
+            .into();
+        Ok(Self {
+            cfg,
+            url,
+            key,
+            agent,
+            jitter: 0x2545_F491_4F6C_DD1D,
+        })
+    }
+
+    pub fn url(&self) -> &str {
+        &self.url
+    }
+
+    /// The request body in the chat-completions wire format.
+    pub fn body(&self, req: &ChatRequest) -> serde_json::Value {
+        let messages: Vec<serde_json::Value> = req
+            .messages
+            .iter()
+            .map(|m| {
+                let only_text = m.parts.iter().all(|p| matches!(p, Part::Text { .. }));
+                let content = if only_text {
+                    serde_json::Value::String(
+                        m.parts
+                            .iter()
+                            .map(|p| match p {
+                                Part::Text { text } => text.as_str(),
+                                Part::ImagePng { .. } => "",
+                            })
+                            .collect::<Vec<_>>()
+                            .join("\n"),
+                    )
+                } else {
+                    m.parts
+                        .iter()
+                        .map(|p| match p {
+                            Part::Text { text } => serde_json::json!({"type": "text", "text": text}),
+                            Part::ImagePng { base64 } => {
+                                serde_json::json!({"type": "image_url", "image_url": {"url": format!("data:image/png;base64,{base64}")}})
+                            }
+                        })
+                        .collect()
+                };
+                serde_json::json!({"role": m.role, "content": content})
+            })
+            .collect();
+        let o = &req.options;
+        let mut body = serde_json::json!({
+            "messages": messages,
+            "max_tokens": o.max_tokens,
+            "temperature": o.temperature,
+            "top_p": o.top_p,
+        });
+        let obj = body.as_object_mut().expect("object");
+        if let Some(m) = &self.cfg.model {
+            obj.insert("model".into(), m.clone().into());
+        }
+        if let Some(s) = o.seed {
+            obj.insert("seed".into(), s.into());
+        }
+        if !o.stop.is_empty() {
+            obj.insert("stop".into(), o.stop.clone().into());
+        }
+        if let (true, Some(schema)) = (self.cfg.json_schema, &o.json_schema) {
+            obj.insert(
+                "response_format".into(),
+                serde_json::json!({"type": "json_schema", "json_schema": {"name": "answer", "schema": schema, "strict": true}}),
+            );
+        }
+        body
+    }
+
+    fn backoff(&mut self, attempt: u32) -> Duration {
+        // xorshift jitter in [0.5, 1.5) of the exponential step.
+        self.jitter ^= self.jitter << 13;
+        self.jitter ^= self.jitter >> 7;
+        self.jitter ^= self.jitter << 17;
+        let f = 0.5 + (self.jitter % 1000) as f64 / 1000.0;
+        Duration::from_secs_f64(self.cfg.backoff_ms as f64 / 1000.0 * 2f64.powi(attempt as i32) * f)
+    }
+}
+
+#[derive(Deserialize)]
+struct WireResponse {
+    choices: Vec<WireChoice>,
+    #[serde(default)]
+    usage: Option<WireUsage>,
+}
+#[derive(Deserialize)]
+struct WireChoice {
+    message: WireMessage,
+}
+#[derive(Deserialize)]
+struct WireMessage {
+    #[serde(default)]
+    content: Option<String>,
+}
+#[derive(Deserialize)]
+struct WireUsage {
+    prompt_tokens: Option<u32>,
+    completion_tokens: Option<u32>,
+}
+
+impl TextBackend for RemoteBackend {
+    fn name(&self) -> String {
+        match self.cfg.flavour {
+            Flavour::Openai => format!("remote:{}", self.cfg.model.as_deref().unwrap_or("?")),
+            Flavour::Azure => format!("azure:{}", self.cfg.deployment.as_deref().unwrap_or("?")),
+        }
+    }
+
+    fn generate(&mut self, req: &ChatRequest) -> Result<Completion, BackendError> {
+        let start = Instant::now();
+        let body = self.body(req);
+        let mut attempt = 0u32;
+        loop {
+            attempt += 1;
+            let mut r = self
+                .agent
+                .post(&self.url)
+                .header("content-type", "application/json");
+            if let Some(k) = &self.key {
+                r = match self.cfg.flavour {
+                    Flavour::Openai => r.header("authorization", &format!("Bearer {k}")),
+                    Flavour::Azure => r.header("api-key", k),
+                };
+            }
+            let retryable = match r.send_json(&body) {
+                Ok(mut resp) => {
+                    let status = resp.status().as_u16();
+                    let text = resp.body_mut().read_to_string().unwrap_or_default();
+                    if status == 200 {
+                        let wire: WireResponse =
+                            serde_json::from_str(&text).map_err(|e| BackendError::BadResponse {
+                                url: self.url.clone(),
+                                message: format!(
+                                    "{e} (body starts {:?})",
+                                    text.chars().take(80).collect::<String>()
+                                ),
+                            })?;
+                        let content = wire
+                            .choices
+                            .into_iter()
+                            .next()
+                            .and_then(|c| c.message.content)
+                            .ok_or_else(|| BackendError::BadResponse {
+                                url: self.url.clone(),
+                                message: "no choices[0].message.content".into(),
+                            })?;
+                        return Ok(Completion {
+                            text: content,
+                            prompt_tokens: wire.usage.as_ref().and_then(|u| u.prompt_tokens),
+                            completion_tokens: wire
+                                .usage
+                                .as_ref()
+                                .and_then(|u| u.completion_tokens),
+                        });
+                    }
+                    let err = BackendError::Http {
+                        url: self.url.clone(),
+                        status,
+                        attempts: attempt,
+                        body: text.chars().take(200).collect(),
+                    };
+                    if status == 429 || status >= 500 {
+                        err
+                    } else {
+                        return Err(err);
+                    }
+                }
+                Err(ureq::Error::Timeout(_)) => {
+                    return Err(BackendError::Timeout {
+                        url: self.url.clone(),
+                        seconds: start.elapsed().as_secs_f64(),
+                    })
+                }
+                Err(e) => BackendError::Unreachable {
+                    url: self.url.clone(),
+                    message: e.to_string(),
+                },
+            };
+            let wait = self.backoff(attempt - 1);
+            if attempt > self.cfg.max_retries || start.elapsed() + wait > req.options.deadline {
+                return Err(retryable);
+            }
+            tracing::warn!(
+                "{}: {retryable}; retrying in {:.2} s",
+                self.name(),
+                wait.as_secs_f64()
+            );
+            std::thread::sleep(wait);
+        }
+    }
+}
