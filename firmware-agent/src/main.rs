@@ -43,6 +43,8 @@ enum Cmd {
     },
 }
 
+// Parsed once per process; boxing the large variant would only add noise.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum SimCmd {
     /// Renders one view of a house: rgb.png, depth.png (16-bit mm), labels.png, topdown.png.
@@ -83,6 +85,10 @@ enum SimCmd {
         /// Backend config for --dcon remote / cassette (config/backends/*.toml).
         #[arg(long)]
         backend: Option<PathBuf>,
+        /// Sentence-embedding model directory for landmark alignment and the heuristic planner
+        /// (e.g. models/weights/all-minilm-l6-v2, installed by models/fetch-weights).
+        #[arg(long)]
+        embedder: Option<PathBuf>,
         /// The agent's intuition source: none or oracle (privileged).
         #[arg(long, default_value = "none")]
         intuition: String,
@@ -174,6 +180,7 @@ fn main() -> Result<()> {
                     policy,
                     dcon,
                     backend,
+                    embedder,
                     intuition,
                     without,
                     maps,
@@ -200,13 +207,14 @@ fn main() -> Result<()> {
                                 anyhow::bail!("--robot continuous for the agent is not wired yet (see docs/benchmarks.md); use --robot discrete");
                             }
                             let agent_cfg = load_config(&cli, None)?;
-                            let extra = serde_json::json!({"dcon": d, "intuition": intuition, "without": without});
+                            let extra = serde_json::json!({"dcon": d, "intuition": intuition, "without": without, "embedder": embedder});
                             (
                                 cli::sim::agent_policy(
                                     &agent_cfg,
                                     &cfg,
                                     d,
                                     backend.as_deref(),
+                                    embedder.as_deref(),
                                     intuition,
                                     without,
                                     maps,

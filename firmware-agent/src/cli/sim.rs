@@ -262,13 +262,20 @@ pub fn agent_policy(
     sim: &SimConfig,
     dcon: &str,
     backend: Option<&Path>,
+    embedder: Option<&Path>,
     intuition: &str,
     without: &[String],
     maps: &str,
     out: &Path,
 ) -> Result<Box<dyn RunnablePolicy>> {
+    let embedder = match embedder {
+        Some(dir) => Some(std::rc::Rc::new(std::cell::RefCell::new(
+            instructnav_models::embed::Embedder::load(dir)?,
+        ))),
+        None => None,
+    };
     let planner: Box<dyn Planner> = match dcon {
-        "heuristic" => Box::new(HeuristicPlanner::default()),
+        "heuristic" => Box::new(HeuristicPlanner::with_embedder(embedder.clone())),
         "oracle" => Box::new(OraclePlanner::default()),
         "remote" | "cassette" => {
             let file = backend.with_context(|| format!("--dcon {dcon} needs --backend FILE.toml (see config/backends/)"))?;
@@ -304,12 +311,14 @@ pub fn agent_policy(
         other => anyhow::bail!("unknown --maps `{other}` (expected none, fused or all)"),
     };
     let cfg = instructnav_agent::io::sim::agent_config_for(sim, base);
-    Ok(Box::new(AgentPolicy::new(
+    let mut policy = AgentPolicy::new(
         &cfg,
         planner,
         intuition,
         ablation,
         maps,
         Some(out.join("maps")),
-    )?))
+    )?;
+    policy.embedder = embedder;
+    Ok(Box::new(policy))
 }

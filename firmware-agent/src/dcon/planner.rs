@@ -93,10 +93,27 @@ fn answer_json(reason: &str, action: &str, landmark: &str, flag: bool) -> String
         .to_string()
 }
 
+/// Sentence-embedding similarity shared by the planner and the alignment step (MiniLM).
+pub type SharedEmbedder = std::rc::Rc<std::cell::RefCell<instructnav_models::embed::Embedder>>;
+
+/// Cosine similarity above which an embedding match counts (MiniLM: sofa~couch 0.8, sofa~toilet 0.3).
+pub const EMBED_THRESHOLD: f32 = 0.6;
+
+/// The embedding similarity as the plain function alignment takes (errors count as no match).
+pub fn similarity_fn(e: &SharedEmbedder) -> impl Fn(&str, &str) -> f32 + '_ {
+    move |a, b| e.borrow_mut().similarity(a, b).unwrap_or(-1.0)
+}
+
 /// Approach the first target that is observed (final target: Flag), else Explore.
-fn target_or_explore(targets: &[String], req: &DecisionRequest) -> String {
+fn target_or_explore(
+    targets: &[String],
+    req: &DecisionRequest,
+    embedder: Option<&SharedEmbedder>,
+) -> String {
+    let sim = embedder.map(similarity_fn);
     for t in targets {
-        if let Some(label) = align(t, &req.observed, None, 1.0) {
+        let s = sim.as_ref().map(|f| f as &dyn Fn(&str, &str) -> f32);
+        if let Some(label) = align(t, &req.observed, s, EMBED_THRESHOLD) {
             return answer_json(
                 &format!("{label} is observed and matches the goal"),
                 "Approach",
@@ -108,14 +125,23 @@ fn target_or_explore(targets: &[String], req: &DecisionRequest) -> String {
     answer_json("no goal object observed yet", "Explore", "", false)
 }
 
-#[derive(Debug, Default)]
+#[derive(Default)]
 pub struct HeuristicPlanner {
     targets: Vec<String>,
     exit_first: bool,
     decisions: usize,
+    /// MiniLM similarity for labels the keyword and synonym tables do not know.
+    pub embedder: Option<SharedEmbedder>,
 }
 
 impl HeuristicPlanner {
+    pub fn with_embedder(embedder: Option<SharedEmbedder>) -> Self {
+        Self {
+            embedder,
+            ..Self::default()
+        }
+    }
+
     /// The objects an instruction points to, in priority order.
     pub fn targets_of(instruction: &str) -> (Vec<String>, bool) {
         let lower = normalise(instruction).trim_end_matches('.').to_string();
@@ -192,7 +218,11 @@ impl Planner for HeuristicPlanner {
                 false,
             ));
         }
-        Ok(target_or_explore(&self.targets, req))
+        Ok(target_or_explore(
+            &self.targets,
+            req,
+            self.embedder.as_ref(),
+        ))
     }
 }
 
@@ -211,7 +241,7 @@ impl Planner for OraclePlanner {
     }
     fn reset(&mut self, _instruction: &str) {}
     fn answer(&mut self, req: &DecisionRequest, _prompt: &str) -> Result<String, PlannerError> {
-        Ok(target_or_explore(&self.goals, req))
+        Ok(target_or_explore(&self.goals, req, None))
     }
 }
 

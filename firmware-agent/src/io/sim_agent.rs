@@ -104,6 +104,8 @@ pub struct AgentPolicy {
     stuck: usize,
     pub records: Vec<DecisionRecord>,
     pub waypoints: Vec<[f32; 2]>,
+    /// Embedding similarity for landmark alignment (MiniLM), when given.
+    pub embedder: Option<crate::dcon::planner::SharedEmbedder>,
 }
 
 /// Within this distance of the aligned landmark a flagged plan stops the episode.
@@ -158,6 +160,7 @@ impl AgentPolicy {
             stuck: 0,
             records: Vec::new(),
             waypoints: Vec::new(),
+            embedder: None,
         })
     }
 
