@@ -115,6 +115,15 @@ enum DebugCmd {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Sends one prompt to a text backend (config/backends/*.toml) and prints the answer.
+    Llm {
+        #[arg(long)]
+        backend: PathBuf,
+        #[arg(long)]
+        prompt: String,
+        #[arg(long, default_value_t = 200)]
+        max_tokens: u32,
+    },
     /// Checks the configuration and prints the bytes of every arena `Agent::new` allocates.
     Memory {
         /// Robot config (TOML), overriding the one the agent config names.
@@ -154,7 +163,19 @@ fn load_config(cli: &Cli, robot: Option<&PathBuf>) -> Result<AgentConfig> {
     })
 }
 
-fn main() -> Result<()> {
+/// User errors (bad files, unknown flags, unreachable endpoints) print as one `error:` line with their
+/// causes and exit 1; no stack trace, whatever RUST_BACKTRACE says.
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> Result<()> {
     let cli = Cli::parse();
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -315,6 +336,30 @@ fn main() -> Result<()> {
                     smoother,
                     cfg.robot_name,
                     out.display()
+                );
+            }
+            DebugCmd::Llm {
+                backend,
+                prompt,
+                max_tokens,
+            } => {
+                use instructnav_models::{ChatMessage, ChatRequest, GenerateOptions, Role};
+                let mut b = instructnav_models::build_backend(backend)?;
+                let t0 = std::time::Instant::now();
+                let c = b.generate(&ChatRequest {
+                    messages: vec![ChatMessage::text(Role::User, prompt.clone())],
+                    options: GenerateOptions {
+                        max_tokens: *max_tokens,
+                        ..GenerateOptions::default()
+                    },
+                })?;
+                println!("{}", c.text);
+                eprintln!(
+                    "[{}: {:.2} s, prompt tokens {:?}, completion tokens {:?}]",
+                    b.name(),
+                    t0.elapsed().as_secs_f64(),
+                    c.prompt_tokens,
+                    c.completion_tokens
                 );
             }
             DebugCmd::Memory { robot } => {

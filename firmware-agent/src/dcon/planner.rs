@@ -96,8 +96,12 @@ fn answer_json(reason: &str, action: &str, landmark: &str, flag: bool) -> String
 /// Sentence-embedding similarity shared by the planner and the alignment step (MiniLM).
 pub type SharedEmbedder = std::rc::Rc<std::cell::RefCell<instructnav_models::embed::Embedder>>;
 
-/// Cosine similarity above which an embedding match counts (MiniLM: sofa~couch 0.8, sofa~toilet 0.3).
-pub const EMBED_THRESHOLD: f32 = 0.6;
+/// Cosine similarity above which an embedding match counts. Measured with all-MiniLM-L6-v2 on single
+/// words: true synonyms 0.67-0.96 (stove~oven 0.676, dresser~wardrobe 0.706, cupboard~cabinet 0.735,
+/// sofa~couch 0.856, refrigerator~fridge 0.964); related but different objects up to 0.61 (chair~sofa
+/// 0.610, nightstand~bed 0.596, sink~toilet 0.520). Some synonyms stay below it (loveseat~sofa
+/// 0.394), which is why the synonym table comes first.
+pub const EMBED_THRESHOLD: f32 = 0.65;
 
 /// The embedding similarity as the plain function alignment takes (errors count as no match).
 pub fn similarity_fn(e: &SharedEmbedder) -> impl Fn(&str, &str) -> f32 + '_ {
