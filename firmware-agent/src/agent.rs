@@ -124,7 +124,13 @@ impl Agent {
                 cfg.arena.max_labels,
                 cfg.arena.max_trajectory,
             ),
-            values: ValueMaps::new(spec, cfg.robot.radius_m + cfg.plan.inflation_margin_m),
+            values: ValueMaps::new(
+                spec,
+                cfg.robot.radius_m
+                    + cfg.control.safety_margin_m
+                    + cfg.map.resolution_m
+                    + cfg.plan.inflation_margin_m,
+            ),
             planner: AStar::new(
                 spec,
                 cfg.arena.astar_open_capacity,
@@ -512,9 +518,14 @@ impl Agent {
         }
     }
 
+    /// The planner's footprint is the safety layer's: radius plus safety margin, plus half a cell
+    /// because obstacle distances run between cell centres while the safety layer tests the cell
+    /// squares. A path the planner calls clear is then one the safety layer lets the robot drive.
     pub fn plan_params(&self) -> PlanParams {
         PlanParams {
-            radius_m: self.cfg.robot.radius_m,
+            radius_m: self.cfg.robot.radius_m
+                + self.cfg.control.safety_margin_m
+                + self.cfg.map.resolution_m * 0.5,
             margin_m: self.cfg.plan.inflation_margin_m,
             inflation_cost: self.cfg.plan.inflation_cost,
             value_cost: self.cfg.plan.value_cost,

@@ -224,8 +224,8 @@ fn run() -> Result<()> {
                         ),
                         (None, d) => {
                             let d = d.as_deref().unwrap_or("heuristic");
-                            if mode != instructnav_sim::policy::RobotMode::Discrete {
-                                anyhow::bail!("--robot continuous for the agent is not wired yet (see docs/benchmarks.md); use --robot discrete");
+                            if mode == instructnav_sim::policy::RobotMode::Continuous {
+                                eprintln!("warning: the agent on the continuous robot is experimental: it plans and drives through the QP smoother and safety layer, but stalls near walls (SR 0.00 on objnav-mini, docs/benchmarks.md)");
                             }
                             let agent_cfg = load_config(&cli, None)?;
                             let extra = serde_json::json!({"dcon": d, "intuition": intuition, "without": without, "embedder": embedder});
@@ -311,18 +311,7 @@ fn run() -> Result<()> {
                 let limits = Limits::from_robot(&cfg.robot);
                 let c = &cfg.control;
                 let mut qp = match smoother.as_str() {
-                    "qp" => Some(QpSmoother::new(
-                        QpParams {
-                            horizon: c.horizon,
-                            w_track_v: c.w_track_v as f64,
-                            w_track_w: c.w_track_w as f64,
-                            w_smooth_v: c.w_smooth_v as f64,
-                            w_smooth_w: c.w_smooth_w as f64,
-                            deadband_v: c.deadband_v,
-                            deadband_w: c.deadband_w,
-                        },
-                        limits,
-                    )?),
+                    "qp" => Some(QpSmoother::new(QpParams::from_config(c), limits)?),
                     "clamp" => None,
                     other => anyhow::bail!("unknown --smoother `{other}` (expected qp or clamp)"),
                 };

@@ -45,18 +45,9 @@ impl Controller {
         let c = &cfg.control;
         let limits = Limits::from_robot(&cfg.robot);
         let smoother = match c.smoother {
-            SmootherKind::Qp => Smoother::Qp(Box::new(QpSmoother::new(
-                QpParams {
-                    horizon: c.horizon,
-                    w_track_v: c.w_track_v as f64,
-                    w_track_w: c.w_track_w as f64,
-                    w_smooth_v: c.w_smooth_v as f64,
-                    w_smooth_w: c.w_smooth_w as f64,
-                    deadband_v: c.deadband_v,
-                    deadband_w: c.deadband_w,
-                },
-                limits,
-            )?)),
+            SmootherKind::Qp => {
+                Smoother::Qp(Box::new(QpSmoother::new(QpParams::from_config(c), limits)?))
+            }
             SmootherKind::Clamp => Smoother::Clamp,
         };
         Ok(Self {

@@ -60,6 +60,21 @@ impl SmoothStatus {
     }
 }
 
+impl QpParams {
+    /// The `[control]` section's horizon, weights and deadband.
+    pub fn from_config(c: &crate::config::ControlConfig) -> Self {
+        Self {
+            horizon: c.horizon,
+            w_track_v: c.w_track_v as f64,
+            w_track_w: c.w_track_w as f64,
+            w_smooth_v: c.w_smooth_v as f64,
+            w_smooth_w: c.w_smooth_w as f64,
+            deadband_v: c.deadband_v,
+            deadband_w: c.deadband_w,
+        }
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 #[error("cannot build the QP smoother: {0}")]
 pub struct QpBuildError(String);

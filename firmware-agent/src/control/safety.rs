@@ -6,8 +6,10 @@
 //! Every pose is tested against the obstacle cells under it (parry2d cuboids). With `s` the distance
 //! travelled before the first contact, the forward speed is limited to `√(2·a_max·(s − ε))`, i.e. the
 //! robot can always brake before contact; `s < ε` stops it. Turning in place never moves a round
-//! footprint into anything and is kept. If the robot already touches an obstacle, only motion away
-//! from it is allowed. Unknown cells count as free: the robot must be able to enter unexplored space.
+//! footprint into anything and is kept. If the bare footprint already touches an obstacle, only motion
+//! away from it is allowed; if only the margin does (the robot is close to a wall, not on it), the
+//! sweep uses the bare footprint, so the robot can still drive along or away from the wall. Unknown
+//! cells count as free: the robot must be able to enter unexplored space.
 
 use super::{Limits, Twist};
 use crate::map::{CellClass, WorldMap};
@@ -31,7 +33,10 @@ pub struct SafetyVerdict {
 
 #[derive(Debug, Clone)]
 pub struct SafetyLayer {
+    /// Footprint plus margin.
     footprint: Ball,
+    /// The footprint itself.
+    bare: Ball,
     cell: Cuboid,
     limits: Limits,
 }
@@ -40,6 +45,7 @@ impl SafetyLayer {
     pub fn new(radius_m: f32, margin_m: f32, resolution_m: f32, limits: Limits) -> Self {
         Self {
             footprint: Ball::new(radius_m + margin_m),
+            bare: Ball::new(radius_m),
             cell: Cuboid::new(Vec2::new(resolution_m * 0.5, resolution_m * 0.5)),
             limits,
         }
@@ -47,9 +53,9 @@ impl SafetyLayer {
 
     /// Whether the footprint at `p` touches an obstacle cell; also returns the direction (world) from
     /// the robot to the touching cells' mean, for the "move away only" rule.
-    fn contact(&self, map: &WorldMap, p: Pose2) -> Option<[f32; 2]> {
+    fn contact(&self, map: &WorldMap, p: Pose2, ball: &Ball) -> Option<[f32; 2]> {
         let spec = map.spec;
-        let r = self.footprint.radius + spec.resolution;
+        let r = ball.radius + spec.resolution;
         let lo = spec.cell_of(p.x - r, p.y + r);
         let hi = spec.cell_of(p.x + r, p.y - r);
         let (r0, c0) = lo.unwrap_or_else(|| clamp_cell(&spec, p.x - r, p.y + r));
@@ -82,7 +88,13 @@ impl SafetyLayer {
     }
 
     /// Distance travelled along `steps` (commands of `dt` each) from `p` before the first contact.
-    fn clearance(&self, map: &WorldMap, mut p: Pose2, steps: impl Iterator<Item = Twist>) -> f32 {
+    fn clearance(
+        &self,
+        map: &WorldMap,
+        mut p: Pose2,
+        ball: &Ball,
+        steps: impl Iterator<Item = Twist>,
+    ) -> f32 {
         let dt = self.limits.dt;
         let mut s = 0.0;
         for t in steps {
@@ -97,7 +109,7 @@ impl SafetyLayer {
                     y: p.y + t.v * p.yaw.sin() * h,
                     yaw: p.yaw + t.w * h,
                 };
-                if self.contact(map, next).is_some() {
+                if self.contact(map, next, ball).is_some() {
                     return s;
                 }
                 s += t.v.abs() * h;
@@ -117,7 +129,7 @@ impl SafetyLayer {
     ) -> (Twist, SafetyVerdict) {
         let l = &self.limits;
         let cmd = l.sanitize(cmd);
-        if let Some(dir) = self.contact(map, pose) {
+        if let Some(dir) = self.contact(map, pose, &self.bare) {
             let heading = [pose.yaw.cos(), pose.yaw.sin()];
             let toward = cmd.v * (heading[0] * dir[0] + heading[1] * dir[1]) > 0.0;
             let out = if toward {
@@ -135,12 +147,19 @@ impl SafetyLayer {
             );
         }
         let stop_ticks = ((cmd.v.abs() / l.a_max) / l.dt).ceil() as usize + 2;
+        // Inside the margin already (near a wall, not on it): sweep the bare footprint.
+        let ball = if self.contact(map, pose, &self.footprint).is_some() {
+            &self.bare
+        } else {
+            &self.footprint
+        };
         let along_plan = self.clearance(
             map,
             pose,
+            ball,
             std::iter::once(cmd).chain(plan.iter().skip(1).copied()),
         );
-        let held = self.clearance(map, pose, std::iter::repeat_n(cmd, stop_ticks));
+        let held = self.clearance(map, pose, ball, std::iter::repeat_n(cmd, stop_ticks));
         let clear = along_plan.min(held);
         let v_allowed = if clear < STOP_CLEARANCE_M {
             0.0

@@ -21,7 +21,7 @@ use crate::io::sim::{frame, pose_of};
 use crate::values::Weights;
 use crate::viz::{render_window, write_rgb_png, GridPicture};
 use crate::{Agent, Decision};
-use instructnav_sim::policy::{Command, Policy, StepContext};
+use instructnav_sim::policy::{Command, Policy, RobotMode, StepContext};
 use instructnav_sim::render::instance_labels;
 use instructnav_sim::robot::DiscreteAction;
 use instructnav_sim::{Episode, House};
@@ -102,6 +102,9 @@ pub struct AgentPolicy {
     last_pos: [f32; 2],
     last_was_forward: bool,
     stuck: usize,
+    stalled_ticks: usize,
+    look_ticks: usize,
+    last_ref_v: f32,
     pub records: Vec<DecisionRecord>,
     pub waypoints: Vec<[f32; 2]>,
     /// Embedding similarity for landmark alignment (MiniLM), when given.
@@ -158,6 +161,9 @@ impl AgentPolicy {
             last_pos: [0.0; 2],
             last_was_forward: false,
             stuck: 0,
+            stalled_ticks: 0,
+            look_ticks: 0,
+            last_ref_v: 0.0,
             records: Vec::new(),
             waypoints: Vec::new(),
             embedder: None,
@@ -417,6 +423,90 @@ impl AgentPolicy {
     }
 }
 
+impl AgentPolicy {
+    /// The continuous robot at the control rate: the same mapping and decisions, and between them
+    /// `Agent::control` (tracker → clarabel QP → safety → watchdog) drives the base. The look-around
+    /// turns in place at 1 rad/s (ramped within the angular acceleration limit); a commanded forward
+    /// speed that does not move the robot for 0.5 s is a bump.
+    fn act_continuous(&mut self, ctx: &StepContext) -> Command {
+        let s = ctx.state;
+        let t = ctx.time as f64;
+        if let Some(f) = ctx.frame {
+            if let Err(e) = self.agent.observe(&frame(f, &self.labels, s, t)) {
+                tracing::warn!("{}: frame rejected: {e}", self.episode);
+            }
+        }
+        let limits = *self.agent.controller.limits();
+        let last = self.agent.controller.last_command();
+        let moved = (s.x - self.last_pos[0]).hypot(s.y - self.last_pos[1]);
+        self.last_pos = [s.x, s.y];
+        // Stalled: the tracker wants to move but the robot does not (blocked, or held by the safety
+        // layer at an obstacle the plan grazes). Either way the plan needs to change.
+        if self.last_ref_v.abs() > 0.05 && moved < 0.002 {
+            self.stalled_ticks += 1;
+            if self.stalled_ticks as f32 * limits.dt >= 0.5 {
+                // Commanded forward and did not move: a real bump. Held by the safety layer: only
+                // the plan has to change.
+                if last.v.abs() > 0.05 {
+                    self.agent.observe_bump(pose_of(s));
+                }
+                self.stuck = 2;
+                self.stalled_ticks = 0;
+            }
+        } else {
+            self.stalled_ticks = 0;
+        }
+        if self.look_left > 0 {
+            // 12 "turns" of the discrete look-around = one full turn, at 1 rad/s.
+            let total = (std::f32::consts::TAU / 1.0 / limits.dt).ceil() as usize;
+            if self.look_ticks == 0 {
+                self.look_ticks = total;
+            }
+            self.look_ticks -= 1;
+            if self.look_ticks == 0 {
+                self.look_left = 0;
+            }
+            let w = (last.w + limits.dw()).min(1.0);
+            self.agent.update_pose(pose_of(s), t);
+            return Command::Velocity { v: 0.0, w };
+        }
+        if self.flag && self.target_reached() && last.v.abs() < 0.05 {
+            return Command::Stop;
+        }
+        if let Some(tr) = self.trigger() {
+            self.decide(tr, ctx);
+        }
+        let out = self.agent.control(t);
+        tracing::debug!(
+            "{} t {t:.2} pose ({:.2},{:.2},{:.2}) ref {:?} cmd {:?} safety {:?} watchdog {:?} goal {} path {}",
+            self.episode,
+            s.x,
+            s.y,
+            s.yaw,
+            out.reference,
+            out.twist,
+            out.safety,
+            out.watchdog,
+            out.goal_reached,
+            self.agent.path().len()
+        );
+        self.last_ref_v = out.reference.v;
+        if self.flag && self.target_reached() {
+            // Brake through the smoother's limits, then stop.
+            let d = limits.decelerate(last);
+            return if d.v.abs() < 1e-3 && d.w.abs() < 1e-3 {
+                Command::Stop
+            } else {
+                Command::Velocity { v: d.v, w: d.w }
+            };
+        }
+        Command::Velocity {
+            v: out.twist.v,
+            w: out.twist.w,
+        }
+    }
+}
+
 impl Policy for AgentPolicy {
     fn name(&self) -> String {
         let i = match self.intuition {
@@ -455,9 +545,15 @@ impl Policy for AgentPolicy {
         self.last_pos = self.last_plan_pos;
         self.last_was_forward = false;
         self.stuck = 0;
+        self.stalled_ticks = 0;
+        self.look_ticks = 0;
+        self.last_ref_v = 0.0;
         self.waypoints.clear();
     }
     fn act(&mut self, ctx: &StepContext) -> Command {
+        if ctx.mode == RobotMode::Continuous {
+            return self.act_continuous(ctx);
+        }
         let s = ctx.state;
         if let Some(f) = ctx.frame {
             if let Err(e) = self

@@ -32,6 +32,42 @@ impl EdtScratch {
     }
 }
 
+/// Phase 1 of both transforms: the distance (in cells, capped at `cap`) from each cell of `win` to
+/// the nearest seed in its column, into `out`. Both sweeps walk the grid row by row (all columns at
+/// once), which is cache-friendly and vectorises. Returns whether any seed exists.
+fn column_distances(
+    spec: &GridSpec,
+    win: Window,
+    cap: f32,
+    out: &mut [f32],
+    is_seed: impl Fn(usize) -> bool,
+) -> bool {
+    let cols = spec.cols;
+    let mut any = false;
+    for r in win.r0..win.r1 {
+        let base = r * cols;
+        for c in win.c0..win.c1 {
+            let i = base + c;
+            out[i] = if is_seed(i) {
+                any = true;
+                0.0
+            } else if r > win.r0 {
+                (out[i - cols] + 1.0).min(cap)
+            } else {
+                cap
+            };
+        }
+    }
+    for r in (win.r0..win.r1.saturating_sub(1)).rev() {
+        let (head, tail) = out.split_at_mut((r + 1) * cols);
+        let row = &mut head[r * cols + win.c0..r * cols + win.c1];
+        for (x, b) in row.iter_mut().zip(&tail[win.c0..win.c1]) {
+            *x = x.min(b + 1.0);
+        }
+    }
+    any
+}
+
 /// Squared EDT over `win` of `spec` into `out` (indexed like the grid; cells outside `win` are not
 /// touched). Seeds are the cells for which `is_seed(index)` holds. Returns whether any seed exists.
 pub fn squared_edt(
@@ -43,34 +79,8 @@ pub fn squared_edt(
 ) -> bool {
     let cols = spec.cols;
     let inf = f32::INFINITY;
-    let mut any = false;
-    // Phase 1: column distances, stored in `out` as plain (not squared) cell counts. Both sweeps walk
-    // the grid row by row (all columns at once), which is cache-friendly and vectorises.
-    for r in win.r0..win.r1 {
-        let base = r * cols;
-        for c in win.c0..win.c1 {
-            let i = base + c;
-            out[i] = if is_seed(i) {
-                any = true;
-                0.0
-            } else if r > win.r0 {
-                out[i - cols] + 1.0
-            } else {
-                inf
-            };
-        }
-    }
-    for r in (win.r0..win.r1.saturating_sub(1)).rev() {
-        let (head, tail) = out.split_at_mut((r + 1) * cols);
-        let row = &mut head[r * cols + win.c0..r * cols + win.c1];
-        let below = &tail[win.c0..win.c1];
-        for (x, b) in row.iter_mut().zip(below) {
-            let via = b + 1.0;
-            if via < *x {
-                *x = via;
-            }
-        }
-    }
+    // Phase 1: column distances, stored in `out` as plain (not squared) cell counts.
+    let any = column_distances(spec, win, f32::INFINITY, out, is_seed);
     if !any {
         return false;
     }
@@ -222,29 +232,7 @@ pub fn bounded_distance(
 ) -> bool {
     let cols = spec.cols;
     let k = cap_cells;
-    let big = (k + 1) as f32;
-    let mut any = false;
-    for r in win.r0..win.r1 {
-        let base = r * cols;
-        for c in win.c0..win.c1 {
-            let i = base + c;
-            out[i] = if is_seed(i) {
-                any = true;
-                0.0
-            } else if r > win.r0 {
-                (out[i - cols] + 1.0).min(big)
-            } else {
-                big
-            };
-        }
-    }
-    for r in (win.r0..win.r1.saturating_sub(1)).rev() {
-        let (head, tail) = out.split_at_mut((r + 1) * cols);
-        let row = &mut head[r * cols + win.c0..r * cols + win.c1];
-        for (x, b) in row.iter_mut().zip(&tail[win.c0..win.c1]) {
-            *x = x.min(b + 1.0);
-        }
-    }
+    let any = column_distances(spec, win, (k + 1) as f32, out, is_seed);
     let n = win.cols();
     let cap2 = (k * k) as f32;
     // Squared column distances of one row, padded by `k` on both sides with values past the cap.
