@@ -169,3 +169,70 @@ fn memory_report_lists_every_arena() {
     // 800 x 800 cells: the f32 value grids alone are 7 x 2.56 MB.
     assert!(r.total() > 20 << 20 && r.total() < 200 << 20, "{r}");
 }
+
+#[test]
+fn detections_with_masks_give_the_same_objects_as_the_label_image() {
+    use instructnav_agent::frame::Detection;
+    let cfg = AgentConfig::embedded();
+    let (w, h) = (cfg.camera.width, cfg.camera.height);
+    let mut by_image = Agent::new(&cfg).unwrap();
+    let mut by_masks = Agent::new(&cfg).unwrap();
+    for k in 0..6 {
+        let pose = Pose2 {
+            x: 0.3,
+            y: 0.2,
+            yaw: k as f32 * 1.05,
+        };
+        let (depth, ids) = support::render(&cfg, pose);
+        by_image.observe(&frame(&cfg, pose, &depth, &ids)).unwrap();
+        // One full-frame mask per label present, with its bounding box.
+        let masks: Vec<(usize, Vec<u8>, [u32; 4])> = (1..=support::LABELS.len())
+            .filter_map(|l| {
+                let mask: Vec<u8> = ids.iter().map(|&i| (i as usize == l) as u8).collect();
+                let (mut u0, mut v0, mut u1, mut v1) = (w, h, 0, 0);
+                for (p, &m) in mask.iter().enumerate() {
+                    if m != 0 {
+                        let (u, v) = (p % w, p / w);
+                        (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u + 1), v1.max(v + 1));
+                    }
+                }
+                (u1 > u0).then_some((l, mask, [u0 as u32, v0 as u32, u1 as u32, v1 as u32]))
+            })
+            .collect();
+        let dets: Vec<Detection> = masks
+            .iter()
+            .map(|(l, mask, bbox)| Detection {
+                label: support::LABELS[l - 1],
+                score: 0.9,
+                mask,
+                bbox: *bbox,
+            })
+            .collect();
+        let f = Frame {
+            semantics: Semantics::Masks(&dets),
+            ..frame(&cfg, pose, &depth, &ids)
+        };
+        by_masks.observe(&f).unwrap();
+    }
+    let labels = |a: &Agent| {
+        a.map
+            .observed_labels()
+            .map(|(_, n)| n.to_string())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(labels(&by_image), labels(&by_masks));
+    assert!(!labels(&by_masks).is_empty());
+    // The same cells carry the same labels either way.
+    let spec = by_image.map.spec;
+    for i in 0..spec.len() {
+        let a = by_image
+            .map
+            .object_label(i)
+            .map(|l| by_image.map.labels.name(l).to_string());
+        let b = by_masks
+            .map
+            .object_label(i)
+            .map(|l| by_masks.map.labels.name(l).to_string());
+        assert_eq!(a, b, "cell {i}");
+    }
+}
