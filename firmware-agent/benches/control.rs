@@ -7,14 +7,9 @@ use instructnav_agent::control::clamp::clamp_step;
 use instructnav_agent::control::qp::{QpParams, QpSmoother, SmoothStatus};
 use instructnav_agent::control::{Limits, Twist};
 
+/// The shipped TurtleBot 4 limits (0.31 m/s, 1.9 rad/s, 0.9 m/s², 3.2 rad/s², 20 Hz).
 fn limits() -> Limits {
-    Limits {
-        v_max: 0.31,
-        w_max: 1.9,
-        a_max: 0.9,
-        alpha_max: 3.2,
-        dt: 0.05,
-    }
+    Limits::from_robot(&instructnav_agent::config::AgentConfig::embedded().robot)
 }
 
 fn params(n: usize) -> QpParams {

@@ -224,14 +224,9 @@ mod tests {
         m
     }
 
+    /// The shipped TurtleBot 4 limits (0.31 m/s, 1.9 rad/s, 0.9 m/s², 3.2 rad/s², 20 Hz).
     fn limits() -> Limits {
-        Limits {
-            v_max: 0.31,
-            w_max: 1.9,
-            a_max: 0.9,
-            alpha_max: 3.2,
-            dt: 0.05,
-        }
+        Limits::from_robot(&crate::config::AgentConfig::embedded().robot)
     }
 
     #[test]
