@@ -8,7 +8,6 @@ mod support;
 
 use instructnav_agent::config::AgentConfig;
 use instructnav_agent::dcon::NavAction;
-use instructnav_agent::frame::{DepthView, Frame, Semantics};
 use instructnav_agent::map::CellClass;
 use instructnav_agent::plan::AStar;
 use instructnav_agent::values::{IntuitionCone, Pose2, ValueQuery, Weights};
@@ -49,18 +48,7 @@ fn main() {
         .collect();
     let frames: Vec<(Vec<f32>, Vec<u16>)> =
         poses.iter().map(|p| support::render(&cfg, *p)).collect();
-    let frame = |k: usize| Frame {
-        stamp: k as f64,
-        pose: poses[k],
-        width: cfg.camera.width,
-        height: cfg.camera.height,
-        depth: DepthView::Metres(&frames[k].0),
-        rgb: None,
-        semantics: Semantics::LabelImage {
-            ids: &frames[k].1,
-            labels: &support::LABELS,
-        },
-    };
+    let frame = |k: usize| support::frame(&cfg, k as f64, poses[k], &frames[k].0, &frames[k].1);
     let mut obs = Vec::new();
     for round in 0..10 {
         for k in 0..poses.len() {

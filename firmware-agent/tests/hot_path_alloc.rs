@@ -9,7 +9,7 @@ mod support;
 
 use instructnav_agent::config::AgentConfig;
 use instructnav_agent::dcon::NavAction;
-use instructnav_agent::frame::{DepthView, Frame, Semantics};
+use instructnav_agent::frame::{DepthView, Frame};
 use instructnav_agent::values::Pose2;
 use instructnav_agent::{Agent, Decision};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -87,18 +87,8 @@ fn hot_path_does_not_allocate() {
             intuition_yaw: Some(-1.0),
         },
     ];
-    let frame = |k: usize| Frame {
-        stamp: k as f64 * 0.2,
-        pose: poses[k],
-        width: cfg.camera.width,
-        height: cfg.camera.height,
-        depth: DepthView::Metres(&frames[k].0),
-        rgb: None,
-        semantics: Semantics::LabelImage {
-            ids: &frames[k].1,
-            labels: &support::LABELS,
-        },
-    };
+    let frame =
+        |k: usize| support::frame(&cfg, k as f64 * 0.2, poses[k], &frames[k].0, &frames[k].1);
     // Warm-up: first sight of every label interns it (within the preallocated arena anyway).
     for k in 0..2 {
         agent.observe(&frame(k)).unwrap();

@@ -11,18 +11,7 @@ use instructnav_agent::values::Pose2;
 use instructnav_agent::{Agent, Decision};
 
 fn frame<'a>(cfg: &AgentConfig, pose: Pose2, depth: &'a [f32], ids: &'a [u16]) -> Frame<'a> {
-    Frame {
-        stamp: 0.0,
-        pose,
-        width: cfg.camera.width,
-        height: cfg.camera.height,
-        depth: DepthView::Metres(depth),
-        rgb: None,
-        semantics: Semantics::LabelImage {
-            ids,
-            labels: &support::LABELS,
-        },
-    }
+    support::frame(cfg, 0.0, pose, depth, ids)
 }
 
 fn class_at(agent: &Agent, x: f32, y: f32) -> CellClass {

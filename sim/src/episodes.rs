@@ -373,19 +373,8 @@ fn angle_of(a: [f32; 2], b: [f32; 2]) -> f32 {
     (b[1] - a[1]).atan2(b[0] - a[0])
 }
 
-fn wrap(a: f32) -> f32 {
-    let t = std::f32::consts::TAU;
-    let mut a = a % t;
-    if a > std::f32::consts::PI {
-        a -= t;
-    } else if a <= -std::f32::consts::PI {
-        a += t;
-    }
-    a
-}
-
 fn turn_phrase(delta: f32) -> Option<&'static str> {
-    let d = wrap(delta).to_degrees();
+    let d = crate::wrap_angle(delta).to_degrees();
     if !(-135.0..=135.0).contains(&d) {
         Some("turn around")
     } else if d > 45.0 {

@@ -56,3 +56,15 @@ pub fn derive_seed(seed: u64, salt: u64) -> u64 {
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
 }
+
+/// Wraps an angle to (-π, π].
+pub fn wrap_angle(a: f32) -> f32 {
+    let t = std::f32::consts::TAU;
+    let mut a = a % t;
+    if a > std::f32::consts::PI {
+        a -= t;
+    } else if a <= -std::f32::consts::PI {
+        a += t;
+    }
+    a
+}

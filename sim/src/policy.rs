@@ -40,6 +40,8 @@ pub struct StepContext<'a> {
     pub frame: Option<&'a Frame>,
     pub step: usize,
     pub mode: RobotMode,
+    /// The robot of this run (step length, turn angle, limits).
+    pub robot: &'a crate::config::RobotSpec,
     /// Seconds since the episode started.
     pub time: f32,
 }
@@ -69,17 +71,6 @@ impl Default for ShortestPath {
     fn default() -> Self {
         Self { lookahead_m: 0.6 }
     }
-}
-
-fn wrap(a: f32) -> f32 {
-    let t = std::f32::consts::TAU;
-    let mut a = a % t;
-    if a > std::f32::consts::PI {
-        a -= t;
-    } else if a <= -std::f32::consts::PI {
-        a += t;
-    }
-    a
 }
 
 impl Policy for ShortestPath {
@@ -112,10 +103,10 @@ impl Policy for ShortestPath {
         let g = ctx.house.grid;
         let (r, c) = g.cell(*cells.last().expect("descend returns the start"));
         let [tx, ty] = g.center(r, c);
-        let err = wrap((ty - s.y).atan2(tx - s.x) - s.yaw);
+        let err = crate::wrap_angle((ty - s.y).atan2(tx - s.x) - s.yaw);
         match ctx.mode {
             RobotMode::Discrete => {
-                let spec = crate::config::SimConfig::default().robot;
+                let spec = *ctx.robot;
                 let turn = spec.turn_deg.to_radians();
                 let n = (std::f32::consts::TAU / turn).round() as i32;
                 let mut best: Option<(f32, i32)> = None;
@@ -151,7 +142,7 @@ impl Policy for ShortestPath {
             RobotMode::Continuous => {
                 // Dynamic-window search: simulate each candidate for 0.5 s with the simulator's own
                 // collision model and keep the one that ends closest (geodesically) to the goal.
-                let spec = crate::config::SimConfig::default().robot;
+                let spec = *ctx.robot;
                 let p_ctl = {
                     let w = (2.5 * err).clamp(-spec.max_angular_rps, spec.max_angular_rps);
                     let v = if err.abs() > 0.6 {

@@ -43,17 +43,6 @@ pub enum DiscreteAction {
     Stop,
 }
 
-fn wrap(a: f32) -> f32 {
-    let t = std::f32::consts::TAU;
-    let mut a = a % t;
-    if a > std::f32::consts::PI {
-        a -= t;
-    } else if a <= -std::f32::consts::PI {
-        a += t;
-    }
-    a
-}
-
 /// Moves by `(dx, dy)` with collision and sliding; returns whether anything blocked the move.
 pub fn translate(state: &mut RobotState, nav: &NavGrid, dx: f32, dy: f32) -> bool {
     let len = dx.hypot(dy);
@@ -102,11 +91,11 @@ pub fn step_discrete(
             translate(state, nav, d * state.yaw.cos(), d * state.yaw.sin())
         }
         DiscreteAction::TurnLeft => {
-            state.yaw = wrap(state.yaw + spec.turn_deg.to_radians());
+            state.yaw = crate::wrap_angle(state.yaw + spec.turn_deg.to_radians());
             false
         }
         DiscreteAction::TurnRight => {
-            state.yaw = wrap(state.yaw - spec.turn_deg.to_radians());
+            state.yaw = crate::wrap_angle(state.yaw - spec.turn_deg.to_radians());
             false
         }
         DiscreteAction::Stop => false,
@@ -127,7 +116,7 @@ pub fn step_continuous(
     let dt = 1.0 / spec.rate_hz;
     let mid = state.yaw + 0.5 * w * dt;
     let blocked = translate(state, nav, v * dt * mid.cos(), v * dt * mid.sin());
-    state.yaw = wrap(state.yaw + w * dt);
+    state.yaw = crate::wrap_angle(state.yaw + w * dt);
     blocked
 }
 

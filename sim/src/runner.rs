@@ -93,6 +93,7 @@ pub fn run_episode(
             frame: wants.then_some(&frame),
             step: steps,
             mode,
+            robot: &cfg.robot,
             time: steps as f32 * dt,
         };
         let cmd = policy.act(&ctx);

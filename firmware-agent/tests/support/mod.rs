@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 use instructnav_agent::config::AgentConfig;
+use instructnav_agent::frame::{DepthView, Frame, Semantics};
 use instructnav_agent::perception::synthetic::{BoxRoom, LabelledBox};
 use instructnav_agent::values::Pose2;
 
@@ -34,4 +35,26 @@ pub fn render(cfg: &AgentConfig, pose: Pose2) -> (Vec<f32>, Vec<u16>) {
     let mut ids = vec![0; c.width * c.height];
     room().render(c, pose, &mut depth, &mut ids);
     (depth, ids)
+}
+
+/// A frame of the room rendered at `pose`, with its label image.
+pub fn frame<'a>(
+    cfg: &AgentConfig,
+    stamp: f64,
+    pose: Pose2,
+    depth: &'a [f32],
+    ids: &'a [u16],
+) -> Frame<'a> {
+    Frame {
+        stamp,
+        pose,
+        width: cfg.camera.width,
+        height: cfg.camera.height,
+        depth: DepthView::Metres(depth),
+        rgb: None,
+        semantics: Semantics::LabelImage {
+            ids,
+            labels: &LABELS,
+        },
+    }
 }
