@@ -1,4 +1,7 @@
-//! The edges: the simulator adapter (ROS 2 and MCAP come with the ROS 2 / HIL work).
+//! The edges: the simulator adapter, ROS 2 messages (CDR), MCAP recording and replay, and the
+//! ROS 2 node.
 
+pub mod cdr;
+pub mod msgs;
 pub mod sim;
 pub mod sim_agent;
