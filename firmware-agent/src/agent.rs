@@ -56,7 +56,9 @@ pub enum AgentError {
 pub struct Agent {
     cfg: AgentConfig,
     pub controller: Controller,
+    /// Newest pose stamp (frames and odometry) and newest sensor frame stamp, for the watchdog.
     last_stamp: Option<f64>,
+    last_frame_stamp: Option<f64>,
     pub map: WorldMap,
     projector: Projector,
     pub values: ValueMaps,
@@ -118,6 +120,7 @@ impl Agent {
         let agent = Self {
             controller: Controller::new(cfg)?,
             last_stamp: None,
+            last_frame_stamp: None,
             map: WorldMap::new(
                 spec,
                 cfg.arena.max_objects,
@@ -188,6 +191,7 @@ impl Agent {
         self.outcome = None;
         self.controller.reset();
         self.last_stamp = None;
+        self.last_frame_stamp = None;
     }
 
     /// Overrides the fusion weights (ablations: a zero weight removes a source).
@@ -372,7 +376,8 @@ impl Agent {
         self.lift_objects(f, &mut st, frame);
         self.map.push_pose(f.pose.x, f.pose.y, f.pose.yaw);
         self.pose = f.pose;
-        self.last_stamp = Some(f.stamp);
+        self.last_stamp = Some(self.last_stamp.map_or(f.stamp, |s| s.max(f.stamp)));
+        self.last_frame_stamp = Some(f.stamp);
         self.totals.add(&st);
         Ok(st)
     }
@@ -488,8 +493,13 @@ impl Agent {
     /// Never blocks and never allocates; call it at the control rate whether or not a decision is
     /// pending.
     pub fn control(&mut self, now: f64) -> ControlOutput {
-        self.controller
-            .tick(now, self.pose, self.last_stamp, self.last_stamp, &self.map)
+        self.controller.tick(
+            now,
+            self.pose,
+            self.last_frame_stamp,
+            self.last_stamp,
+            &self.map,
+        )
     }
 
     /// A bump (the base's hazard sensor, or a forward move that did not move): the cells just ahead of

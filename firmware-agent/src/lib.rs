@@ -17,6 +17,7 @@ pub mod control;
 pub mod dcon;
 pub mod frame;
 pub mod map;
+pub mod navigator;
 pub mod perception;
 pub mod plan;
 pub mod values;

@@ -33,6 +33,33 @@ enum Cmd {
         #[command(subcommand)]
         what: DebugCmd,
     },
+    /// Runs the agent open-loop on a recorded MCAP stream, writing its outputs to another MCAP.
+    Replay {
+        /// Input recording (ROS 2 MCAP: `ros2 bag record -s mcap`, `sim run --record`, `run --record`).
+        input: PathBuf,
+        /// Output MCAP: cmd_vel, decisions, value maps, paths.
+        #[arg(long)]
+        out: PathBuf,
+        /// Robot file: topics, camera, limits (config/robots/turtlebot4.toml when omitted).
+        #[arg(long)]
+        robot: Option<PathBuf>,
+        /// The instruction; taken from the recording's instruction topic when omitted.
+        #[arg(long)]
+        instruction: Option<String>,
+        /// Planner: heuristic, remote or cassette (the last two need --backend).
+        #[arg(long, default_value = "heuristic")]
+        dcon: String,
+        #[arg(long)]
+        backend: Option<PathBuf>,
+        #[arg(long)]
+        embedder: Option<PathBuf>,
+        /// `max` (as fast as possible) or a factor of the recorded clock (1.0 = real time).
+        #[arg(long, default_value = "max")]
+        speed: String,
+        /// Where to write the run summary (JSON); next to --out when omitted.
+        #[arg(long)]
+        summary: Option<PathBuf>,
+    },
     /// The simulator: procedural houses, episodes, baselines.
     Sim {
         /// Simulator config (TOML); `config/sim/objectnav.toml`'s values when omitted.
@@ -103,6 +130,16 @@ enum SimCmd {
         robot: String,
         #[arg(long)]
         out: PathBuf,
+        /// Also export each episode as a ROS 2 MCAP on the robot file's topics (several
+        /// episodes: FILE-<episode>.mcap).
+        #[arg(long)]
+        record: Option<PathBuf>,
+        /// With --record: a camera frame every this many steps (2 at 20 Hz = 10 Hz frames).
+        #[arg(long, default_value_t = 1)]
+        record_every: usize,
+        /// With --record: leave the RGB images out (smaller files; the agent maps from depth).
+        #[arg(long)]
+        record_no_rgb: bool,
     },
 }
 
@@ -184,6 +221,32 @@ fn run() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     match &cli.cmd {
+        Cmd::Replay {
+            input,
+            out,
+            robot,
+            instruction,
+            dcon,
+            backend,
+            embedder,
+            speed,
+            summary,
+        } => {
+            let cfg = load_config(&cli, robot.as_ref())?;
+            let speed: instructnav_agent::io::replay::Speed =
+                speed.parse().map_err(anyhow::Error::msg)?;
+            cli::replay::replay_cmd(
+                &cfg,
+                input,
+                out,
+                summary.as_deref(),
+                instruction.clone(),
+                dcon,
+                backend.as_deref(),
+                embedder.as_deref(),
+                speed,
+            )?;
+        }
         Cmd::Sim { sim_config, what } => {
             let cfg = cli::sim::load_sim_config(sim_config.as_deref())?;
             match what {
@@ -207,6 +270,9 @@ fn run() -> Result<()> {
                     maps,
                     robot,
                     out,
+                    record,
+                    record_every,
+                    record_no_rgb,
                 } => {
                     let s = match (suite, episodes) {
                         (_, Some(f)) => instructnav_sim::Suite::load(f)?,
@@ -245,7 +311,14 @@ fn run() -> Result<()> {
                             )
                         }
                     };
-                    let sum = cli::sim::run_cmd(&s, p.as_mut(), mode, &cfg, out, extra)?;
+                    let rec_opts = record.as_ref().map(|f| cli::sim::RecordOptions {
+                        file: f.clone(),
+                        frame_every: (*record_every).max(1),
+                        rgb: !*record_no_rgb,
+                    });
+                    let rec_cfg = load_config(&cli, None)?;
+                    let rec = rec_opts.as_ref().map(|o| (o, &rec_cfg));
+                    let sum = cli::sim::run_cmd(&s, p.as_mut(), mode, &cfg, out, extra, rec)?;
                     let f = |k: &str| sum[k].as_f64().unwrap_or(f64::NAN);
                     println!(
                         "{} ({} episodes, {}{}): SR {:.3}  SPL {:.3}  NE {:.2} m  TL {:.2} m  OSR {:.3}  ({} decisions, {} fallbacks)",

@@ -31,6 +31,8 @@ impl HouseCache {
 /// Observer of every step (the agent's recorder, tests).
 pub trait StepObserver {
     fn step(&mut self, _ep: &Episode, _state: &RobotState, _frame: Option<&Frame>, _t: f32) {}
+    /// The policy's command at time `t` (after [`StepObserver::step`] for the same step).
+    fn command(&mut self, _cmd: &Command, _t: f32) {}
 }
 
 impl StepObserver for () {}
@@ -97,6 +99,7 @@ pub fn run_episode(
             time: steps as f32 * dt,
         };
         let cmd = policy.act(&ctx);
+        observer.command(&cmd, steps as f32 * dt);
         steps += 1;
         match (cmd, mode) {
             (Command::Discrete(DiscreteAction::Stop), _) | (Command::Stop, _) => {

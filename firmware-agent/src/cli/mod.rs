@@ -1,3 +1,4 @@
 //! Command implementations behind `main.rs`'s argument parsing.
 
+pub mod replay;
 pub mod sim;

@@ -3,7 +3,9 @@
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use instructnav_agent::config::AgentConfig;
-use instructnav_agent::dcon::planner::{HeuristicPlanner, OraclePlanner, Planner};
+use instructnav_agent::dcon::planner::{HeuristicPlanner, OraclePlanner, Planner, SharedEmbedder};
+use instructnav_agent::io::bag::BagWriter;
+use instructnav_agent::io::record::SimRecorder;
 use instructnav_agent::io::sim_agent::{Ablation, AgentPolicy, IntuitionSource, MapPictures};
 use instructnav_sim::categories::CATEGORIES;
 use instructnav_sim::house::House;
@@ -16,6 +18,7 @@ use instructnav_sim::scene::Scene;
 use instructnav_sim::topdown::{render_topdown, Overlay};
 use instructnav_sim::{SimConfig, Suite};
 use std::path::Path;
+use std::path::PathBuf;
 
 pub fn load_sim_config(file: Option<&Path>) -> Result<SimConfig> {
     Ok(match file {
@@ -146,7 +149,7 @@ impl RunnablePolicy for instructnav_agent::io::sim_agent::AgentPolicy {
         self.waypoints.clone()
     }
     fn take_records(&mut self) -> Vec<serde_json::Value> {
-        self.records
+        self.records_mut()
             .drain(..)
             .map(|r| serde_json::to_value(r).expect("records serialise"))
             .collect()
@@ -179,6 +182,7 @@ pub fn run_cmd(
     cfg: &SimConfig,
     out: &Path,
     extra: serde_json::Value,
+    record: Option<(&RecordOptions, &AgentConfig)>,
 ) -> Result<serde_json::Value> {
     use std::io::Write;
     let ep_dir = out.join("episodes");
@@ -201,7 +205,21 @@ pub fn run_cmd(
     let (mut decisions, mut fallbacks, mut latencies) = (0usize, 0usize, Vec::new());
     for ep in &suite.episodes {
         let (house, scene) = cache.get(ep.house_seed, cfg);
-        let r = run_episode(ep, house, scene, policy, mode, cfg, &mut ())?;
+        let r = match record {
+            None => run_episode(ep, house, scene, policy, mode, cfg, &mut ())?,
+            Some((opts, agent_cfg)) => {
+                let file = opts.file_for(&ep.id, suite.episodes.len());
+                let bag = BagWriter::create(&file)?;
+                let agent_cfg = instructnav_agent::io::sim::agent_config_for(cfg, agent_cfg);
+                let mut rec = SimRecorder::new(bag, &agent_cfg, cfg, house, scene);
+                rec.frame_every = opts.frame_every;
+                rec.rgb = opts.rgb;
+                let r = run_episode(ep, house, scene, policy, mode, cfg, &mut rec)?;
+                rec.finish()?;
+                tracing::info!("recorded {}", file.display());
+                r
+            }
+        };
         for rec in policy.take_records() {
             decisions += 1;
             fallbacks += rec.get("fallback").is_some_and(|f| !f.is_null()) as usize;
@@ -255,19 +273,12 @@ pub fn run_cmd(
     Ok(value)
 }
 
-/// The agent as a policy: `--dcon heuristic|oracle`, `--intuition none|oracle`, `--without ...`.
-#[allow(clippy::too_many_arguments)]
-pub fn agent_policy(
-    base: &AgentConfig,
-    sim: &SimConfig,
+/// The planner for `--dcon` (and the embedder it and alignment share, when given).
+pub fn build_planner(
     dcon: &str,
     backend: Option<&Path>,
     embedder: Option<&Path>,
-    intuition: &str,
-    without: &[String],
-    maps: &str,
-    out: &Path,
-) -> Result<Box<dyn RunnablePolicy>> {
+) -> Result<(Box<dyn Planner>, Option<SharedEmbedder>)> {
     let embedder = match embedder {
         Some(dir) => Some(std::rc::Rc::new(std::cell::RefCell::new(
             instructnav_models::embed::Embedder::load(dir)?,
@@ -285,6 +296,46 @@ pub fn agent_policy(
         "local" => anyhow::bail!("--dcon local: the candle backends are not built yet; use heuristic, oracle, remote or cassette"),
         other => anyhow::bail!("unknown --dcon `{other}` (expected heuristic, oracle, remote or cassette)"),
     };
+    Ok((planner, embedder))
+}
+
+/// Where and how `sim run --record` writes MCAP.
+pub struct RecordOptions {
+    pub file: PathBuf,
+    /// Frames every this many steps (the camera rate).
+    pub frame_every: usize,
+    pub rgb: bool,
+}
+
+impl RecordOptions {
+    /// The file for `ep`: the given name for a one-episode run, else `<stem>-<episode>.mcap`.
+    pub fn file_for(&self, ep: &str, episodes: usize) -> PathBuf {
+        if episodes == 1 {
+            return self.file.clone();
+        }
+        let stem = self
+            .file
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "run".into());
+        self.file.with_file_name(format!("{stem}-{ep}.mcap"))
+    }
+}
+
+/// The agent as a policy: `--dcon heuristic|oracle`, `--intuition none|oracle`, `--without ...`.
+#[allow(clippy::too_many_arguments)]
+pub fn agent_policy(
+    base: &AgentConfig,
+    sim: &SimConfig,
+    dcon: &str,
+    backend: Option<&Path>,
+    embedder: Option<&Path>,
+    intuition: &str,
+    without: &[String],
+    maps: &str,
+    out: &Path,
+) -> Result<Box<dyn RunnablePolicy>> {
+    let (planner, embedder) = build_planner(dcon, backend, embedder)?;
     let intuition = match intuition {
         "none" => IntuitionSource::None,
         "oracle" => IntuitionSource::Oracle,

@@ -3,6 +3,10 @@
 
 pub mod bag;
 pub mod cdr;
+pub mod ingest;
 pub mod msgs;
+pub mod record;
+pub mod replay;
+pub mod session;
 pub mod sim;
 pub mod sim_agent;

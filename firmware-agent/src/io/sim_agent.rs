@@ -12,22 +12,19 @@
 //! within reach (0.8 m).
 
 use crate::config::AgentConfig;
-use crate::dcon::align::align;
-use crate::dcon::parse::parse_dcon;
 use crate::dcon::planner::{OraclePlanner, Planner};
-use crate::dcon::prompt::{DecisionRequest, Templates};
-use crate::dcon::NavAction;
+use crate::dcon::prompt::Templates;
 use crate::io::sim::{frame, pose_of};
+pub use crate::navigator::DecisionRecord;
+use crate::navigator::Navigator;
 use crate::values::Weights;
 use crate::viz::{render_window, write_rgb_png, GridPicture};
-use crate::{Agent, Decision};
+use crate::Agent;
 use instructnav_sim::policy::{Command, Policy, RobotMode, StepContext};
 use instructnav_sim::render::instance_labels;
 use instructnav_sim::robot::DiscreteAction;
 use instructnav_sim::{Episode, House};
-use serde::Serialize;
 use std::path::PathBuf;
-use std::time::Instant;
 
 /// Where the intuition map's direction comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -56,63 +53,25 @@ pub enum MapPictures {
     All,
 }
 
-/// One decision, as written to `decisions.jsonl`.
-#[derive(Debug, Clone, Serialize)]
-pub struct DecisionRecord {
-    pub episode: String,
-    pub step: usize,
-    pub time_s: f32,
-    pub trigger: &'static str,
-    pub planner: String,
-    pub privileged: bool,
-    pub prompt: String,
-    pub answer: String,
-    pub parse_error: Option<String>,
-    pub action: NavAction,
-    pub landmark: Option<String>,
-    pub aligned_landmark: Option<String>,
-    pub flag: bool,
-    pub fallback: Option<String>,
-    pub latency_ms: f64,
-    pub intuition_yaw: Option<f32>,
-    pub waypoint: Option<[f32; 2]>,
-    pub path_cells: usize,
-    pub plan_error: Option<String>,
-}
-
 pub struct AgentPolicy {
-    agent: Agent,
+    nav: Navigator,
     planner: Box<dyn Planner>,
     oracle: bool,
     intuition: IntuitionSource,
     ablation: Ablation,
-    templates: Templates,
     maps: MapPictures,
     maps_dir: Option<PathBuf>,
     labels: Vec<&'static str>,
-    // Episode state.
-    episode: String,
-    instruction: String,
-    previous: Vec<(NavAction, Option<String>)>,
     look_left: usize,
-    flag: bool,
-    target: Option<String>,
-    first_answer: Option<String>,
-    last_plan_pos: [f32; 2],
     last_pos: [f32; 2],
     last_was_forward: bool,
-    stuck: usize,
     stalled_ticks: usize,
     look_ticks: usize,
     last_ref_v: f32,
-    pub records: Vec<DecisionRecord>,
     pub waypoints: Vec<[f32; 2]>,
     /// Embedding similarity for landmark alignment (MiniLM), when given.
     pub embedder: Option<crate::dcon::planner::SharedEmbedder>,
 }
-
-/// Within this distance of the aligned landmark a flagged plan stops the episode.
-const REACH_M: f32 = 0.8;
 
 impl AgentPolicy {
     pub fn new(
@@ -140,96 +99,40 @@ impl AgentPolicy {
             },
         });
         let oracle = planner.name() == "oracle";
+        let mut nav = Navigator::new(agent);
+        nav.reuse_first_answer = ablation.dcon;
         Ok(Self {
-            agent,
+            nav,
             planner,
             oracle,
             intuition,
             ablation,
-            templates: Templates::default(),
             maps,
             maps_dir,
             labels: Vec::new(),
-            episode: String::new(),
-            instruction: String::new(),
-            previous: Vec::new(),
             look_left: 0,
-            flag: false,
-            target: None,
-            first_answer: None,
-            last_plan_pos: [0.0; 2],
             last_pos: [0.0; 2],
             last_was_forward: false,
-            stuck: 0,
             stalled_ticks: 0,
             look_ticks: 0,
             last_ref_v: 0.0,
-            records: Vec::new(),
             waypoints: Vec::new(),
             embedder: None,
         })
     }
 
     pub fn with_templates(mut self, t: Templates) -> Self {
-        self.templates = t;
+        self.nav.templates = t;
         self
     }
 
+    /// Decision records of the episodes run so far.
+    pub fn records_mut(&mut self) -> &mut Vec<DecisionRecord> {
+        &mut self.nav.records
+    }
+
     pub fn agent(&self) -> &Agent {
-        &self.agent
-    }
-
-    fn observed(&self) -> Vec<String> {
-        self.agent
-            .map
-            .observed_labels()
-            .map(|(_, n)| n.to_string())
-            .collect()
-    }
-
-    fn target_reached(&self) -> bool {
-        let Some(t) = &self.target else { return false };
-        let Some(id) = self.agent.map.labels.find(t) else {
-            return false;
-        };
-        let p = self.agent.pose();
-        self.agent.map.distance_to_label(id, p.x, p.y) <= REACH_M
-    }
-
-    fn path_end(&self) -> Option<[f32; 2]> {
-        let spec = self.agent.map.spec;
-        self.agent.path().last().map(|&(r, c)| spec.center(r, c))
-    }
-
-    fn trigger(&self) -> Option<&'static str> {
-        let p = self.agent.pose();
-        let Some(out) = self.agent.last_outcome() else {
-            return Some("start");
-        };
-        if out.error.is_some() || self.agent.path().len() < 2 {
-            return Some("no_path");
-        }
-        if self
-            .path_end()
-            .is_some_and(|e| (e[0] - p.x).hypot(e[1] - p.y) < 0.35)
-        {
-            return Some("waypoint_reached");
-        }
-        if (p.x - self.last_plan_pos[0]).hypot(p.y - self.last_plan_pos[1]) >= 3.0 {
-            return Some("moved_3m");
-        }
-        if self.stuck >= 2 {
-            return Some("stuck");
-        }
-        let spec = self.agent.map.spec;
-        let blocked = self
-            .agent
-            .path()
-            .iter()
-            .take(12)
-            .skip(1)
-            .any(|&(r, c)| !self.agent.map.is_navigable(spec.index(r, c)));
-        blocked.then_some("path_blocked")
+        &self.nav.agent
     }
 
     /// The view (of 12, 30° apart around the robot's heading) nearest the shortest path's direction.
@@ -250,116 +153,43 @@ impl AgentPolicy {
     }
 
     fn decide(&mut self, trigger: &'static str, ctx: &StepContext) {
-        let req = DecisionRequest {
-            instruction: self.instruction.clone(),
-            previous: self.previous.clone(),
-            observed: self.observed(),
-        };
-        let prompt = req.render(&self.templates.dcon);
-        let t0 = Instant::now();
-        let reused = self.ablation.dcon && self.first_answer.is_some();
-        let answer = match (&self.first_answer, reused) {
-            (Some(a), true) => Ok(a.clone()),
-            _ => self
-                .planner
-                .answer(&req, &prompt)
-                .map_err(|e| e.to_string()),
-        };
-        let latency_ms = t0.elapsed().as_secs_f64() * 1e3;
-        let (text, mut fallback) = match answer {
-            Ok(t) => (t, None),
-            Err(e) => (String::new(), Some(format!("planner error: {e}"))),
-        };
-        if self.first_answer.is_none() && fallback.is_none() {
-            self.first_answer = Some(text.clone());
-        }
-        let parsed = parse_dcon(&text);
-        let parse_error = parsed.as_ref().err().map(|e| e.to_string());
-        let (mut action, landmark, flag) = match &parsed {
-            Ok(a) => (a.action, a.landmark.clone(), a.flag),
-            Err(e) => {
-                fallback.get_or_insert(format!("unparsable answer ({e}): Explore"));
-                (NavAction::Explore, None, false)
-            }
-        };
-        let (norm_action, norm_landmark) = action.normalise(landmark.as_deref());
-        let aligned = norm_landmark
-            .and_then(|l| align(l, &req.observed, None, 1.0))
-            .map(str::to_string);
-        if norm_action == NavAction::Approach && aligned.is_none() {
-            fallback.get_or_insert(format!(
-                "landmark {:?} not observed: Explore",
-                norm_landmark.unwrap_or("")
-            ));
-            action = NavAction::Explore;
-        }
         let intuition_yaw = match self.intuition {
             IntuitionSource::Oracle if !self.ablation.intuition => self.oracle_yaw(ctx),
             _ => None,
         };
-        let mut out = self.agent.apply(&Decision {
-            action,
-            landmark: aligned.as_deref(),
+        let rec = self.nav.decide(
+            self.planner.as_mut(),
+            trigger,
+            ctx.step,
+            ctx.time,
             intuition_yaw,
-        });
-        if out.error.is_some() && action != NavAction::Explore {
-            fallback.get_or_insert(format!("no path for {action}: Explore"));
-            out = self.agent.apply(&Decision {
-                action: NavAction::Explore,
-                landmark: None,
-                intuition_yaw,
-            });
-        }
-        self.flag = flag && aligned.is_some();
-        self.target = aligned.clone();
-        self.previous.push((action, landmark.clone()));
-        let p = self.agent.pose();
-        self.last_plan_pos = [p.x, p.y];
-        self.stuck = 0;
-        if let Some(w) = out.waypoint {
-            self.waypoints.push([w.x, w.y]);
+        );
+        if let Some(w) = rec.waypoint {
+            self.waypoints.push(w);
         }
         let k = self
+            .nav
             .records
             .iter()
-            .filter(|r| r.episode == self.episode)
-            .count();
+            .filter(|r| r.episode == self.nav.episode)
+            .count()
+            - 1;
         self.write_maps(k);
-        self.records.push(DecisionRecord {
-            episode: self.episode.clone(),
-            step: ctx.step,
-            time_s: ctx.time,
-            trigger,
-            planner: self.planner.name(),
-            privileged: self.planner.privileged(),
-            prompt,
-            answer: text,
-            parse_error,
-            action,
-            landmark,
-            aligned_landmark: aligned,
-            flag: self.flag,
-            fallback,
-            latency_ms,
-            intuition_yaw,
-            waypoint: out.waypoint.map(|w| [w.x, w.y]),
-            path_cells: out.path_cells,
-            plan_error: out.error.map(|e| e.to_string()),
-        });
     }
 
     fn write_maps(&self, k: usize) {
         let (Some(dir), true) = (&self.maps_dir, self.maps != MapPictures::None) else {
             return;
         };
-        let dir = dir.join(&self.episode);
+        let dir = dir.join(&self.nav.episode);
         if std::fs::create_dir_all(&dir).is_err() {
             return;
         }
-        let v = &self.agent.values;
-        let spec = self.agent.map.spec;
-        let robot = spec.cell_of(self.agent.pose().x, self.agent.pose().y);
+        let v = &self.nav.agent.values;
+        let spec = self.nav.agent.map.spec;
+        let robot = spec.cell_of(self.nav.agent.pose().x, self.nav.agent.pose().y);
         let waypoint = self
+            .nav
             .agent
             .last_outcome()
             .and_then(|o| o.waypoint)
@@ -374,17 +204,17 @@ impl AgentPolicy {
         let n = if self.maps == MapPictures::All { 5 } else { 1 };
         for (name, data) in maps.iter().take(n) {
             let pic = GridPicture {
-                map: &self.agent.map,
+                map: &self.nav.agent.map,
                 values: data,
                 robot,
                 waypoint,
                 path: if *name == "fused" {
-                    self.agent.path()
+                    self.nav.agent.path()
                 } else {
                     &[]
                 },
             };
-            let (w, h, px) = render_window(&pic, self.agent.map.bounds(), 2);
+            let (w, h, px) = render_window(&pic, self.nav.agent.map.bounds(), 2);
             if let Err(e) = write_rgb_png(&dir.join(format!("{k:03}-{name}.png")), w, h, &px) {
                 tracing::warn!("{e}");
             }
@@ -393,9 +223,9 @@ impl AgentPolicy {
 
     /// Rotate-then-forward toward the point 0.5 m down the path from its point nearest the robot.
     fn follow(&self) -> DiscreteAction {
-        let spec = self.agent.map.spec;
-        let p = self.agent.pose();
-        let pts = self.agent.path();
+        let spec = self.nav.agent.map.spec;
+        let p = self.nav.agent.pose();
+        let pts = self.nav.agent.path();
         let d = |&(r, c): &(usize, usize)| {
             let q = spec.center(r, c);
             (q[0] - p.x).hypot(q[1] - p.y)
@@ -407,7 +237,7 @@ impl AgentPolicy {
             .iter()
             .find(|q| d(q) >= 0.5)
             .map(|&(r, c)| spec.center(r, c))
-            .or_else(|| self.path_end());
+            .or_else(|| self.nav.path_end());
         let Some([tx, ty]) = target else {
             return DiscreteAction::TurnLeft;
         };
@@ -432,12 +262,12 @@ impl AgentPolicy {
         let s = ctx.state;
         let t = ctx.time as f64;
         if let Some(f) = ctx.frame {
-            if let Err(e) = self.agent.observe(&frame(f, &self.labels, s, t)) {
-                tracing::warn!("{}: frame rejected: {e}", self.episode);
+            if let Err(e) = self.nav.agent.observe(&frame(f, &self.labels, s, t)) {
+                tracing::warn!("{}: frame rejected: {e}", self.nav.episode);
             }
         }
-        let limits = *self.agent.controller.limits();
-        let last = self.agent.controller.last_command();
+        let limits = *self.nav.agent.controller.limits();
+        let last = self.nav.agent.controller.last_command();
         let moved = (s.x - self.last_pos[0]).hypot(s.y - self.last_pos[1]);
         self.last_pos = [s.x, s.y];
         // Stalled: the tracker wants to move but the robot does not (blocked, or held by the safety
@@ -448,9 +278,9 @@ impl AgentPolicy {
                 // Commanded forward and did not move: a real bump. Held by the safety layer: only
                 // the plan has to change.
                 if last.v.abs() > 0.05 {
-                    self.agent.observe_bump(pose_of(s));
+                    self.nav.agent.observe_bump(pose_of(s));
                 }
-                self.stuck = 2;
+                self.nav.stuck = 2;
                 self.stalled_ticks = 0;
             }
         } else {
@@ -467,19 +297,19 @@ impl AgentPolicy {
                 self.look_left = 0;
             }
             let w = (last.w + limits.dw()).min(1.0);
-            self.agent.update_pose(pose_of(s), t);
+            self.nav.agent.update_pose(pose_of(s), t);
             return Command::Velocity { v: 0.0, w };
         }
-        if self.flag && self.target_reached() && last.v.abs() < 0.05 {
+        if self.nav.flag && self.nav.target_reached() && last.v.abs() < 0.05 {
             return Command::Stop;
         }
-        if let Some(tr) = self.trigger() {
+        if let Some(tr) = self.nav.trigger() {
             self.decide(tr, ctx);
         }
-        let out = self.agent.control(t);
+        let out = self.nav.agent.control(t);
         tracing::debug!(
             "{} t {t:.2} pose ({:.2},{:.2},{:.2}) ref {:?} cmd {:?} safety {:?} watchdog {:?} goal {} path {}",
-            self.episode,
+            self.nav.episode,
             s.x,
             s.y,
             s.yaw,
@@ -488,10 +318,10 @@ impl AgentPolicy {
             out.safety,
             out.watchdog,
             out.goal_reached,
-            self.agent.path().len()
+            self.nav.agent.path().len()
         );
         self.last_ref_v = out.reference.v;
-        if self.flag && self.target_reached() {
+        if self.nav.flag && self.nav.target_reached() {
             // Brake through the smoother's limits, then stop.
             let d = limits.decelerate(last);
             return if d.v.abs() < 1e-3 && d.w.abs() < 1e-3 {
@@ -523,28 +353,21 @@ impl Policy for AgentPolicy {
     }
     fn reset(&mut self, ep: &Episode, house: &House) {
         self.labels = instance_labels(house);
-        self.episode = ep.id.clone();
-        self.instruction = ep.instruction.clone();
         if self.oracle {
             self.planner = Box::new(OraclePlanner {
                 goals: ep.goal.categories.clone(),
             });
         }
         self.planner.reset(&ep.instruction);
-        self.agent.reset(crate::values::Pose2 {
+        let start = crate::values::Pose2 {
             x: ep.start[0],
             y: ep.start[1],
             yaw: ep.start[2],
-        });
-        self.previous.clear();
+        };
+        self.nav.reset(&ep.id, &ep.instruction, start);
         self.look_left = 12;
-        self.flag = false;
-        self.target = None;
-        self.first_answer = None;
-        self.last_plan_pos = [ep.start[0], ep.start[1]];
-        self.last_pos = self.last_plan_pos;
+        self.last_pos = [start.x, start.y];
         self.last_was_forward = false;
-        self.stuck = 0;
         self.stalled_ticks = 0;
         self.look_ticks = 0;
         self.last_ref_v = 0.0;
@@ -557,17 +380,18 @@ impl Policy for AgentPolicy {
         let s = ctx.state;
         if let Some(f) = ctx.frame {
             if let Err(e) = self
+                .nav
                 .agent
                 .observe(&frame(f, &self.labels, s, ctx.time as f64))
             {
-                tracing::warn!("{}: frame rejected: {e}", self.episode);
+                tracing::warn!("{}: frame rejected: {e}", self.nav.episode);
             }
         } else {
-            self.agent.update_pose(pose_of(s), ctx.time as f64);
+            self.nav.agent.update_pose(pose_of(s), ctx.time as f64);
         }
         if self.last_was_forward && (s.x - self.last_pos[0]).hypot(s.y - self.last_pos[1]) < 0.05 {
-            self.stuck += 1;
-            self.agent.observe_bump(pose_of(s));
+            self.nav.stuck += 1;
+            self.nav.agent.observe_bump(pose_of(s));
         }
         self.last_pos = [s.x, s.y];
         if self.look_left > 0 {
@@ -575,26 +399,26 @@ impl Policy for AgentPolicy {
             self.last_was_forward = false;
             return Command::Discrete(DiscreteAction::TurnLeft);
         }
-        if self.flag && self.target_reached() {
+        if self.nav.flag && self.nav.target_reached() {
             return Command::Discrete(DiscreteAction::Stop);
         }
-        if let Some(t) = self.trigger() {
+        if let Some(t) = self.nav.trigger() {
             self.decide(t, ctx);
-            if self.flag && self.target_reached() {
+            if self.nav.flag && self.nav.target_reached() {
                 return Command::Discrete(DiscreteAction::Stop);
             }
         }
         let a = self.follow();
         tracing::debug!(
             "{} step {}: pose ({:.2}, {:.2}, {:.2}) path {} cells, end {:?}, stuck {}, action {a:?}",
-            self.episode,
+            self.nav.episode,
             ctx.step,
             s.x,
             s.y,
             s.yaw,
-            self.agent.path().len(),
-            self.path_end(),
-            self.stuck
+            self.nav.agent.path().len(),
+            self.nav.path_end(),
+            self.nav.stuck
         );
         self.last_was_forward = a == DiscreteAction::MoveForward;
         Command::Discrete(a)

@@ -1,0 +1,101 @@
+//! `instructnav replay FILE.mcap --out OUT.mcap`.
+
+use anyhow::{Context, Result};
+use instructnav_agent::config::AgentConfig;
+use instructnav_agent::io::bag::{Bag, BagItem};
+use instructnav_agent::io::ingest::{apply_camera_info, decode, Input, InputKind, TopicMap};
+use instructnav_agent::io::replay::{replay, Speed};
+use std::path::Path;
+
+/// The robot file's camera, replaced by the recording's first `CameraInfo` when it has one.
+pub fn camera_from_recording(cfg: &AgentConfig, input: &Path) -> Result<AgentConfig> {
+    let bag = Bag::open(input)?;
+    let topics = TopicMap::from_config(&cfg.ros);
+    let Some(topic) = topics.topic(InputKind::CameraInfo) else {
+        return Ok(cfg.clone());
+    };
+    for item in bag.reader() {
+        let BagItem::Message(m) = item else { continue };
+        if m.topic() != topic {
+            continue;
+        }
+        let Input::CameraInfo(info) = decode(InputKind::CameraInfo, topic, m.type_name(), &m.data)?
+        else {
+            unreachable!("decode returns the kind asked for")
+        };
+        let c = apply_camera_info(cfg, topic, &info).map_err(anyhow::Error::msg)?;
+        tracing::info!(
+            "camera from {topic}: {}x{}, fx {:.1}",
+            c.camera.width,
+            c.camera.height,
+            c.camera.fx
+        );
+        return Ok(c);
+    }
+    tracing::warn!(
+        "{}: no CameraInfo on {topic}; using the robot file's camera",
+        input.display()
+    );
+    Ok(cfg.clone())
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn replay_cmd(
+    cfg: &AgentConfig,
+    input: &Path,
+    out: &Path,
+    summary: Option<&Path>,
+    instruction: Option<String>,
+    dcon: &str,
+    backend: Option<&Path>,
+    embedder: Option<&Path>,
+    speed: Speed,
+) -> Result<()> {
+    if dcon == "oracle" {
+        anyhow::bail!("--dcon oracle needs the simulator's ground truth; a recording has none");
+    }
+    let cfg = camera_from_recording(cfg, input)?;
+    let (mut planner, _embedder) = crate::cli::sim::build_planner(dcon, backend, embedder)?;
+    let pb = indicatif::ProgressBar::new_spinner();
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {pos} messages  {msg}  {elapsed}")
+            .expect("valid template"),
+    );
+    let s = replay(
+        &cfg,
+        input,
+        out,
+        planner.as_mut(),
+        instruction,
+        speed,
+        Some(&pb),
+    )?;
+    pb.finish_and_clear();
+    let file = match summary {
+        Some(f) => f.to_path_buf(),
+        None => out.with_extension("summary.json"),
+    };
+    std::fs::write(&file, serde_json::to_string_pretty(&s)? + "\n")
+        .with_context(|| format!("cannot write {}", file.display()))?;
+    println!(
+        "{}: {} messages ({:.1} s of stream) in {:.1} s; {} frames observed (observe median {:.2} ms, p99 {:.2} ms); {} decisions ({} fallbacks); {} cmd_vel ({} zero); {} damaged parts; outputs in {}, summary in {}",
+        input.display(),
+        s.messages,
+        s.stream_end_s - s.stream_start_s,
+        s.wall_s,
+        s.session.frames_observed,
+        s.observe_ms_median,
+        s.observe_ms_p99,
+        s.session.decisions,
+        s.session.fallbacks,
+        s.session.ticks,
+        s.session.zero_ticks,
+        s.damage.len(),
+        out.display(),
+        file.display()
+    );
+    if s.instruction.is_none() {
+        eprintln!("warning: no instruction (none on the instruction topic and no --instruction): the agent mapped but never decided");
+    }
+    Ok(())
+}

@@ -1,0 +1,818 @@
+//! From ROS 2 messages to agent inputs: the one place that knows topics, encodings and timing,
+//! shared by the ROS 2 node and MCAP replay.
+//!
+//! - Depth (`16UC1`/`mono16` mm or `32FC1` m) is the frame clock. A depth image is paired with the
+//!   semantics (label image or detections) of the same stamp (±1 ms); it waits at most
+//!   `ros.sync_tolerance_s` (on the stream's clock) for them and is then used without them.
+//! - The pose at a frame's stamp is interpolated from odometry (or `odom → base_link` TF); a frame
+//!   with no pose within 0.1 s is dropped.
+//! - A frame or pose stamped at or before the last one used (out of order, duplicate) is dropped.
+//! - A pose that jumps farther than the robot could move is kept (localisation said so) but
+//!   reported, so the caller can re-plan.
+//!
+//! Every drop is counted in [`IngestStats`]; every rejection is an [`IngestError`] naming the topic.
+
+use crate::config::{AgentConfig, RosConfig, SemanticsSource};
+use crate::frame::{DepthView, Detection, Frame, Semantics};
+use crate::io::cdr;
+use crate::io::msgs::{
+    CameraInfo, Detection2DArray, Image, Odometry, RosMessage, StringMsg, TfMessage,
+};
+use crate::values::Pose2;
+use std::collections::VecDeque;
+
+/// What a subscribed topic carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InputKind {
+    Rgb,
+    Depth,
+    CameraInfo,
+    Odom,
+    Tf,
+    TfStatic,
+    Detections,
+    Labels,
+    LabelNames,
+    Instruction,
+}
+
+impl InputKind {
+    /// The ROS 2 type the topic must carry.
+    pub fn type_name(self) -> &'static str {
+        match self {
+            InputKind::Rgb | InputKind::Depth | InputKind::Labels => Image::TYPE,
+            InputKind::CameraInfo => CameraInfo::TYPE,
+            InputKind::Odom => Odometry::TYPE,
+            InputKind::Tf | InputKind::TfStatic => TfMessage::TYPE,
+            InputKind::Detections => Detection2DArray::TYPE,
+            InputKind::LabelNames | InputKind::Instruction => StringMsg::TYPE,
+        }
+    }
+}
+
+/// Whether a recorded type name means `want` (`pkg/msg/Type`); also accepts `pkg/Type` and the
+/// DDS spelling `pkg::msg::dds_::Type_`, as other tools write them.
+pub fn same_type(recorded: &str, want: &str) -> bool {
+    let norm = |s: &str| {
+        s.replace("::msg::dds_::", "/msg/")
+            .trim_end_matches('_')
+            .replacen("/msg/", "/", 1)
+    };
+    norm(recorded) == norm(want)
+}
+
+/// Topic → kind, from the robot file's `[ros.topics]`.
+#[derive(Debug, Clone)]
+pub struct TopicMap {
+    entries: Vec<(String, InputKind)>,
+}
+
+impl TopicMap {
+    pub fn from_config(ros: &RosConfig) -> Self {
+        let t = &ros.topics;
+        let mut entries = vec![
+            (ros.resolve(&t.rgb), InputKind::Rgb),
+            (ros.resolve(&t.depth), InputKind::Depth),
+            (ros.resolve(&t.camera_info), InputKind::CameraInfo),
+            (ros.resolve(&t.instruction), InputKind::Instruction),
+        ];
+        match ros.pose_source {
+            crate::config::PoseSource::Odom => {
+                entries.push((ros.resolve(&t.odom), InputKind::Odom))
+            }
+            crate::config::PoseSource::Tf => entries.push((ros.resolve(&t.tf), InputKind::Tf)),
+        }
+        entries.push((ros.resolve(&t.tf_static), InputKind::TfStatic));
+        match ros.semantics {
+            SemanticsSource::Labels => {
+                entries.push((ros.resolve(&t.labels), InputKind::Labels));
+                entries.push((ros.resolve(&t.label_names), InputKind::LabelNames));
+            }
+            SemanticsSource::Detections => {
+                entries.push((ros.resolve(&t.detections), InputKind::Detections))
+            }
+            SemanticsSource::None => {}
+        }
+        TopicMap { entries }
+    }
+
+    pub fn kind(&self, topic: &str) -> Option<InputKind> {
+        self.entries
+            .iter()
+            .find(|(t, _)| t == topic)
+            .map(|(_, k)| *k)
+    }
+
+    pub fn topic(&self, kind: InputKind) -> Option<&str> {
+        self.entries
+            .iter()
+            .find(|(_, k)| *k == kind)
+            .map(|(t, _)| t.as_str())
+    }
+
+    pub fn entries(&self) -> &[(String, InputKind)] {
+        &self.entries
+    }
+}
+
+/// A decoded input message.
+#[derive(Debug, Clone)]
+pub enum Input {
+    Rgb(Image),
+    Depth(Image),
+    CameraInfo(CameraInfo),
+    Odom(Odometry),
+    Tf(TfMessage),
+    TfStatic(TfMessage),
+    Detections(Detection2DArray),
+    Labels(Image),
+    LabelNames(StringMsg),
+    Instruction(StringMsg),
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum IngestError {
+    #[error("topic {topic}: message type {got} is not supported here (expected {want})")]
+    WrongType {
+        topic: String,
+        got: String,
+        want: &'static str,
+    },
+    #[error("topic {topic}: cannot decode {type_name}: {detail}")]
+    Decode {
+        topic: String,
+        type_name: &'static str,
+        detail: String,
+    },
+    #[error("topic {topic}: unsupported encoding `{encoding}` (expected {expected})")]
+    Encoding {
+        topic: String,
+        encoding: String,
+        expected: &'static str,
+    },
+    #[error("topic {topic}: image is {got_w}x{got_h} but {what} is {want_w}x{want_h}")]
+    Size {
+        topic: String,
+        got_w: u32,
+        got_h: u32,
+        what: &'static str,
+        want_w: u32,
+        want_h: u32,
+    },
+    #[error("topic {topic}: {len} data bytes do not hold {width}x{height} pixels at step {step}")]
+    DataLength {
+        topic: String,
+        len: usize,
+        width: u32,
+        height: u32,
+        step: u32,
+    },
+    #[error("topic {topic}: label names are not a JSON list of strings: {detail}")]
+    LabelNames { topic: String, detail: String },
+}
+
+/// The robot file's camera replaced by a `CameraInfo` (size and pinhole intrinsics `K`); the
+/// extrinsic and depth range stay. Errors name the topic.
+pub fn apply_camera_info(
+    cfg: &AgentConfig,
+    topic: &str,
+    info: &CameraInfo,
+) -> Result<AgentConfig, String> {
+    let k = info.k;
+    let ok = info.width > 0
+        && info.height > 0
+        && k[0].is_finite()
+        && k[0] > 0.0
+        && k[4].is_finite()
+        && k[4] > 0.0
+        && k[2].is_finite()
+        && k[5].is_finite();
+    if !ok {
+        return Err(format!(
+            "topic {topic}: CameraInfo {}x{} with K = {k:?} is not a usable pinhole camera",
+            info.width, info.height
+        ));
+    }
+    let mut c = cfg.clone();
+    c.camera.width = info.width as usize;
+    c.camera.height = info.height as usize;
+    c.camera.fx = k[0] as f32;
+    c.camera.fy = k[4] as f32;
+    c.camera.cx = k[2] as f32;
+    c.camera.cy = k[5] as f32;
+    c.validate().map_err(|e| format!("topic {topic}: {e}"))?;
+    Ok(c)
+}
+
+/// Decodes a serialized message of `kind` recorded with `type_name`.
+pub fn decode(
+    kind: InputKind,
+    topic: &str,
+    type_name: &str,
+    data: &[u8],
+) -> Result<Input, IngestError> {
+    let want = kind.type_name();
+    if !same_type(type_name, want) {
+        return Err(IngestError::WrongType {
+            topic: topic.to_string(),
+            got: type_name.to_string(),
+            want,
+        });
+    }
+    fn de<M: RosMessage>(topic: &str, data: &[u8]) -> Result<M, IngestError> {
+        cdr::decode(data).map_err(|e| IngestError::Decode {
+            topic: topic.to_string(),
+            type_name: M::TYPE,
+            detail: e.to_string(),
+        })
+    }
+    Ok(match kind {
+        InputKind::Rgb => Input::Rgb(de(topic, data)?),
+        InputKind::Depth => Input::Depth(de(topic, data)?),
+        InputKind::CameraInfo => Input::CameraInfo(de(topic, data)?),
+        InputKind::Odom => Input::Odom(de(topic, data)?),
+        InputKind::Tf => Input::Tf(de(topic, data)?),
+        InputKind::TfStatic => Input::TfStatic(de(topic, data)?),
+        InputKind::Detections => Input::Detections(de(topic, data)?),
+        InputKind::Labels => Input::Labels(de(topic, data)?),
+        InputKind::LabelNames => Input::LabelNames(de(topic, data)?),
+        InputKind::Instruction => Input::Instruction(de(topic, data)?),
+    })
+}
+
+/// Depth pixels, owned.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DepthBuf {
+    Metres(Vec<f32>),
+    Millimetres(Vec<u16>),
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct OwnedDetection {
+    pub label: String,
+    pub score: f32,
+    pub mask: Vec<u8>,
+    pub bbox: [u32; 4],
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum SemBuf {
+    Labels(Vec<u16>),
+    Detections(Vec<OwnedDetection>),
+}
+
+/// A synchronised frame with its own buffers; [`OwnedFrame::with_view`] lends it to the agent.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OwnedFrame {
+    pub stamp: f64,
+    pub pose: Pose2,
+    pub width: usize,
+    pub height: usize,
+    pub depth: DepthBuf,
+    pub rgb: Option<Vec<u8>>,
+    pub labels: Option<Vec<u16>>,
+    pub label_names: Vec<String>,
+    pub detections: Vec<OwnedDetection>,
+}
+
+impl OwnedFrame {
+    /// Calls `f` with a borrowed [`Frame`] over this frame's buffers.
+    pub fn with_view<R>(&self, f: impl FnOnce(&Frame) -> R) -> R {
+        let names: Vec<&str> = self.label_names.iter().map(String::as_str).collect();
+        let dets: Vec<Detection> = self
+            .detections
+            .iter()
+            .map(|d| Detection {
+                label: &d.label,
+                score: d.score,
+                mask: &d.mask,
+                bbox: d.bbox,
+            })
+            .collect();
+        let semantics = match (&self.labels, dets.is_empty()) {
+            (Some(ids), _) => Semantics::LabelImage {
+                ids,
+                labels: &names,
+            },
+            (None, false) => Semantics::Masks(&dets),
+            (None, true) => Semantics::None,
+        };
+        let frame = Frame {
+            stamp: self.stamp,
+            pose: self.pose,
+            width: self.width,
+            height: self.height,
+            depth: match &self.depth {
+                DepthBuf::Metres(d) => DepthView::Metres(d),
+                DepthBuf::Millimetres(d) => DepthView::Millimetres(d),
+            },
+            rgb: self.rgb.as_deref(),
+            semantics,
+        };
+        f(&frame)
+    }
+}
+
+/// What one input produced.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Ingested {
+    Pose {
+        pose: Pose2,
+        stamp: f64,
+        /// Farther than the robot could have moved since the previous pose.
+        jump: bool,
+    },
+    Frame(Box<OwnedFrame>),
+    Instruction(String),
+}
+
+/// Counted events (none is an error; all are logged by the caller's summary).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct IngestStats {
+    pub frames: u64,
+    pub frames_without_semantics: u64,
+    pub frames_without_pose: u64,
+    pub frames_out_of_order: u64,
+    pub frames_duplicate: u64,
+    pub poses: u64,
+    pub poses_out_of_order: u64,
+    pub poses_duplicate: u64,
+    pub pose_jumps: u64,
+    pub rejected: u64,
+}
+
+/// Pose samples kept for interpolation.
+const POSE_HISTORY: usize = 256;
+/// A frame needs a pose sample within this time of its stamp.
+const POSE_TOLERANCE_S: f64 = 0.1;
+/// Semantics match a depth frame when their stamps differ by at most this.
+const STAMP_MATCH_S: f64 = 1e-3;
+
+pub struct Ingest {
+    width: u32,
+    height: u32,
+    semantics: SemanticsSource,
+    sync_tolerance_s: f64,
+    /// Fastest plausible motion, for pose-jump detection.
+    max_v: f64,
+    max_w: f64,
+    topics: TopicMap,
+    camera_info: Option<(u32, u32)>,
+    poses: VecDeque<(f64, Pose2)>,
+    pending: Option<(f64, DepthBuf)>,
+    rgb: Option<(f64, Vec<u8>)>,
+    sem: VecDeque<(f64, SemBuf)>,
+    label_names: Vec<String>,
+    last_frame: f64,
+    pub stats: IngestStats,
+}
+
+impl Ingest {
+    pub fn new(cfg: &AgentConfig) -> Self {
+        Ingest {
+            width: cfg.camera.width as u32,
+            height: cfg.camera.height as u32,
+            semantics: cfg.ros.semantics,
+            sync_tolerance_s: cfg.ros.sync_tolerance_s as f64,
+            max_v: cfg.robot.max_linear_mps as f64 * 1.5 + 0.05,
+            max_w: cfg.robot.max_angular_rps as f64 * 1.5 + 0.2,
+            topics: TopicMap::from_config(&cfg.ros),
+            camera_info: None,
+            poses: VecDeque::with_capacity(POSE_HISTORY),
+            pending: None,
+            rgb: None,
+            sem: VecDeque::new(),
+            label_names: Vec::new(),
+            last_frame: f64::NEG_INFINITY,
+            stats: IngestStats::default(),
+        }
+    }
+
+    pub fn topics(&self) -> &TopicMap {
+        &self.topics
+    }
+
+    /// Decodes and handles one serialized message; topics not in the map yield nothing.
+    pub fn push_serialized(
+        &mut self,
+        topic: &str,
+        type_name: &str,
+        data: &[u8],
+    ) -> Result<Vec<Ingested>, IngestError> {
+        let Some(kind) = self.topics.kind(topic) else {
+            return Ok(Vec::new());
+        };
+        let input = decode(kind, topic, type_name, data).inspect_err(|_| {
+            self.stats.rejected += 1;
+        })?;
+        self.push(topic, input)
+    }
+
+    /// Handles one decoded message from `topic`.
+    pub fn push(&mut self, topic: &str, input: Input) -> Result<Vec<Ingested>, IngestError> {
+        let mut out = Vec::new();
+        let r = self.handle(topic, input, &mut out);
+        if r.is_err() {
+            self.stats.rejected += 1;
+        }
+        r.map(|_| out)
+    }
+
+    /// Frames still waiting for semantics, used without them (end of a stream).
+    pub fn flush(&mut self) -> Vec<Ingested> {
+        let mut out = Vec::new();
+        if let Some((t, d)) = self.pending.take() {
+            self.emit(t, d, None, &mut out);
+        }
+        out
+    }
+
+    fn handle(
+        &mut self,
+        topic: &str,
+        input: Input,
+        out: &mut Vec<Ingested>,
+    ) -> Result<(), IngestError> {
+        match input {
+            Input::CameraInfo(ci) => {
+                self.check_size(topic, ci.width, ci.height, "the configured camera")?;
+                self.camera_info = Some((ci.width, ci.height));
+            }
+            Input::Odom(o) => {
+                let p = &o.pose.pose;
+                self.pose(
+                    o.header.stamp.secs(),
+                    p.position.x,
+                    p.position.y,
+                    p.orientation.yaw(),
+                    p.orientation.is_finite(),
+                    out,
+                );
+            }
+            Input::Tf(tf) => {
+                for t in &tf.transforms {
+                    let tr = &t.transform;
+                    // odom -> base_link only; other transforms (camera mounts) are static.
+                    if t.child_frame_id
+                        .trim_start_matches('/')
+                        .ends_with("base_link")
+                        || t.child_frame_id.ends_with("base_footprint")
+                    {
+                        self.pose(
+                            t.header.stamp.secs(),
+                            tr.translation.x,
+                            tr.translation.y,
+                            tr.rotation.yaw(),
+                            tr.rotation.is_finite(),
+                            out,
+                        );
+                    }
+                }
+            }
+            // The camera mount comes from the robot file's extrinsic (documented in
+            // docs/deploy-turtlebot4.md); static TF is accepted and not needed.
+            Input::TfStatic(_) => {}
+            Input::Instruction(s) => out.push(Ingested::Instruction(s.data)),
+            Input::LabelNames(s) => {
+                self.label_names =
+                    serde_json::from_str(&s.data).map_err(|e| IngestError::LabelNames {
+                        topic: topic.to_string(),
+                        detail: e.to_string(),
+                    })?;
+            }
+            Input::Rgb(img) => {
+                let t = img.header.stamp.secs();
+                let rgb = self.rgb8(topic, &img)?;
+                self.rgb = Some((t, rgb));
+                self.flush_stale(t, out);
+            }
+            Input::Depth(img) => {
+                let t = img.header.stamp.secs();
+                let depth = self.depth(topic, &img)?;
+                self.flush_stale(t, out);
+                if let Some((pt, pd)) = self.pending.take() {
+                    self.emit(pt, pd, None, out);
+                }
+                if self.semantics == SemanticsSource::None {
+                    self.emit(t, depth, None, out);
+                } else if let Some(i) = self.sem_index(t) {
+                    let s = self.sem.remove(i).map(|(_, s)| s);
+                    self.emit(t, depth, s, out);
+                } else {
+                    self.pending = Some((t, depth));
+                }
+            }
+            Input::Labels(img) => {
+                let t = img.header.stamp.secs();
+                let ids = self.mono16(topic, &img)?;
+                self.semantic(t, SemBuf::Labels(ids), out);
+            }
+            Input::Detections(d) => {
+                let t = d.header.stamp.secs();
+                let dets = self.detections(&d);
+                self.semantic(t, SemBuf::Detections(dets), out);
+            }
+        }
+        Ok(())
+    }
+
+    fn sem_index(&self, t: f64) -> Option<usize> {
+        self.sem
+            .iter()
+            .position(|(ts, _)| (ts - t).abs() <= STAMP_MATCH_S)
+    }
+
+    fn semantic(&mut self, t: f64, s: SemBuf, out: &mut Vec<Ingested>) {
+        if let Some((pt, _)) = &self.pending {
+            if (pt - t).abs() <= STAMP_MATCH_S {
+                let (pt, pd) = self.pending.take().expect("checked");
+                self.emit(pt, pd, Some(s), out);
+                return;
+            }
+        }
+        // Semantics ahead of their depth frame wait (a few, newest kept).
+        if self.sem.len() >= 4 {
+            self.sem.pop_front();
+        }
+        self.sem.push_back((t, s));
+        self.flush_stale(t, out);
+    }
+
+    fn flush_stale(&mut self, now: f64, out: &mut Vec<Ingested>) {
+        if let Some((pt, _)) = &self.pending {
+            if now - pt > self.sync_tolerance_s {
+                let (pt, pd) = self.pending.take().expect("checked");
+                self.emit(pt, pd, None, out);
+            }
+        }
+    }
+
+    fn pose(&mut self, t: f64, x: f64, y: f64, yaw: f64, finite: bool, out: &mut Vec<Ingested>) {
+        if !(t.is_finite() && x.is_finite() && y.is_finite() && yaw.is_finite() && finite) {
+            self.stats.rejected += 1;
+            return;
+        }
+        let pose = Pose2 {
+            x: x as f32,
+            y: y as f32,
+            yaw: yaw as f32,
+        };
+        let mut jump = false;
+        if let Some(&(lt, lp)) = self.poses.back() {
+            if t < lt {
+                self.stats.poses_out_of_order += 1;
+                return;
+            }
+            if t == lt {
+                self.stats.poses_duplicate += 1;
+                return;
+            }
+            let dt = t - lt;
+            let d = ((pose.x - lp.x) as f64).hypot((pose.y - lp.y) as f64);
+            let dyaw = crate::values::wrap_angle(pose.yaw - lp.yaw).abs() as f64;
+            jump = d > 0.25 + self.max_v * dt || dyaw > 0.5 + self.max_w * dt;
+            if jump {
+                self.stats.pose_jumps += 1;
+            }
+        }
+        if self.poses.len() == POSE_HISTORY {
+            self.poses.pop_front();
+        }
+        self.poses.push_back((t, pose));
+        self.stats.poses += 1;
+        out.push(Ingested::Pose {
+            pose,
+            stamp: t,
+            jump,
+        });
+    }
+
+    /// The pose at `t`: interpolated between the samples around it, or the nearest within
+    /// [`POSE_TOLERANCE_S`].
+    fn pose_at(&self, t: f64) -> Option<Pose2> {
+        let i = self.poses.partition_point(|(pt, _)| *pt < t);
+        let after = self.poses.get(i);
+        let before = i.checked_sub(1).and_then(|j| self.poses.get(j));
+        match (before, after) {
+            (Some(&(t0, p0)), Some(&(t1, p1))) if t1 - t0 <= 2.0 * POSE_TOLERANCE_S && t1 > t0 => {
+                let a = ((t - t0) / (t1 - t0)) as f32;
+                Some(Pose2 {
+                    x: p0.x + a * (p1.x - p0.x),
+                    y: p0.y + a * (p1.y - p0.y),
+                    yaw: p0.yaw + a * crate::values::wrap_angle(p1.yaw - p0.yaw),
+                })
+            }
+            _ => [before, after]
+                .into_iter()
+                .flatten()
+                .filter(|(pt, _)| (pt - t).abs() <= POSE_TOLERANCE_S)
+                .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
+                .map(|&(_, p)| p),
+        }
+    }
+
+    fn emit(&mut self, t: f64, depth: DepthBuf, sem: Option<SemBuf>, out: &mut Vec<Ingested>) {
+        if t < self.last_frame {
+            self.stats.frames_out_of_order += 1;
+            return;
+        }
+        if t == self.last_frame {
+            self.stats.frames_duplicate += 1;
+            return;
+        }
+        let Some(pose) = self.pose_at(t) else {
+            self.stats.frames_without_pose += 1;
+            return;
+        };
+        if sem.is_none() && self.semantics != SemanticsSource::None {
+            self.stats.frames_without_semantics += 1;
+        }
+        self.last_frame = t;
+        self.stats.frames += 1;
+        let rgb = match &self.rgb {
+            Some((rt, px)) if (rt - t).abs() <= self.sync_tolerance_s.max(STAMP_MATCH_S) => {
+                Some(px.clone())
+            }
+            _ => None,
+        };
+        let (labels, detections) = match sem {
+            Some(SemBuf::Labels(ids)) => (Some(ids), Vec::new()),
+            Some(SemBuf::Detections(d)) => (None, d),
+            None => (None, Vec::new()),
+        };
+        out.push(Ingested::Frame(Box::new(OwnedFrame {
+            stamp: t,
+            pose,
+            width: self.width as usize,
+            height: self.height as usize,
+            depth,
+            rgb,
+            label_names: if labels.is_some() {
+                self.label_names.clone()
+            } else {
+                Vec::new()
+            },
+            labels,
+            detections,
+        })));
+    }
+
+    fn check_size(
+        &self,
+        topic: &str,
+        w: u32,
+        h: u32,
+        what: &'static str,
+    ) -> Result<(), IngestError> {
+        if (w, h) != (self.width, self.height) {
+            return Err(IngestError::Size {
+                topic: topic.to_string(),
+                got_w: w,
+                got_h: h,
+                what,
+                want_w: self.width,
+                want_h: self.height,
+            });
+        }
+        Ok(())
+    }
+
+    /// Checks an image's size (against CameraInfo when one has arrived, and the configured camera)
+    /// and its data length; returns the row stride.
+    fn geometry(&self, topic: &str, img: &Image, bpp: u32) -> Result<usize, IngestError> {
+        if let Some((w, h)) = self.camera_info {
+            if (img.width, img.height) != (w, h) {
+                return Err(IngestError::Size {
+                    topic: topic.to_string(),
+                    got_w: img.width,
+                    got_h: img.height,
+                    what: "CameraInfo",
+                    want_w: w,
+                    want_h: h,
+                });
+            }
+        }
+        self.check_size(topic, img.width, img.height, "the configured camera")?;
+        let step = img.step as usize;
+        let row = img.width as usize * bpp as usize;
+        if step < row || img.data.len() < step * (img.height as usize - 1) + row {
+            return Err(IngestError::DataLength {
+                topic: topic.to_string(),
+                len: img.data.len(),
+                width: img.width,
+                height: img.height,
+                step: img.step,
+            });
+        }
+        Ok(step)
+    }
+
+    fn depth(&self, topic: &str, img: &Image) -> Result<DepthBuf, IngestError> {
+        match img.encoding.as_str() {
+            "16UC1" | "mono16" => Ok(DepthBuf::Millimetres(self.mono16(topic, img)?)),
+            "32FC1" => {
+                let step = self.geometry(topic, img, 4)?;
+                let mut d = Vec::with_capacity((img.width * img.height) as usize);
+                for r in 0..img.height as usize {
+                    let row = &img.data[r * step..r * step + img.width as usize * 4];
+                    d.extend(row.chunks_exact(4).map(|b| {
+                        let b = [b[0], b[1], b[2], b[3]];
+                        if img.is_bigendian != 0 {
+                            f32::from_be_bytes(b)
+                        } else {
+                            f32::from_le_bytes(b)
+                        }
+                    }));
+                }
+                Ok(DepthBuf::Metres(d))
+            }
+            other => Err(IngestError::Encoding {
+                topic: topic.to_string(),
+                encoding: other.to_string(),
+                expected: "16UC1 (mm), mono16 (mm) or 32FC1 (m)",
+            }),
+        }
+    }
+
+    fn mono16(&self, topic: &str, img: &Image) -> Result<Vec<u16>, IngestError> {
+        if !matches!(img.encoding.as_str(), "16UC1" | "mono16") {
+            return Err(IngestError::Encoding {
+                topic: topic.to_string(),
+                encoding: img.encoding.clone(),
+                expected: "16UC1 or mono16",
+            });
+        }
+        let step = self.geometry(topic, img, 2)?;
+        let mut d = Vec::with_capacity((img.width * img.height) as usize);
+        for r in 0..img.height as usize {
+            let row = &img.data[r * step..r * step + img.width as usize * 2];
+            d.extend(row.chunks_exact(2).map(|b| {
+                if img.is_bigendian != 0 {
+                    u16::from_be_bytes([b[0], b[1]])
+                } else {
+                    u16::from_le_bytes([b[0], b[1]])
+                }
+            }));
+        }
+        Ok(d)
+    }
+
+    fn rgb8(&self, topic: &str, img: &Image) -> Result<Vec<u8>, IngestError> {
+        let bgr = match img.encoding.as_str() {
+            "rgb8" => false,
+            "bgr8" => true,
+            other => {
+                return Err(IngestError::Encoding {
+                    topic: topic.to_string(),
+                    encoding: other.to_string(),
+                    expected: "rgb8 or bgr8",
+                })
+            }
+        };
+        let step = self.geometry(topic, img, 3)?;
+        let mut px = Vec::with_capacity((img.width * img.height * 3) as usize);
+        for r in 0..img.height as usize {
+            let row = &img.data[r * step..r * step + img.width as usize * 3];
+            if bgr {
+                px.extend(row.chunks_exact(3).flat_map(|c| [c[2], c[1], c[0]]));
+            } else {
+                px.extend_from_slice(row);
+            }
+        }
+        Ok(px)
+    }
+
+    /// Each detection's box (pixels, centre and size) becomes a full-box mask.
+    fn detections(&self, d: &Detection2DArray) -> Vec<OwnedDetection> {
+        let (w, h) = (self.width, self.height);
+        d.detections
+            .iter()
+            .filter_map(|det| {
+                let best = det
+                    .results
+                    .iter()
+                    .max_by(|a, b| a.hypothesis.score.total_cmp(&b.hypothesis.score))?;
+                let b = &det.bbox;
+                let clip = |v: f64, hi: u32| (v.round().max(0.0) as u32).min(hi);
+                let u0 = clip(b.center.position.x - b.size_x / 2.0, w);
+                let u1 = clip(b.center.position.x + b.size_x / 2.0, w);
+                let v0 = clip(b.center.position.y - b.size_y / 2.0, h);
+                let v1 = clip(b.center.position.y + b.size_y / 2.0, h);
+                if u1 <= u0 || v1 <= v0 || best.hypothesis.class_id.is_empty() {
+                    return None;
+                }
+                let mut mask = vec![0u8; (w * h) as usize];
+                for v in v0..v1 {
+                    mask[(v * w + u0) as usize..(v * w + u1) as usize].fill(1);
+                }
+                Some(OwnedDetection {
+                    label: best.hypothesis.class_id.clone(),
+                    score: best.hypothesis.score as f32,
+                    mask,
+                    bbox: [u0, v0, u1, v1],
+                })
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,228 @@
+//! `instructnav replay`: the agent open-loop on a recorded stream, lock-step on the recorded clock.
+//!
+//! Messages are taken in file order. Before each message, control ticks run for every tick time up
+//! to its log time (at `robot.control_rate_hz`); the message is ingested; a decision that is due is
+//! answered at once by the planner (the stream waits for it, so a slow model does not change the
+//! outcome). `cmd_vel`, decisions, value maps and paths go to the output MCAP, stamped with the
+//! recorded clock: with a deterministic planner (heuristic, cassette) the output file is the same
+//! byte for byte on every run. After the last message the control loop runs one more second, so
+//! the watchdog's stop at the end of a stream (or of a truncated file) is in the output.
+
+use crate::config::{AgentConfig, RosConfig};
+use crate::dcon::planner::Planner;
+use crate::io::bag::{Bag, BagError, BagItem, BagWriter};
+use crate::io::msgs::{Header, StringMsg, Twist, TwistStamped, Vector3};
+use crate::io::session::{Output, Session, SessionReport};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// How fast to replay.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Speed {
+    /// As fast as the agent runs.
+    Max,
+    /// Recorded time divided by this factor (1.0 = real time).
+    Factor(f64),
+}
+
+impl std::str::FromStr for Speed {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s == "max" {
+            return Ok(Speed::Max);
+        }
+        match s.parse::<f64>() {
+            Ok(f) if f > 0.0 && f.is_finite() => Ok(Speed::Factor(f)),
+            _ => Err(format!(
+                "--speed {s}: expected `max` or a positive factor such as 1.0"
+            )),
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error(transparent)]
+    Bag(#[from] BagError),
+    #[error(transparent)]
+    Agent(#[from] crate::AgentError),
+}
+
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct ReplaySummary {
+    pub input: String,
+    pub output: String,
+    pub instruction: Option<String>,
+    pub planner: String,
+    pub messages: u64,
+    /// Messages on topics the robot file does not map, by topic.
+    pub unmapped_topics: BTreeMap<String, u64>,
+    /// Damaged parts of the input file, as logged.
+    pub damage: Vec<String>,
+    pub stream_start_s: f64,
+    pub stream_end_s: f64,
+    pub wall_s: f64,
+    pub observe_ms_median: f64,
+    pub observe_ms_p99: f64,
+    pub observe_ms_max: f64,
+    pub outputs: BTreeMap<&'static str, u64>,
+    pub session: SessionReport,
+}
+
+/// Writes one output on its configured topic.
+pub fn write_output(w: &mut BagWriter, ros: &RosConfig, o: &Output) -> Result<(), BagError> {
+    let ns = |t: f64| (t.max(0.0) * 1e9).round() as u64;
+    let t = &ros.topics;
+    match o {
+        Output::CmdVel { stamp, v, w: wz } => {
+            let twist = Twist {
+                linear: Vector3 {
+                    x: *v as f64,
+                    ..Default::default()
+                },
+                angular: Vector3 {
+                    z: *wz as f64,
+                    ..Default::default()
+                },
+            };
+            let topic = ros.resolve(&t.cmd_vel);
+            if ros.twist_stamped {
+                let msg = TwistStamped {
+                    header: Header::new(*stamp, &ros.base_frame),
+                    twist,
+                };
+                w.write(&topic, ns(*stamp), &msg)
+            } else {
+                w.write(&topic, ns(*stamp), &twist)
+            }
+        }
+        Output::Decision { stamp, json } => w.write(
+            &ros.resolve(&t.decision),
+            ns(*stamp),
+            &StringMsg { data: json.clone() },
+        ),
+        Output::ValueMap { stamp, grid } => w.write(&ros.resolve(&t.value_map), ns(*stamp), grid),
+        Output::Path { stamp, path } => w.write(&ros.resolve(&t.path), ns(*stamp), path),
+    }
+}
+
+fn output_name(o: &Output) -> &'static str {
+    match o {
+        Output::CmdVel { .. } => "cmd_vel",
+        Output::Decision { .. } => "decision",
+        Output::ValueMap { .. } => "value_map",
+        Output::Path { .. } => "path",
+    }
+}
+
+/// Replays `input` through the agent and writes its outputs to `output`.
+pub fn replay(
+    cfg: &AgentConfig,
+    input: &Path,
+    output: &Path,
+    planner: &mut dyn Planner,
+    instruction: Option<String>,
+    speed: Speed,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Result<ReplaySummary, ReplayError> {
+    let bag = Bag::open(input)?;
+    let mut out = BagWriter::create(output)?;
+    let mut session = Session::new(cfg, instruction)?;
+    if let Some(i) = session.instruction() {
+        planner.reset(i);
+    }
+    let period = 1.0 / cfg.robot.control_rate_hz as f64;
+    let mut summary = ReplaySummary {
+        input: input.display().to_string(),
+        output: output.display().to_string(),
+        planner: planner.name(),
+        ..Default::default()
+    };
+    let wall0 = Instant::now();
+    let mut first: Option<f64> = None;
+    let mut last = 0.0f64;
+    let mut next_tick: Option<f64> = None;
+    let emit = |out: &mut BagWriter, o: Output, s: &mut ReplaySummary| {
+        *s.outputs.entry(output_name(&o)).or_default() += 1;
+        write_output(out, &cfg.ros, &o)
+    };
+    let mut known_instruction = session.instruction().map(str::to_string);
+    for item in bag.reader() {
+        let m = match item {
+            BagItem::Message(m) => m,
+            BagItem::Damaged(d) => {
+                tracing::warn!("{}: {d}", input.display());
+                summary.damage.push(d.to_string());
+                continue;
+            }
+        };
+        summary.messages += 1;
+        let t = m.log_time as f64 * 1e-9;
+        let t0 = *first.get_or_insert(t);
+        last = last.max(t);
+        if let Speed::Factor(f) = speed {
+            let due = Duration::from_secs_f64(((t - t0) / f).max(0.0));
+            if let Some(wait) = due.checked_sub(wall0.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+        if let Some(nt) = next_tick.as_mut() {
+            while *nt <= t {
+                let o = session.tick(*nt);
+                emit(&mut out, o, &mut summary)?;
+                *nt += period;
+            }
+        }
+        if session.ingest.topics().kind(m.topic()).is_none() {
+            *summary
+                .unmapped_topics
+                .entry(m.topic().to_string())
+                .or_default() += 1;
+            continue;
+        }
+        session.input_serialized(m.topic(), m.type_name(), &m.data);
+        if session.instruction() != known_instruction.as_deref() {
+            known_instruction = session.instruction().map(str::to_string);
+            if let Some(i) = &known_instruction {
+                planner.reset(i);
+            }
+        }
+        if next_tick.is_none() && session.report.frames_observed > 0 {
+            next_tick = Some(t);
+        }
+        if let Some(p) = session.due(t) {
+            let t_ask = Instant::now();
+            let answer = session.nav.ask(planner, &p);
+            let ms = t_ask.elapsed().as_secs_f64() * 1e3;
+            let who = (planner.name(), planner.privileged());
+            for o in session.complete(p, answer, ms, who, t) {
+                emit(&mut out, o, &mut summary)?;
+            }
+        }
+        if let Some(pb) = progress {
+            pb.set_position(summary.messages);
+            pb.set_message(format!("t = {:.1} s", t - t0));
+        }
+    }
+    session.finish_inputs();
+    if let Some(mut nt) = next_tick {
+        while nt <= last + 1.0 {
+            let o = session.tick(nt);
+            emit(&mut out, o, &mut summary)?;
+            nt += period;
+        }
+    }
+    out.finish()?;
+    summary.instruction = session.instruction().map(str::to_string);
+    summary.stream_start_s = first.unwrap_or(0.0);
+    summary.stream_end_s = last;
+    summary.wall_s = wall0.elapsed().as_secs_f64();
+    let (q50, q99, qmax) = session.report.observe_quantiles();
+    summary.observe_ms_median = q50;
+    summary.observe_ms_p99 = q99;
+    summary.observe_ms_max = qmax;
+    summary.session = session.report.clone();
+    summary.session.observe_ms.clear();
+    Ok(summary)
+}

@@ -1,0 +1,303 @@
+//! The decision loop around the [`Agent`], the same in the simulator, in recorded-stream replay and
+//! on the robot: when to decide ([`Navigator::trigger`]), the DCoN prompt ([`Navigator::request`]),
+//! and what an answer does ([`Navigator::complete`]): parse (a failure falls back to Explore, and
+//! the fallback is recorded), align the landmark to an observed label (unobserved → Explore), apply
+//! it to the value maps and plan the A* path (no path → Explore), and record the decision.
+//!
+//! Who answers is not the navigator's business: the simulator and replay ask the planner in
+//! lock-step ([`Navigator::decide`]); the robot runtime asks it on another thread with a deadline
+//! and hands the answer (or the missed deadline) to [`Navigator::complete`].
+
+use crate::dcon::align::align;
+use crate::dcon::parse::parse_dcon;
+use crate::dcon::planner::Planner;
+use crate::dcon::prompt::{DecisionRequest, Templates};
+use crate::dcon::NavAction;
+use crate::values::Pose2;
+use crate::{Agent, Decision};
+use serde::Serialize;
+use std::time::Instant;
+
+/// Within this distance of the aligned landmark a flagged plan stops the episode.
+pub const REACH_M: f32 = 0.8;
+
+/// One decision, as written to `decisions.jsonl` and the `decision` topic.
+#[derive(Debug, Clone, Serialize)]
+pub struct DecisionRecord {
+    pub episode: String,
+    pub step: usize,
+    pub time_s: f32,
+    pub trigger: &'static str,
+    pub planner: String,
+    pub privileged: bool,
+    pub prompt: String,
+    pub answer: String,
+    pub parse_error: Option<String>,
+    pub action: NavAction,
+    pub landmark: Option<String>,
+    pub aligned_landmark: Option<String>,
+    pub flag: bool,
+    pub fallback: Option<String>,
+    /// Wall-clock time the planner took (not deterministic; left out of replay outputs).
+    pub latency_ms: f64,
+    pub intuition_yaw: Option<f32>,
+    pub waypoint: Option<[f32; 2]>,
+    pub path_cells: usize,
+    pub plan_error: Option<String>,
+}
+
+/// A decision that is due: the request and its rendered prompt.
+#[derive(Debug, Clone)]
+pub struct PendingDecision {
+    pub trigger: &'static str,
+    pub step: usize,
+    pub time_s: f32,
+    pub request: DecisionRequest,
+    pub prompt: String,
+}
+
+pub struct Navigator {
+    pub agent: Agent,
+    pub templates: Templates,
+    /// Ablation "w/o DCoN": the first answer is reused at every later decision.
+    pub reuse_first_answer: bool,
+    pub episode: String,
+    instruction: String,
+    previous: Vec<(NavAction, Option<String>)>,
+    /// The last plan's Flag, set only with an aligned landmark.
+    pub flag: bool,
+    pub target: Option<String>,
+    first_answer: Option<String>,
+    last_plan_pos: [f32; 2],
+    /// Set by the caller when the robot is stuck (≥ 2 fires the `stuck` trigger).
+    pub stuck: usize,
+    /// Set by the caller on an external reason to re-plan (a pose jump); fires once.
+    pub replan: Option<&'static str>,
+    pub records: Vec<DecisionRecord>,
+}
+
+impl Navigator {
+    pub fn new(agent: Agent) -> Self {
+        Navigator {
+            agent,
+            templates: Templates::default(),
+            reuse_first_answer: false,
+            episode: String::new(),
+            instruction: String::new(),
+            previous: Vec::new(),
+            flag: false,
+            target: None,
+            first_answer: None,
+            last_plan_pos: [0.0; 2],
+            stuck: 0,
+            replan: None,
+            records: Vec::new(),
+        }
+    }
+
+    /// A new episode: the instruction, and the pose the map is centred on.
+    pub fn reset(&mut self, episode: &str, instruction: &str, start: Pose2) {
+        self.agent.reset(start);
+        self.episode = episode.to_string();
+        self.instruction = instruction.to_string();
+        self.previous.clear();
+        self.flag = false;
+        self.target = None;
+        self.first_answer = None;
+        self.last_plan_pos = [start.x, start.y];
+        self.stuck = 0;
+        self.replan = None;
+    }
+
+    pub fn instruction(&self) -> &str {
+        &self.instruction
+    }
+
+    /// Labels observed so far, in the order the map learnt them.
+    pub fn observed(&self) -> Vec<String> {
+        self.agent
+            .map
+            .observed_labels()
+            .map(|(_, n)| n.to_string())
+            .collect()
+    }
+
+    /// The plan is flagged and its landmark is within [`REACH_M`]: stop.
+    pub fn target_reached(&self) -> bool {
+        let Some(t) = &self.target else { return false };
+        let Some(id) = self.agent.map.labels.find(t) else {
+            return false;
+        };
+        let p = self.agent.pose();
+        self.agent.map.distance_to_label(id, p.x, p.y) <= REACH_M
+    }
+
+    pub fn done(&self) -> bool {
+        self.flag && self.target_reached()
+    }
+
+    pub fn path_end(&self) -> Option<[f32; 2]> {
+        let spec = self.agent.map.spec;
+        self.agent.path().last().map(|&(r, c)| spec.center(r, c))
+    }
+
+    /// Why a decision is due now, if one is: the first one, no path, the waypoint reached, 3 m
+    /// since the last plan, stuck, the path ahead blocked, or the caller's `replan` reason.
+    pub fn trigger(&self) -> Option<&'static str> {
+        let p = self.agent.pose();
+        let Some(out) = self.agent.last_outcome() else {
+            return Some("start");
+        };
+        if let Some(r) = self.replan {
+            return Some(r);
+        }
+        if out.error.is_some() || self.agent.path().len() < 2 {
+            return Some("no_path");
+        }
+        if self
+            .path_end()
+            .is_some_and(|e| (e[0] - p.x).hypot(e[1] - p.y) < 0.35)
+        {
+            return Some("waypoint_reached");
+        }
+        if (p.x - self.last_plan_pos[0]).hypot(p.y - self.last_plan_pos[1]) >= 3.0 {
+            return Some("moved_3m");
+        }
+        if self.stuck >= 2 {
+            return Some("stuck");
+        }
+        let spec = self.agent.map.spec;
+        let blocked = self
+            .agent
+            .path()
+            .iter()
+            .take(12)
+            .skip(1)
+            .any(|&(r, c)| !self.agent.map.is_navigable(spec.index(r, c)));
+        blocked.then_some("path_blocked")
+    }
+
+    /// The prompt for a decision due now.
+    pub fn request(&self, trigger: &'static str, step: usize, time_s: f32) -> PendingDecision {
+        let request = DecisionRequest {
+            instruction: self.instruction.clone(),
+            previous: self.previous.clone(),
+            observed: self.observed(),
+        };
+        let prompt = request.render(&self.templates.dcon);
+        PendingDecision {
+            trigger,
+            step,
+            time_s,
+            request,
+            prompt,
+        }
+    }
+
+    /// The answer to `p` from `planner` (or the first answer again, under the w/o-DCoN ablation).
+    pub fn ask(&self, planner: &mut dyn Planner, p: &PendingDecision) -> Result<String, String> {
+        match (&self.first_answer, self.reuse_first_answer) {
+            (Some(a), true) => Ok(a.clone()),
+            _ => planner
+                .answer(&p.request, &p.prompt)
+                .map_err(|e| e.to_string()),
+        }
+    }
+
+    /// Lock-step decision: ask `planner` now and apply its answer.
+    pub fn decide(
+        &mut self,
+        planner: &mut dyn Planner,
+        trigger: &'static str,
+        step: usize,
+        time_s: f32,
+        intuition_yaw: Option<f32>,
+    ) -> &DecisionRecord {
+        let p = self.request(trigger, step, time_s);
+        let t0 = Instant::now();
+        let answer = self.ask(planner, &p);
+        let latency_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let who = (planner.name(), planner.privileged());
+        self.complete(p, answer, latency_ms, who, intuition_yaw)
+    }
+
+    /// Applies an answer (or the planner's failure, e.g. a missed deadline) to the maps and plan.
+    pub fn complete(
+        &mut self,
+        p: PendingDecision,
+        answer: Result<String, String>,
+        latency_ms: f64,
+        (planner, privileged): (String, bool),
+        intuition_yaw: Option<f32>,
+    ) -> &DecisionRecord {
+        let (text, mut fallback) = match answer {
+            Ok(t) => (t, None),
+            Err(e) => (String::new(), Some(format!("planner error: {e}"))),
+        };
+        if self.first_answer.is_none() && fallback.is_none() {
+            self.first_answer = Some(text.clone());
+        }
+        let parsed = parse_dcon(&text);
+        let parse_error = parsed.as_ref().err().map(|e| e.to_string());
+        let (mut action, landmark, flag) = match &parsed {
+            Ok(a) => (a.action, a.landmark.clone(), a.flag),
+            Err(e) => {
+                fallback.get_or_insert(format!("unparsable answer ({e}): Explore"));
+                (NavAction::Explore, None, false)
+            }
+        };
+        let (norm_action, norm_landmark) = action.normalise(landmark.as_deref());
+        let aligned = norm_landmark
+            .and_then(|l| align(l, &p.request.observed, None, 1.0))
+            .map(str::to_string);
+        if norm_action == NavAction::Approach && aligned.is_none() {
+            fallback.get_or_insert(format!(
+                "landmark {:?} not observed: Explore",
+                norm_landmark.unwrap_or("")
+            ));
+            action = NavAction::Explore;
+        }
+        let mut out = self.agent.apply(&Decision {
+            action,
+            landmark: aligned.as_deref(),
+            intuition_yaw,
+        });
+        if out.error.is_some() && action != NavAction::Explore {
+            fallback.get_or_insert(format!("no path for {action}: Explore"));
+            out = self.agent.apply(&Decision {
+                action: NavAction::Explore,
+                landmark: None,
+                intuition_yaw,
+            });
+        }
+        self.flag = flag && aligned.is_some();
+        self.target = aligned.clone();
+        self.previous.push((action, landmark.clone()));
+        let pose = self.agent.pose();
+        self.last_plan_pos = [pose.x, pose.y];
+        self.stuck = 0;
+        self.replan = None;
+        self.records.push(DecisionRecord {
+            episode: self.episode.clone(),
+            step: p.step,
+            time_s: p.time_s,
+            trigger: p.trigger,
+            planner,
+            privileged,
+            prompt: p.prompt,
+            answer: text,
+            parse_error,
+            action,
+            landmark,
+            aligned_landmark: aligned,
+            flag: self.flag,
+            fallback,
+            latency_ms,
+            intuition_yaw,
+            waypoint: out.waypoint.map(|w| [w.x, w.y]),
+            path_cells: out.path_cells,
+            plan_error: out.error.map(|e| e.to_string()),
+        });
+        self.records.last().expect("just pushed")
+    }
+}
