@@ -2,42 +2,8 @@
 
 use anyhow::{Context, Result};
 use instructnav_agent::config::AgentConfig;
-use instructnav_agent::io::bag::{Bag, BagItem};
-use instructnav_agent::io::ingest::{apply_camera_info, decode, Input, InputKind, TopicMap};
-use instructnav_agent::io::replay::{replay, Speed};
+use instructnav_agent::io::replay::{camera_from_recording, replay, Speed};
 use std::path::Path;
-
-/// The robot file's camera, replaced by the recording's first `CameraInfo` when it has one.
-pub fn camera_from_recording(cfg: &AgentConfig, input: &Path) -> Result<AgentConfig> {
-    let bag = Bag::open(input)?;
-    let topics = TopicMap::from_config(&cfg.ros);
-    let Some(topic) = topics.topic(InputKind::CameraInfo) else {
-        return Ok(cfg.clone());
-    };
-    for item in bag.reader() {
-        let BagItem::Message(m) = item else { continue };
-        if m.topic() != topic {
-            continue;
-        }
-        let Input::CameraInfo(info) = decode(InputKind::CameraInfo, topic, m.type_name(), &m.data)?
-        else {
-            unreachable!("decode returns the kind asked for")
-        };
-        let c = apply_camera_info(cfg, topic, &info).map_err(anyhow::Error::msg)?;
-        tracing::info!(
-            "camera from {topic}: {}x{}, fx {:.1}",
-            c.camera.width,
-            c.camera.height,
-            c.camera.fx
-        );
-        return Ok(c);
-    }
-    tracing::warn!(
-        "{}: no CameraInfo on {topic}; using the robot file's camera",
-        input.display()
-    );
-    Ok(cfg.clone())
-}
 
 #[allow(clippy::too_many_arguments)]
 pub fn replay_cmd(

@@ -11,6 +11,7 @@
 use crate::config::{AgentConfig, RosConfig};
 use crate::dcon::planner::Planner;
 use crate::io::bag::{Bag, BagError, BagItem, BagWriter};
+use crate::io::ingest::{apply_camera_info, decode, Input, InputKind, TopicMap};
 use crate::io::msgs::{Header, StringMsg, Twist, TwistStamped, Vector3};
 use crate::io::session::{Output, Session, SessionReport};
 use std::collections::BTreeMap;
@@ -47,6 +48,41 @@ pub enum ReplayError {
     Bag(#[from] BagError),
     #[error(transparent)]
     Agent(#[from] crate::AgentError),
+    #[error("{0}")]
+    Camera(String),
+}
+
+/// The robot file's camera, replaced by the recording's first `CameraInfo` when it has one.
+pub fn camera_from_recording(cfg: &AgentConfig, input: &Path) -> Result<AgentConfig, ReplayError> {
+    let bag = Bag::open(input)?;
+    let topics = TopicMap::from_config(&cfg.ros);
+    let Some(topic) = topics.topic(InputKind::CameraInfo) else {
+        return Ok(cfg.clone());
+    };
+    for item in bag.reader() {
+        let BagItem::Message(m) = item else { continue };
+        if m.topic() != topic {
+            continue;
+        }
+        let info = match decode(InputKind::CameraInfo, topic, m.type_name(), &m.data) {
+            Ok(Input::CameraInfo(info)) => info,
+            Ok(_) => unreachable!("decode returns the kind asked for"),
+            Err(e) => return Err(ReplayError::Camera(e.to_string())),
+        };
+        let c = apply_camera_info(cfg, topic, &info).map_err(ReplayError::Camera)?;
+        tracing::info!(
+            "camera from {topic}: {}x{}, fx {:.1}",
+            c.camera.width,
+            c.camera.height,
+            c.camera.fx
+        );
+        return Ok(c);
+    }
+    tracing::warn!(
+        "{}: no CameraInfo on {topic}; using the robot file's camera",
+        input.display()
+    );
+    Ok(cfg.clone())
 }
 
 #[derive(Debug, Clone, Default, serde::Serialize)]

@@ -45,6 +45,8 @@ pub struct SessionReport {
     pub ingest: IngestStats,
     pub frames_rejected_by_agent: u64,
     pub frames_observed: u64,
+    /// Mapping counters (invalid depth, points used, objects) since the instruction.
+    pub observe: crate::perception::ObserveStats,
     /// Wall-clock `Agent::observe` time per frame, milliseconds.
     pub observe_ms: Vec<f64>,
     pub decisions: u64,
@@ -190,6 +192,7 @@ impl Session {
                         Ok(_) => {
                             self.frames += 1;
                             self.report.frames_observed += 1;
+                            self.report.observe = *self.nav.agent.totals();
                         }
                         Err(e) => {
                             self.report.frames_rejected_by_agent += 1;
