@@ -1,1 +1,177 @@
-//! Integration-test helpers.
+//! Hardware-in-the-loop test helpers: the recorded fixtures, fault injection by rewriting a
+//! recording, replay with a given planner, decoding the agent's outputs, and an OpenAI-compatible
+//! HTTP server on 127.0.0.1 that answers DCoN prompts (the heuristic planner behind real HTTP,
+//! standing in for a model) so cassettes can be recorded for real.
+
+use instructnav_agent::config::AgentConfig;
+use instructnav_agent::dcon::planner::{HeuristicPlanner, Planner};
+use instructnav_agent::dcon::prompt::DecisionRequest;
+use instructnav_agent::io::bag::{Bag, BagItem, BagMessage, BagWriter, Damage};
+use instructnav_agent::io::cdr;
+use instructnav_agent::io::msgs::{StringMsg, Twist};
+use instructnav_agent::io::replay::{camera_from_recording, replay, ReplaySummary, Speed};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// A recorded stream in `hil-tests/fixtures/`.
+pub fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures")
+        .join(name)
+}
+
+/// A fresh scratch directory for one test.
+pub fn scratch(test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("instructnav-hil-{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+/// Every message and every damage report of a recording.
+pub fn read_all(path: &Path) -> (Vec<BagMessage>, Vec<Damage>) {
+    let bag = Bag::open(path).expect("open recording");
+    let mut m = Vec::new();
+    let mut d = Vec::new();
+    for item in bag.reader() {
+        match item {
+            BagItem::Message(x) => m.push(x),
+            BagItem::Damaged(x) => d.push(x),
+        }
+    }
+    (m, d)
+}
+
+/// Writes `messages` as a new recording (schemas and encodings as they were).
+pub fn write_all(path: &Path, messages: &[BagMessage]) {
+    let mut w = BagWriter::create(path).expect("create recording");
+    for m in messages {
+        w.write_message(m).expect("write message");
+    }
+    w.finish().expect("finish recording");
+}
+
+/// The embedded agent config (TurtleBot 4 topics), camera taken from the recording.
+pub fn config_for(recording: &Path) -> AgentConfig {
+    camera_from_recording(&AgentConfig::embedded(), recording).expect("camera from recording")
+}
+
+/// Replays `input` into `out` with `planner` as fast as possible.
+pub fn replay_with(
+    cfg: &AgentConfig,
+    input: &Path,
+    out: &Path,
+    planner: &mut dyn Planner,
+) -> ReplaySummary {
+    replay(cfg, input, out, planner, None, Speed::Max, None).expect("replay")
+}
+
+/// Replays with the heuristic planner.
+pub fn replay_heuristic(input: &Path, out: &Path) -> ReplaySummary {
+    let cfg = config_for(input);
+    replay_with(&cfg, input, out, &mut HeuristicPlanner::default())
+}
+
+/// `(t, v, w)` of every `cmd_vel` in an output recording.
+pub fn commands(out: &Path) -> Vec<(f64, f64, f64)> {
+    read_all(out)
+        .0
+        .iter()
+        .filter(|m| m.topic() == "/cmd_vel")
+        .map(|m| {
+            let t: Twist = cdr::decode(&m.data).expect("cmd_vel decodes");
+            (m.log_time as f64 * 1e-9, t.linear.x, t.angular.z)
+        })
+        .collect()
+}
+
+/// The decision records (JSON) of an output recording.
+pub fn decisions(out: &Path) -> Vec<serde_json::Value> {
+    read_all(out)
+        .0
+        .iter()
+        .filter(|m| m.topic() == "/instructnav/decision")
+        .map(|m| {
+            let s: StringMsg = cdr::decode(&m.data).expect("decision decodes");
+            serde_json::from_str(&s.data).expect("decision is JSON")
+        })
+        .collect()
+}
+
+fn line_after<'a>(prompt: &'a str, key: &str) -> &'a str {
+    prompt
+        .lines()
+        .find_map(|l| l.strip_prefix(key))
+        .unwrap_or("")
+        .trim()
+}
+
+/// An OpenAI-compatible chat-completions server on 127.0.0.1 whose "model" is the heuristic
+/// planner reading the prompt's instruction and observed objects.
+pub struct HeuristicLlmServer {
+    pub base_url: String,
+    stop: Arc<AtomicBool>,
+    handle: Option<std::thread::JoinHandle<usize>>,
+}
+
+impl HeuristicLlmServer {
+    pub fn start() -> Self {
+        let server = tiny_http::Server::http("127.0.0.1:0").expect("bind 127.0.0.1");
+        let port = server.server_addr().to_ip().expect("ip").port();
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let handle = std::thread::spawn(move || {
+            let mut n = 0;
+            while !flag.load(Ordering::SeqCst) {
+                let Ok(Some(mut rq)) = server.recv_timeout(Duration::from_millis(50)) else {
+                    continue;
+                };
+                let mut body = String::new();
+                if rq.as_reader().read_to_string(&mut body).is_err() {
+                    continue;
+                }
+                let v: serde_json::Value = serde_json::from_str(&body).unwrap_or_default();
+                let prompt = v["messages"][0]["content"].as_str().unwrap_or("");
+                let observed = line_after(prompt, "Observed objects:");
+                let req = DecisionRequest {
+                    instruction: line_after(prompt, "Instruction:").to_string(),
+                    previous: vec![],
+                    observed: if observed == "nothing yet" || observed.is_empty() {
+                        vec![]
+                    } else {
+                        observed.split(", ").map(String::from).collect()
+                    },
+                };
+                let mut h = HeuristicPlanner::default();
+                h.reset(&req.instruction);
+                let answer = h.answer(&req, prompt).unwrap_or_default();
+                n += 1;
+                let resp = serde_json::json!({"choices": [{"index": 0, "message": {"role": "assistant", "content": answer}}]});
+                let json = tiny_http::Header::from_bytes("content-type", "application/json")
+                    .expect("header");
+                let _ = rq
+                    .respond(tiny_http::Response::from_string(resp.to_string()).with_header(json));
+            }
+            n
+        });
+        HeuristicLlmServer {
+            base_url: format!("http://127.0.0.1:{port}/v1"),
+            stop,
+            handle: Some(handle),
+        }
+    }
+
+    /// Stops the server; returns how many requests it answered.
+    pub fn stop(mut self) -> usize {
+        self.stop.store(true, Ordering::SeqCst);
+        self.handle.take().map_or(0, |h| h.join().unwrap_or(0))
+    }
+}
+
+impl Drop for HeuristicLlmServer {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+    }
+}

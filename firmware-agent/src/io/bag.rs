@@ -375,7 +375,8 @@ impl Iterator for BagReader<'_> {
 pub struct BagWriter {
     path: PathBuf,
     writer: Option<mcap::Writer<BufWriter<File>>>,
-    channels: HashMap<String, u16>,
+    /// (topic, type) → channel id: a topic recorded with two types gets two channels.
+    channels: HashMap<(String, String), u16>,
     sequence: u32,
     scratch: Vec<u8>,
 }
@@ -428,7 +429,10 @@ impl BagWriter {
         schema: &[u8],
         message_encoding: &str,
     ) -> Result<u16, BagError> {
-        if let Some(&id) = self.channels.get(topic) {
+        if let Some(&id) = self
+            .channels
+            .get(&(topic.to_string(), type_name.to_string()))
+        {
             return Ok(id);
         }
         let w = self
@@ -439,7 +443,8 @@ impl BagWriter {
             .add_schema(type_name, schema_encoding, schema)
             .and_then(|sid| w.add_channel(sid, topic, message_encoding, &BTreeMap::new()));
         let id = r.map_err(|e| self.mcap_err(e))?;
-        self.channels.insert(topic.to_string(), id);
+        self.channels
+            .insert((topic.to_string(), type_name.to_string()), id);
         Ok(id)
     }
 

@@ -116,7 +116,9 @@ impl TopicMap {
     }
 }
 
-/// A decoded input message.
+/// A decoded input message. (Odometry's two 36-entry covariances make that variant large; an
+/// input is moved once from decoder to ingest, so boxing would only add an allocation.)
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum Input {
     Rgb(Image),

@@ -265,7 +265,7 @@ impl StepObserver for SimRecorder<'_> {
             r = self.write_start(ep, t);
         }
         r = r.and_then(|_| self.write_pose(state, t));
-        if self.step % self.frame_every.max(1) == 0 {
+        if self.step.is_multiple_of(self.frame_every.max(1)) {
             r = r.and_then(|_| self.write_frame(state, frame, t));
         }
         self.last = Some((t, *state));

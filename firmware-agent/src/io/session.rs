@@ -83,6 +83,7 @@ pub struct Session {
     instruction: Option<String>,
     frames: usize,
     awaiting: bool,
+    last_cmd: crate::control::Twist,
     pub report: SessionReport,
 }
 
@@ -100,6 +101,7 @@ impl Session {
             instruction,
             frames: 0,
             awaiting: false,
+            last_cmd: crate::control::Twist::default(),
             report: SessionReport::default(),
         })
     }
@@ -250,26 +252,31 @@ impl Session {
     }
 
     /// One control tick at `now` (stream clock). Once the flagged target is reached the robot
-    /// brakes within its limits and holds still.
+    /// brakes within its acceleration limits and then holds still.
     pub fn tick(&mut self, now: f64) -> Output {
         self.report.ticks += 1;
         let out = self.nav.agent.control(now);
         if out.watchdog.is_some() {
             self.report.watchdog_trips += 1;
         }
-        let (v, w) = if self.report.stopped || (self.started && self.nav.done()) {
+        let cmd = if self.report.stopped || (self.started && self.nav.done()) {
             if !self.report.stopped {
                 tracing::info!("target reached at t = {now:.3} s: stopping");
             }
             self.report.stopped = true;
-            (0.0, 0.0)
+            self.nav.agent.controller.limits().decelerate(self.last_cmd)
         } else {
-            (out.twist.v, out.twist.w)
+            out.twist
         };
-        if v == 0.0 && w == 0.0 {
+        self.last_cmd = cmd;
+        if cmd.v == 0.0 && cmd.w == 0.0 {
             self.report.zero_ticks += 1;
         }
-        Output::CmdVel { stamp: now, v, w }
+        Output::CmdVel {
+            stamp: now,
+            v: cmd.v,
+            w: cmd.w,
+        }
     }
 }
 
