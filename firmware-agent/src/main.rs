@@ -33,6 +33,30 @@ enum Cmd {
         #[command(subcommand)]
         what: DebugCmd,
     },
+    /// Drives the robot over ROS 2 (no ROS installation needed): subscribes to the robot file's
+    /// sensor topics, publishes cmd_vel at 20 Hz, value maps, paths and decisions. Ctrl-C stops
+    /// the robot and exits.
+    Run {
+        /// Robot file: topics, namespace, domain id, camera, limits.
+        #[arg(long)]
+        robot: Option<PathBuf>,
+        /// The instruction; otherwise the node waits for one on the instruction topic.
+        #[arg(long)]
+        instruction: Option<String>,
+        /// Planner: heuristic, remote or cassette (the last two need --backend).
+        #[arg(long, default_value = "heuristic")]
+        dcon: String,
+        #[arg(long)]
+        backend: Option<PathBuf>,
+        #[arg(long)]
+        embedder: Option<PathBuf>,
+        /// Record inputs and outputs to this MCAP (replayable with `instructnav replay`).
+        #[arg(long)]
+        record: Option<PathBuf>,
+        /// Stop after this many seconds (unattended tests).
+        #[arg(long)]
+        duration_s: Option<f64>,
+    },
     /// Runs the agent open-loop on a recorded MCAP stream, writing its outputs to another MCAP.
     Replay {
         /// Input recording (ROS 2 MCAP: `ros2 bag record -s mcap`, `sim run --record`, `run --record`).
@@ -221,6 +245,26 @@ fn run() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     match &cli.cmd {
+        Cmd::Run {
+            robot,
+            instruction,
+            dcon,
+            backend,
+            embedder,
+            record,
+            duration_s,
+        } => {
+            let cfg = load_config(&cli, robot.as_ref())?;
+            cli::robot::run_cmd(
+                &cfg,
+                instruction.clone(),
+                dcon,
+                backend.clone(),
+                embedder.clone(),
+                record.clone(),
+                *duration_s,
+            )?;
+        }
         Cmd::Replay {
             input,
             out,

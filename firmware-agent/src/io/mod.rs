@@ -7,6 +7,8 @@ pub mod ingest;
 pub mod msgs;
 pub mod record;
 pub mod replay;
+#[cfg(feature = "ros2")]
+pub mod ros2;
 pub mod session;
 pub mod sim;
 pub mod sim_agent;

@@ -1,0 +1,216 @@
+//! The agent as a real ROS 2 node over DDS: a test publisher node plays a recorded fixture (stamps
+//! moved onto the system clock, as a live robot's would be) into the agent node, and the test
+//! subscribes to `/cmd_vel` and the decision topic.
+//!
+//! DDS discovery multicasts, so this must run inside a network namespace that has only `lo`:
+//! `scripts/dds-tests` creates one, runs the ignored tests in it and deletes it. Run directly,
+//! the test refuses (it checks the interfaces first).
+#![cfg(feature = "ros2")]
+
+use instructnav_agent::config::AgentConfig;
+use instructnav_agent::dcon::planner::HeuristicPlanner;
+use instructnav_agent::io::ingest::{decode, Input, TopicMap};
+use instructnav_agent::io::msgs::*;
+use instructnav_agent::io::ros2::{
+    advertise, command_qos, context, latched_qos, node, now_s, run_node, sensor_qos, subscribe,
+    NodeOptions2,
+};
+use instructnav_hil_tests::*;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Interfaces other than `lo` in this network namespace.
+fn other_interfaces() -> Vec<String> {
+    std::fs::read_dir("/sys/class/net")
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n != "lo")
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn shift(h: &mut Header, dt: f64) {
+    h.stamp = Time::from_secs(h.stamp.secs() + dt);
+}
+
+#[test]
+#[ignore = "DDS: run inside a loopback-only network namespace via scripts/dds-tests"]
+fn fixture_played_over_dds_drives_the_agent_node() {
+    let others = other_interfaces();
+    assert!(
+        others.is_empty(),
+        "refusing to run DDS discovery outside a loopback-only network namespace (found {others:?}); use scripts/dds-tests"
+    );
+    let input = fixture("objnav-000.mcap");
+    let mut cfg: AgentConfig = config_for(&input);
+    cfg.ros.domain_id = 37;
+    cfg.ros.only_loopback = true;
+    // The agent node, on its own thread, with its own DDS participant.
+    let stop = Arc::new(AtomicBool::new(false));
+    let agent = {
+        let cfg = cfg.clone();
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            run_node(
+                &cfg,
+                Box::new(|| Ok(Box::new(HeuristicPlanner::default()) as _)),
+                NodeOptions2 {
+                    instruction: None,
+                    record: None,
+                    stop,
+                },
+            )
+        })
+    };
+    // The test's participant: a player for the fixture and a listener for the agent's outputs.
+    let ctx = context(&cfg).unwrap();
+    let mut n = node(&ctx, "/", "fixture_player").unwrap();
+    let topics = TopicMap::from_config(&cfg.ros);
+    let r = &cfg.ros;
+    let cmd = subscribe::<Twist>(&mut n, &r.resolve(&r.topics.cmd_vel), command_qos()).unwrap();
+    let dec =
+        subscribe::<StringMsg>(&mut n, &r.resolve(&r.topics.decision), command_qos()).unwrap();
+    let p_img: Vec<_> = [&r.topics.depth, &r.topics.labels, &r.topics.rgb]
+        .iter()
+        .map(|t| {
+            let t = r.resolve(t);
+            (
+                t.clone(),
+                advertise::<Image>(&mut n, &t, sensor_qos()).unwrap(),
+            )
+        })
+        .collect();
+    let p_info =
+        advertise::<CameraInfo>(&mut n, &r.resolve(&r.topics.camera_info), sensor_qos()).unwrap();
+    let p_odom = advertise::<Odometry>(&mut n, &r.resolve(&r.topics.odom), sensor_qos()).unwrap();
+    let p_text: Vec<_> = [&r.topics.instruction, &r.topics.label_names]
+        .iter()
+        .map(|t| {
+            let t = r.resolve(t);
+            (
+                t.clone(),
+                advertise::<StringMsg>(&mut n, &t, latched_qos()).unwrap(),
+            )
+        })
+        .collect();
+
+    // Wait for the agent node: it publishes zero commands while it waits for CameraInfo.
+    let mut cmds: Vec<(f64, Twist)> = Vec::new();
+    let t_wait = now_s();
+    while cmds.is_empty() && now_s() - t_wait < 20.0 {
+        while let Ok(Some((m, _))) = cmd.take() {
+            cmds.push((now_s(), m));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(
+        !cmds.is_empty(),
+        "no cmd_vel from the agent node within 20 s"
+    );
+    assert!(cmds
+        .iter()
+        .all(|(_, c)| c.linear.x == 0.0 && c.angular.z == 0.0));
+
+    // Play the first 10 s of the fixture at 1x, stamps moved to now.
+    let (msgs, _) = read_all(&input);
+    let t_rec0 = msgs[0].log_time as f64 * 1e-9;
+    let t_play0 = now_s() + 0.2;
+    let dt = t_play0 - t_rec0;
+    let mut decisions = Vec::new();
+    let drain = |cmds: &mut Vec<(f64, Twist)>, decisions: &mut Vec<String>| {
+        while let Ok(Some((m, _))) = cmd.take() {
+            cmds.push((now_s(), m));
+        }
+        while let Ok(Some((m, _))) = dec.take() {
+            decisions.push(m.data);
+        }
+    };
+    let n_before = cmds.len();
+    for m in msgs
+        .iter()
+        .filter(|m| (m.log_time as f64 * 1e-9) < t_rec0 + 10.0)
+    {
+        let Some(kind) = topics.kind(m.topic()) else {
+            continue;
+        };
+        let due = m.log_time as f64 * 1e-9 + dt;
+        while now_s() < due {
+            drain(&mut cmds, &mut decisions);
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let topic = m.topic();
+        match decode(kind, topic, m.type_name(), &m.data).unwrap() {
+            Input::Depth(mut i) | Input::Labels(mut i) | Input::Rgb(mut i) => {
+                shift(&mut i.header, dt);
+                let p = &p_img.iter().find(|(t, _)| t == topic).unwrap().1;
+                p.publish(i).unwrap();
+            }
+            Input::CameraInfo(mut i) => {
+                shift(&mut i.header, dt);
+                p_info.publish(i).unwrap();
+            }
+            Input::Odom(mut o) => {
+                shift(&mut o.header, dt);
+                p_odom.publish(o).unwrap();
+            }
+            Input::Instruction(s) | Input::LabelNames(s) => {
+                let p = &p_text.iter().find(|(t, _)| t == topic).unwrap().1;
+                p.publish(s).unwrap();
+            }
+            _ => {}
+        }
+    }
+    let t_end = now_s();
+    // The stream stops: within 0.5 s (the watchdog) the commands must be zero.
+    while now_s() < t_end + 1.5 {
+        drain(&mut cmds, &mut decisions);
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    stop.store(true, Ordering::SeqCst);
+    let report = agent.join().unwrap().unwrap();
+
+    let during: Vec<_> = cmds[n_before..]
+        .iter()
+        .filter(|(t, _)| *t >= t_play0 && *t <= t_end)
+        .collect();
+    // 20 Hz for 10 s, less discovery and camera start-up.
+    assert!(
+        during.len() >= 120,
+        "{} commands while playing",
+        during.len()
+    );
+    let lim = &cfg.robot;
+    for (_, c) in &during {
+        assert!(c.linear.x.abs() <= lim.max_linear_mps as f64 + 1e-6);
+        assert!(c.angular.z.abs() <= lim.max_angular_rps as f64 + 1e-6);
+    }
+    assert!(
+        during.iter().any(|(_, c)| c.linear.x.abs() > 0.01),
+        "the agent never drove"
+    );
+    assert!(!decisions.is_empty(), "no decision published");
+    let first: serde_json::Value = serde_json::from_str(&decisions[0]).unwrap();
+    assert_eq!(first["planner"], "heuristic");
+    for (t, c) in cmds.iter().filter(|(t, _)| *t > t_end + 0.6) {
+        assert!(
+            c.linear.x == 0.0 && c.angular.z == 0.0,
+            "command {c:?} {:.2} s after the stream stopped",
+            t - t_end
+        );
+    }
+    let moving = during
+        .iter()
+        .filter(|(_, c)| c.linear.x.abs() > 0.01)
+        .count();
+    eprintln!(
+        "over DDS: {} cmd_vel while playing ({moving} moving), {} decisions, {} frames observed",
+        during.len(),
+        decisions.len(),
+        report.frames_observed
+    );
+    assert!(report.frames_observed >= 50, "{report:?}");
+    assert!(report.decisions >= 1);
+}
