@@ -5,7 +5,7 @@ use instructnav_agent::config::AgentConfig;
 use instructnav_agent::dcon::planner::LlmPlanner;
 use instructnav_agent::io::bag::{BagMessage, Damage};
 use instructnav_agent::io::cdr;
-use instructnav_agent::io::msgs::{Image, Odometry, StringMsg};
+use instructnav_agent::io::msgs::{Image, Odometry, StringMsg, TwistStamped};
 use instructnav_hil_tests::*;
 use std::path::Path;
 use std::sync::Arc;
@@ -532,5 +532,59 @@ fn outputs_are_standard_ros2_mcap() {
     );
     let n = mcap::MessageStream::new(&bytes).unwrap().count();
     assert_eq!(n as u64, summary.stats.unwrap().message_count);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn pose_from_tf_and_stamped_commands_by_config() {
+    let dir = scratch("tf");
+    let robot = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/robots/turtlebot4.toml"
+    ))
+    .unwrap()
+    .replace("pose_source = \"odom\"", "pose_source = \"tf\"")
+    .replace("twist_stamped = false", "twist_stamped = true");
+    let cfg = AgentConfig::from_strs(
+        instructnav_agent::config::EMBEDDED_AGENT_TOML,
+        Path::new("agent.toml"),
+        &robot,
+        Path::new("tf-robot.toml"),
+    )
+    .unwrap();
+    let input = objnav();
+    let cfg = instructnav_agent::io::replay::camera_from_recording(&cfg, &input).unwrap();
+    let a = replay_heuristic(&input, &dir.join("a.mcap"));
+    let out = dir.join("b.mcap");
+    let b = replay_with(
+        &cfg,
+        &input,
+        &out,
+        &mut instructnav_agent::dcon::planner::HeuristicPlanner::default(),
+    );
+    // The recording's TF carries the same poses as its odometry.
+    assert_eq!(b.session.frames_observed, a.session.frames_observed);
+    assert_eq!(b.session.ingest.poses, a.session.ingest.poses);
+    assert_eq!(
+        b.unmapped_topics.get("/odom"),
+        Some(&(a.session.ingest.poses))
+    );
+    let (msgs, _) = read_all(&out);
+    let stamped: Vec<_> = msgs
+        .iter()
+        .filter(|m| m.topic() == "/cmd_vel")
+        .map(|m| {
+            assert_eq!(m.type_name(), "geometry_msgs/msg/TwistStamped");
+            let ts: TwistStamped = cdr::decode(&m.data).unwrap();
+            assert_eq!(ts.header.frame_id, "base_link");
+            assert!((ts.header.stamp.secs() - t(m)).abs() < 1e-6);
+            (ts.twist.linear.x, ts.twist.angular.z)
+        })
+        .collect();
+    let plain: Vec<_> = commands(&dir.join("a.mcap"))
+        .into_iter()
+        .map(|c| (c.1, c.2))
+        .collect();
+    assert_eq!(stamped, plain);
     std::fs::remove_dir_all(&dir).ok();
 }
