@@ -3,8 +3,6 @@
 use anyhow::Result;
 use instructnav_agent::config::AgentConfig;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 #[cfg(feature = "ros2")]
 pub fn run_cmd(
@@ -17,6 +15,8 @@ pub fn run_cmd(
     duration_s: Option<f64>,
 ) -> Result<()> {
     use instructnav_agent::io::ros2::{run_node, NodeOptions2};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
     if dcon == "oracle" {
         anyhow::bail!("--dcon oracle needs the simulator's ground truth; the robot has none");
     }
