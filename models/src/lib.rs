@@ -11,6 +11,7 @@ pub mod cassette;
 pub mod chat;
 pub mod config;
 pub mod embed;
+pub mod local;
 pub mod remote;
 
 pub use chat::{ChatMessage, ChatRequest, Completion, GenerateOptions, Part, Role, TextBackend};

@@ -1,0 +1,355 @@
+//! Gemma 3 from a GGUF file on candle: our forward pass, so the context (RoPE tables, masks) is
+//! bounded by the configured length and the KV cache can be cut back to a shared prefix.
+//!
+//! Per layer (pre- and post-norm residual blocks, as Gemma 3 defines them):
+//! `h = x + post_attn_norm(attn(attn_norm(x)))`, `y = h + post_ffn_norm(down(gelu(gate(h)) * up(h)))`.
+//! Attention: grouped-query, RMS-normed q and k per head, rotary embeddings (base 10 000 on the
+//! sliding-window layers — five of every six — and `rope.freq_base` on the global ones), scale
+//! `1/sqrt(head_dim)`, a causal mask that on sliding layers also hides keys more than
+//! `attention.sliding_window` positions back. Embeddings are scaled by `sqrt(hidden)`; the output
+//! projection is the tied embedding matrix.
+//!
+//! Q5_0 tensors (this GGUF stores q/k/v and gate/up so, as 640 is not a multiple of 256) run on
+//! candle's scalar Q5_0 kernel; with `requantize` they are converted to Q8_0 at load.
+
+use candle_core::quantized::{gguf_file, GgmlDType, QMatMul, QTensor};
+use candle_core::{DType, Device, IndexOp, Module, Tensor, D};
+use candle_transformers::quantized_nn::RmsNorm;
+use std::path::Path;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    #[error("{file}: {message}")]
+    File { file: String, message: String },
+    #[error("model: {0}")]
+    Candle(#[from] candle_core::Error),
+}
+
+struct Layer {
+    wq: QMatMul,
+    wk: QMatMul,
+    wv: QMatMul,
+    wo: QMatMul,
+    q_norm: RmsNorm,
+    k_norm: RmsNorm,
+    attn_norm: RmsNorm,
+    post_attn_norm: RmsNorm,
+    ffn_norm: RmsNorm,
+    post_ffn_norm: RmsNorm,
+    gate: QMatMul,
+    up: QMatMul,
+    down: QMatMul,
+    sliding: bool,
+}
+
+/// Keys and values per layer, `(1, n_kv_head, positions, head_dim)`.
+#[derive(Clone, Default)]
+pub struct KvCache {
+    layers: Vec<Option<(Tensor, Tensor)>>,
+    len: usize,
+}
+
+impl KvCache {
+    pub fn len(&self) -> usize {
+        self.len
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+    /// Keeps the first `n` positions (a shared prompt prefix).
+    pub fn truncate(&mut self, n: usize) -> candle_core::Result<()> {
+        if n >= self.len {
+            return Ok(());
+        }
+        for (k, v) in self.layers.iter_mut().flatten() {
+            *k = k.narrow(2, 0, n)?;
+            *v = v.narrow(2, 0, n)?;
+        }
+        self.len = n;
+        Ok(())
+    }
+}
+
+pub struct Gemma3 {
+    embed: Tensor,
+    hidden: usize,
+    layers: Vec<Layer>,
+    norm: RmsNorm,
+    output: QMatMul,
+    n_head: usize,
+    n_kv: usize,
+    head_dim: usize,
+    window: usize,
+    /// `(cos, sin)`, `(context, head_dim / 2)`, for the sliding and the global layers.
+    rope_local: (Tensor, Tensor),
+    rope_global: (Tensor, Tensor),
+    pub context: usize,
+    device: Device,
+    /// How many tensors were re-quantized Q5_0 → Q8_0 at load.
+    pub requantized: usize,
+}
+
+fn rope_tables(
+    head_dim: usize,
+    base: f32,
+    context: usize,
+    dev: &Device,
+) -> candle_core::Result<(Tensor, Tensor)> {
+    let inv: Vec<f32> = (0..head_dim)
+        .step_by(2)
+        .map(|i| 1.0 / base.powf(i as f32 / head_dim as f32))
+        .collect();
+    let inv = Tensor::new(inv.as_slice(), dev)?.reshape((1, head_dim / 2))?;
+    let pos = Tensor::arange(0u32, context as u32, dev)?
+        .to_dtype(DType::F32)?
+        .reshape((context, 1))?;
+    let angles = pos.matmul(&inv)?;
+    Ok((angles.cos()?, angles.sin()?))
+}
+
+impl Gemma3 {
+    /// Loads `path` (architecture `gemma3`) for at most `context` positions.
+    pub fn load(
+        path: &Path,
+        context: usize,
+        requantize: bool,
+    ) -> Result<(Self, gguf_file::Content), ModelError> {
+        let file_err = |m: String| ModelError::File {
+            file: path.display().to_string(),
+            message: m,
+        };
+        let mut f = std::fs::File::open(path).map_err(|e| {
+            file_err(format!(
+                "{e} (install the small models with models/fetch-weights)"
+            ))
+        })?;
+        let ct = gguf_file::Content::read(&mut f).map_err(|e| file_err(e.to_string()))?;
+        let arch = ct
+            .metadata
+            .get("general.architecture")
+            .and_then(|v| v.to_string().ok().cloned())
+            .unwrap_or_default();
+        if arch != "gemma3" {
+            return Err(file_err(format!(
+                "architecture {arch:?} is not gemma3 (for Llama use kind = \"local\" with arch = \"llama\")"
+            )));
+        }
+        let md = |k: &str| {
+            ct.metadata
+                .get(&format!("gemma3.{k}"))
+                .ok_or_else(|| file_err(format!("no `gemma3.{k}` in the metadata")))
+        };
+        let u = |k: &str| -> Result<usize, ModelError> {
+            Ok(md(k)?.to_u32().map_err(|e| file_err(e.to_string()))? as usize)
+        };
+        let n_head = u("attention.head_count")?;
+        let n_kv = u("attention.head_count_kv")?;
+        let layers_n = u("block_count")?;
+        let hidden = u("embedding_length")?;
+        let head_dim = u("attention.key_length")?;
+        let window = u("attention.sliding_window")?;
+        let max_ctx = u("context_length").unwrap_or(context);
+        let eps = md("attention.layer_norm_rms_epsilon")?
+            .to_f32()
+            .map_err(|e| file_err(e.to_string()))? as f64;
+        let base_global = md("rope.freq_base")
+            .ok()
+            .and_then(|v| v.to_f32().ok())
+            .unwrap_or(1_000_000.0);
+        let base_local = md("rope.local_freq_base")
+            .ok()
+            .and_then(|v| v.to_f32().ok())
+            .unwrap_or(10_000.0);
+        let pattern = md("attention.sliding_window_type")
+            .ok()
+            .and_then(|v| v.to_u32().ok())
+            .unwrap_or(6) as usize;
+        let context = context.min(max_ctx).max(16);
+        let dev = Device::Cpu;
+        let mut requantized = 0;
+        let mut tensor = |name: &str| -> Result<QTensor, ModelError> {
+            ct.tensor(&mut f, name, &dev)
+                .map_err(|e| file_err(format!("tensor {name}: {e}")))
+        };
+        let mut matmul = |name: &str,
+                          t: &mut dyn FnMut(&str) -> Result<QTensor, ModelError>|
+         -> Result<QMatMul, ModelError> {
+            let mut q = t(name)?;
+            if requantize && q.dtype() == GgmlDType::Q5_0 {
+                q = QTensor::quantize(&q.dequantize(&dev)?, GgmlDType::Q8_0)?;
+                requantized += 1;
+            }
+            Ok(QMatMul::from_qtensor(q)?)
+        };
+        let embed_q = tensor("token_embd.weight")?;
+        let embed = embed_q.dequantize_f16(&dev)?;
+        let output = QMatMul::from_qtensor(match tensor("output.weight") {
+            Ok(t) => t,
+            Err(_) => embed_q,
+        })?;
+        let norm = RmsNorm::from_qtensor(tensor("output_norm.weight")?, eps)?;
+        let mut layers = Vec::with_capacity(layers_n);
+        for i in 0..layers_n {
+            let p = format!("blk.{i}");
+            let mut n = |s: &str| -> Result<RmsNorm, ModelError> {
+                Ok(RmsNorm::from_qtensor(tensor(&format!("{p}.{s}.weight"))?, eps)?)
+            };
+            let q_norm = n("attn_q_norm")?;
+            let k_norm = n("attn_k_norm")?;
+            let attn_norm = n("attn_norm")?;
+            let post_attn_norm = n("post_attention_norm")?;
+            let ffn_norm = n("ffn_norm")?;
+            let post_ffn_norm = n("post_ffw_norm")?;
+            let mut m = |s: &str| matmul(&format!("{p}.{s}.weight"), &mut tensor);
+            layers.push(Layer {
+                wq: m("attn_q")?,
+                wk: m("attn_k")?,
+                wv: m("attn_v")?,
+                wo: m("attn_output")?,
+                gate: m("ffn_gate")?,
+                up: m("ffn_up")?,
+                down: m("ffn_down")?,
+                q_norm,
+                k_norm,
+                attn_norm,
+                post_attn_norm,
+                ffn_norm,
+                post_ffn_norm,
+                sliding: (i + 1) % pattern.max(1) != 0,
+            });
+        }
+        let rope_local = rope_tables(head_dim, base_local, context, &dev)?;
+        let rope_global = rope_tables(head_dim, base_global, context, &dev)?;
+        Ok((
+            Gemma3 {
+                embed,
+                hidden,
+                layers,
+                norm,
+                output,
+                n_head,
+                n_kv,
+                head_dim,
+                window,
+                rope_local,
+                rope_global,
+                context,
+                device: dev,
+                requantized,
+            },
+            ct,
+        ))
+    }
+
+    pub fn new_cache(&self) -> KvCache {
+        KvCache {
+            layers: vec![None; self.layers.len()],
+            len: 0,
+        }
+    }
+
+    /// Additive mask `(L, T)` for `L` new positions after `past` cached ones.
+    fn mask(&self, l: usize, past: usize, sliding: bool) -> candle_core::Result<Tensor> {
+        let t = past + l;
+        let mut m = vec![0f32; l * t];
+        for i in 0..l {
+            let qi = past + i;
+            for j in 0..t {
+                let hidden = j > qi || (sliding && qi - j > self.window);
+                if hidden {
+                    m[i * t + j] = f32::NEG_INFINITY;
+                }
+            }
+        }
+        Tensor::from_vec(m, (1, 1, l, t), &self.device)
+    }
+
+    /// Runs `tokens` after what `cache` holds; returns the logits `(vocab,)` of the last one.
+    pub fn forward(&self, tokens: &[u32], cache: &mut KvCache) -> Result<Tensor, ModelError> {
+        let l = tokens.len();
+        let past = cache.len;
+        if l == 0 {
+            return Err(ModelError::Candle(candle_core::Error::Msg(
+                "forward with no tokens".into(),
+            )));
+        }
+        if past + l > self.context {
+            return Err(ModelError::Candle(candle_core::Error::Msg(format!(
+                "{} positions exceed the configured context of {}",
+                past + l,
+                self.context
+            ))));
+        }
+        if cache.layers.len() != self.layers.len() {
+            *cache = self.new_cache();
+        }
+        let ids = Tensor::new(tokens, &self.device)?;
+        let mut x = self
+            .embed
+            .index_select(&ids, 0)?
+            .to_dtype(DType::F32)?
+            .unsqueeze(0)?;
+        x = (x * (self.hidden as f64).sqrt())?;
+        let masks = if l > 1 {
+            Some((self.mask(l, past, true)?, self.mask(l, past, false)?))
+        } else {
+            None
+        };
+        for (layer, kv) in self.layers.iter().zip(cache.layers.iter_mut()) {
+            let h = layer.attn_norm.forward(&x)?;
+            let (cos, sin) = if layer.sliding {
+                &self.rope_local
+            } else {
+                &self.rope_global
+            };
+            let cos = cos.narrow(0, past, l)?;
+            let sin = sin.narrow(0, past, l)?;
+            let heads = |t: Tensor, n: usize| -> candle_core::Result<Tensor> {
+                t.reshape((1, l, n, self.head_dim))?.transpose(1, 2)?.contiguous()
+            };
+            let q = heads(layer.wq.forward(&h)?, self.n_head)?;
+            let k = heads(layer.wk.forward(&h)?, self.n_kv)?;
+            let v = heads(layer.wv.forward(&h)?, self.n_kv)?;
+            let q = candle_nn::rotary_emb::rope(&layer.q_norm.forward(&q)?.contiguous()?, &cos, &sin)?;
+            let k = candle_nn::rotary_emb::rope(&layer.k_norm.forward(&k)?.contiguous()?, &cos, &sin)?;
+            let (k, v) = match kv.take() {
+                Some((pk, pv)) => (Tensor::cat(&[&pk, &k], 2)?, Tensor::cat(&[&pv, &v], 2)?),
+                None => (k, v),
+            };
+            *kv = Some((k.clone(), v.clone()));
+            let rep = self.n_head / self.n_kv;
+            let k = candle_transformers::utils::repeat_kv(k, rep)?.contiguous()?;
+            let v = candle_transformers::utils::repeat_kv(v, rep)?.contiguous()?;
+            let mut att = (q.matmul(&k.t()?)? / (self.head_dim as f64).sqrt())?;
+            if let Some((ms, mg)) = &masks {
+                let m = if layer.sliding { ms } else { mg };
+                att = att.broadcast_add(m)?;
+            }
+            let att = candle_nn::ops::softmax_last_dim(&att)?;
+            let o = att
+                .matmul(&v)?
+                .transpose(1, 2)?
+                .reshape((1, l, self.n_head * self.head_dim))?;
+            let o = layer.post_attn_norm.forward(&layer.wo.forward(&o)?)?;
+            let h = (o + &x)?;
+            let f = layer.ffn_norm.forward(&h)?;
+            let g = layer.gate.forward(&f)?.gelu()?;
+            let u = layer.up.forward(&f)?;
+            let f = layer.post_ffn_norm.forward(&layer.down.forward(&(g * u)?)?)?;
+            x = (f + h)?;
+        }
+        cache.len = past + l;
+        let last = x.i((.., l - 1, ..))?;
+        let logits = self.output.forward(&self.norm.forward(&last)?)?;
+        Ok(logits.squeeze(0)?.to_dtype(DType::F32)?)
+    }
+
+    pub fn vocab(&self) -> usize {
+        self.embed.dims()[0]
+    }
+}
+
+/// Index of the largest value.
+pub fn argmax(logits: &Tensor) -> candle_core::Result<u32> {
+    logits.argmax(D::Minus1)?.to_scalar::<u32>()
+}

@@ -1,0 +1,215 @@
+//! The tokenizer of a GGUF file whose `tokenizer.ggml.model` is `llama` (SentencePiece BPE:
+//! Llama 2, Gemma, Mistral), built as a `tokenizers` BPE model from the GGUF vocabulary.
+//!
+//! SentencePiece BPE merges, at each step, the adjacent pair whose concatenation is the vocabulary
+//! piece with the highest score. The same result as a ranked merge list: every split of a normal
+//! piece into two vocabulary pieces is a merge, ranked by that piece's score (highest first).
+//! Spaces become `▁` (no prefix space when `add_space_prefix` is false), characters outside the
+//! vocabulary fall back to `<0xXX>` byte pieces, control pieces (`<bos>`, `<start_of_turn>`, ...)
+//! are special tokens matched in the text, and BOS is prepended by the caller.
+
+use ahash::AHashMap;
+use candle_core::quantized::gguf_file::{Content, Value};
+use tokenizers::decoders::byte_fallback::ByteFallback;
+use tokenizers::decoders::fuse::Fuse;
+use tokenizers::decoders::sequence::Sequence;
+use tokenizers::models::bpe::BPE;
+use tokenizers::normalizers::replace::Replace;
+use tokenizers::{AddedToken, DecoderWrapper, NormalizerWrapper, Tokenizer};
+
+/// SentencePiece token types as GGUF stores them.
+const NORMAL: i32 = 1;
+const CONTROL: i32 = 3;
+const USER_DEFINED: i32 = 4;
+
+pub struct GgufTokenizer {
+    pub tokenizer: Tokenizer,
+    pub bos: u32,
+    pub eos: u32,
+    /// Every token's text as it would appear decoded (`▁` as space, byte pieces as their byte
+    /// when it is ASCII), for constrained decoding.
+    pub pieces: Vec<String>,
+    pub add_bos: bool,
+}
+
+fn meta<'a>(ct: &'a Content, key: &str) -> Result<&'a Value, String> {
+    ct.metadata
+        .get(key)
+        .ok_or_else(|| format!("GGUF metadata has no `{key}`"))
+}
+
+fn strings(v: &Value, key: &str) -> Result<Vec<String>, String> {
+    let arr = v.to_vec().map_err(|e| format!("`{key}`: {e}"))?;
+    arr.iter()
+        .map(|x| x.to_string().cloned().map_err(|e| format!("`{key}`: {e}")))
+        .collect()
+}
+
+impl GgufTokenizer {
+    pub fn from_gguf(ct: &Content) -> Result<Self, String> {
+        let model = meta(ct, "tokenizer.ggml.model")?
+            .to_string()
+            .map_err(|e| e.to_string())?;
+        if model != "llama" {
+            return Err(format!(
+                "tokenizer.ggml.model = {model:?}: only SentencePiece BPE (\"llama\") is supported"
+            ));
+        }
+        let tokens = strings(meta(ct, "tokenizer.ggml.tokens")?, "tokenizer.ggml.tokens")?;
+        let scores: Vec<f32> = meta(ct, "tokenizer.ggml.scores")?
+            .to_vec()
+            .map_err(|e| e.to_string())?
+            .iter()
+            .map(|v| v.to_f32().unwrap_or(0.0))
+            .collect();
+        let types: Vec<i32> = meta(ct, "tokenizer.ggml.token_type")?
+            .to_vec()
+            .map_err(|e| e.to_string())?
+            .iter()
+            .map(|v| v.to_i32().unwrap_or(NORMAL))
+            .collect();
+        if scores.len() != tokens.len() || types.len() != tokens.len() {
+            return Err(format!(
+                "{} tokens but {} scores and {} types",
+                tokens.len(),
+                scores.len(),
+                types.len()
+            ));
+        }
+        let id = |k: &str, default: u32| {
+            ct.metadata
+                .get(k)
+                .and_then(|v| v.to_u32().ok())
+                .unwrap_or(default)
+        };
+        let bos = id("tokenizer.ggml.bos_token_id", 1);
+        let eos = id("tokenizer.ggml.eos_token_id", 2);
+        let unk = id("tokenizer.ggml.unknown_token_id", 0);
+        let add_bos = ct
+            .metadata
+            .get("tokenizer.ggml.add_bos_token")
+            .and_then(|v| v.to_bool().ok())
+            .unwrap_or(true);
+        let space_prefix = ct
+            .metadata
+            .get("tokenizer.ggml.add_space_prefix")
+            .and_then(|v| v.to_bool().ok())
+            .unwrap_or(true);
+
+        let mut vocab = AHashMap::with_capacity(tokens.len());
+        for (i, t) in tokens.iter().enumerate() {
+            vocab.entry(t.clone()).or_insert(i as u32);
+        }
+        // Merges: every split of a normal piece into two pieces of the vocabulary.
+        let mut ranked: Vec<(f32, u32, String, String)> = Vec::new();
+        for (i, t) in tokens.iter().enumerate() {
+            if types[i] != NORMAL || t.chars().nth(1).is_none() {
+                continue;
+            }
+            for (k, _) in t.char_indices().skip(1) {
+                let (a, b) = t.split_at(k);
+                if vocab.contains_key(a) && vocab.contains_key(b) {
+                    ranked.push((scores[i], i as u32, a.to_string(), b.to_string()));
+                }
+            }
+        }
+        ranked.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)));
+        let merges = ranked.into_iter().map(|(_, _, a, b)| (a, b)).collect();
+        let unk_token = tokens
+            .get(unk as usize)
+            .cloned()
+            .unwrap_or_else(|| "<unk>".into());
+        let bpe = BPE::builder()
+            .vocab_and_merges(vocab, merges)
+            .unk_token(unk_token)
+            .byte_fallback(true)
+            .fuse_unk(true)
+            .build()
+            .map_err(|e| format!("BPE model: {e}"))?;
+        let mut tk = Tokenizer::new(bpe);
+        let space = Replace::new(" ", "▁").map_err(|e| e.to_string())?;
+        if space_prefix {
+            let prepend = tokenizers::normalizers::prepend::Prepend::new("▁".into());
+            tk.with_normalizer(Some(NormalizerWrapper::Sequence(
+                tokenizers::normalizers::Sequence::new(vec![prepend.into(), space.into()]),
+            )))
+            .map_err(|e| e.to_string())?;
+        } else {
+            tk.with_normalizer(Some(space))
+                .map_err(|e| e.to_string())?;
+        }
+        tk.with_decoder(Some(DecoderWrapper::Sequence(Sequence::new(vec![
+            DecoderWrapper::Replace(Replace::new("▁", " ").map_err(|e| e.to_string())?),
+            DecoderWrapper::ByteFallback(ByteFallback::new()),
+            DecoderWrapper::Fuse(Fuse::new()),
+        ]))));
+        // Control pieces are special (skipped when decoding); user-defined pieces (runs of
+        // newlines and spaces, markup) are matched whole in the raw text, as llama.cpp does.
+        let special: Vec<AddedToken> = tokens
+            .iter()
+            .zip(&types)
+            .filter(|(_, &ty)| ty == CONTROL)
+            .map(|(t, _)| AddedToken::from(t.clone(), true))
+            .collect();
+        tk.add_special_tokens(special).map_err(|e| e.to_string())?;
+        let user: Vec<AddedToken> = tokens
+            .iter()
+            .zip(&types)
+            .filter(|(_, &ty)| ty == USER_DEFINED)
+            .map(|(t, _)| AddedToken::from(t.clone(), false).normalized(false))
+            .collect();
+        tk.add_tokens(user).map_err(|e| e.to_string())?;
+        let pieces = tokens
+            .iter()
+            .map(|t| match byte_piece(t) {
+                Some(b) if b.is_ascii() => (b as char).to_string(),
+                Some(_) => String::new(),
+                None => t.replace('▁', " "),
+            })
+            .collect();
+        Ok(GgufTokenizer {
+            tokenizer: tk,
+            bos,
+            eos,
+            pieces,
+            add_bos,
+        })
+    }
+
+    /// Token ids of `text` (special tokens in it are matched), BOS first when the model wants it.
+    pub fn encode(&self, text: &str, bos: bool) -> Result<Vec<u32>, String> {
+        let enc = self
+            .tokenizer
+            .encode(text, false)
+            .map_err(|e| format!("tokenize: {e}"))?;
+        let mut ids = Vec::with_capacity(enc.len() + 1);
+        if bos && self.add_bos {
+            ids.push(self.bos);
+        }
+        ids.extend_from_slice(enc.get_ids());
+        Ok(ids)
+    }
+
+    pub fn decode(&self, ids: &[u32]) -> Result<String, String> {
+        self.tokenizer
+            .decode(ids, true)
+            .map_err(|e| format!("detokenize: {e}"))
+    }
+
+    pub fn token_id(&self, piece: &str) -> Option<u32> {
+        self.tokenizer.token_to_id(piece)
+    }
+
+    pub fn vocab_size(&self) -> usize {
+        self.pieces.len()
+    }
+}
+
+/// `<0xAB>` → 0xAB.
+fn byte_piece(t: &str) -> Option<u8> {
+    let h = t.strip_prefix("<0x")?.strip_suffix('>')?;
+    if h.len() != 2 {
+        return None;
+    }
+    u8::from_str_radix(h, 16).ok()
+}
