@@ -185,6 +185,19 @@ enum DebugCmd {
         #[arg(long, default_value_t = 200)]
         max_tokens: u32,
     },
+    /// Measures a local backend (kind = "local") on a DCoN prompt; prints one JSON line:
+    /// load_s, prompt_tok_s, gen_tok_s, constrained_overhead, prefix-cached prompt time,
+    /// peak_rss_mib, threads.
+    LlmBench {
+        #[arg(long)]
+        backend: PathBuf,
+        /// Print only the JSON line.
+        #[arg(long)]
+        json: bool,
+        /// Unconstrained tokens to generate for the generation rate.
+        #[arg(long, default_value_t = 48)]
+        gen_tokens: u32,
+    },
     /// Checks the configuration and prints the bytes of every arena `Agent::new` allocates.
     Memory {
         /// Robot config (TOML), overriding the one the agent config names.
@@ -468,6 +481,11 @@ fn run() -> Result<()> {
                     c.completion_tokens
                 );
             }
+            DebugCmd::LlmBench {
+                backend,
+                json,
+                gen_tokens,
+            } => cli::llm_bench::llm_bench(backend, *json, *gen_tokens)?,
             DebugCmd::Memory { robot } => {
                 let cfg = load_config(&cli, robot.as_ref())?;
                 let agent = Agent::new(&cfg)?;

@@ -37,6 +37,8 @@ pub struct BackendConfig {
     pub record: Option<PathBuf>,
     #[serde(default)]
     pub remote: Option<RemoteConfig>,
+    #[serde(default)]
+    pub local: Option<crate::local::LocalConfig>,
 }
 
 impl BackendConfig {
@@ -81,8 +83,17 @@ pub fn build_backend(file: &Path) -> Result<Box<dyn TextBackend>, BackendError> 
                 .ok_or_else(|| err("kind = \"cassette\" needs cassette = \"FILE.jsonl\""))?;
             Ok(Box::new(Replay::load(&dir.join(c))?))
         }
-        Kind::Local => Err(err(
-            "kind = \"local\": the candle backends are not built yet; use remote or cassette",
-        )),
+        Kind::Local => {
+            let mut local = cfg
+                .local
+                .clone()
+                .ok_or_else(|| err("kind = \"local\" needs a [local] table"))?;
+            local.model = dir.join(&local.model);
+            let b = crate::local::LocalBackend::load(local, file)?;
+            match &cfg.record {
+                Some(r) => Ok(Box::new(Recorder::new(b, &dir.join(r))?)),
+                None => Ok(Box::new(b)),
+            }
+        }
     }
 }

@@ -288,13 +288,14 @@ pub fn build_planner(
     let planner: Box<dyn Planner> = match dcon {
         "heuristic" => Box::new(HeuristicPlanner::with_embedder(embedder.clone())),
         "oracle" => Box::new(OraclePlanner::default()),
-        "remote" | "cassette" => {
-            let file = backend.with_context(|| format!("--dcon {dcon} needs --backend FILE.toml (see config/backends/)"))?;
+        "remote" | "cassette" | "local" => {
+            let file = backend.with_context(|| format!("--dcon {dcon} needs --backend FILE.toml (see config/backends/; local: gemma3-270m.toml)"))?;
             let b = instructnav_models::build_backend(file)?;
             Box::new(instructnav_agent::dcon::planner::LlmPlanner::new(b, dcon))
         }
-        "local" => anyhow::bail!("--dcon local: the candle backends are not built yet; use heuristic, oracle, remote or cassette"),
-        other => anyhow::bail!("unknown --dcon `{other}` (expected heuristic, oracle, remote or cassette)"),
+        other => anyhow::bail!(
+            "unknown --dcon `{other}` (expected heuristic, oracle, remote, cassette or local)"
+        ),
     };
     Ok((planner, embedder))
 }

@@ -267,15 +267,24 @@ impl LlmPlanner {
         }
     }
 
-    /// The JSON schema of a DCoN answer.
-    pub fn schema() -> serde_json::Value {
+    /// The JSON schema of a DCoN answer to `req`: the action one of the DCoN actions, the landmark
+    /// one of the observed labels, the labels the instruction names, `doorway`, or empty (for
+    /// Explore). Local backends decode under it (the answer always parses); remote ones get it as
+    /// `response_format`.
+    pub fn schema(req: &DecisionRequest) -> serde_json::Value {
         let actions: Vec<&str> = super::NavAction::ALL.iter().map(|a| a.name()).collect();
+        let mut landmarks: Vec<String> = req.observed.clone();
+        landmarks.extend(HeuristicPlanner::targets_of(&req.instruction).0);
+        landmarks.push("doorway".into());
+        landmarks.push(String::new());
+        let mut seen = std::collections::HashSet::new();
+        landmarks.retain(|l| seen.insert(l.clone()));
         serde_json::json!({
             "type": "object",
             "properties": {
                 "Reason": {"type": "string"},
                 "Action": {"type": "string", "enum": actions},
-                "Landmark": {"type": "string"},
+                "Landmark": {"type": "string", "enum": landmarks},
                 "Flag": {"type": "boolean"}
             },
             "required": ["Reason", "Action", "Landmark", "Flag"],
@@ -289,13 +298,13 @@ impl Planner for LlmPlanner {
         self.label.clone()
     }
     fn reset(&mut self, _instruction: &str) {}
-    fn answer(&mut self, _req: &DecisionRequest, prompt: &str) -> Result<String, PlannerError> {
+    fn answer(&mut self, req: &DecisionRequest, prompt: &str) -> Result<String, PlannerError> {
         use instructnav_models::{ChatMessage, ChatRequest, GenerateOptions, Role};
         let mut req = ChatRequest {
             messages: vec![ChatMessage::text(Role::User, prompt)],
             options: GenerateOptions {
                 max_tokens: 200,
-                json_schema: Some(Self::schema()),
+                json_schema: Some(Self::schema(req)),
                 ..GenerateOptions::default()
             },
         };

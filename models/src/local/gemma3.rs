@@ -192,7 +192,10 @@ impl Gemma3 {
         for i in 0..layers_n {
             let p = format!("blk.{i}");
             let mut n = |s: &str| -> Result<RmsNorm, ModelError> {
-                Ok(RmsNorm::from_qtensor(tensor(&format!("{p}.{s}.weight"))?, eps)?)
+                Ok(RmsNorm::from_qtensor(
+                    tensor(&format!("{p}.{s}.weight"))?,
+                    eps,
+                )?)
             };
             let q_norm = n("attn_q_norm")?;
             let k_norm = n("attn_k_norm")?;
@@ -305,13 +308,17 @@ impl Gemma3 {
             let cos = cos.narrow(0, past, l)?;
             let sin = sin.narrow(0, past, l)?;
             let heads = |t: Tensor, n: usize| -> candle_core::Result<Tensor> {
-                t.reshape((1, l, n, self.head_dim))?.transpose(1, 2)?.contiguous()
+                t.reshape((1, l, n, self.head_dim))?
+                    .transpose(1, 2)?
+                    .contiguous()
             };
             let q = heads(layer.wq.forward(&h)?, self.n_head)?;
             let k = heads(layer.wk.forward(&h)?, self.n_kv)?;
             let v = heads(layer.wv.forward(&h)?, self.n_kv)?;
-            let q = candle_nn::rotary_emb::rope(&layer.q_norm.forward(&q)?.contiguous()?, &cos, &sin)?;
-            let k = candle_nn::rotary_emb::rope(&layer.k_norm.forward(&k)?.contiguous()?, &cos, &sin)?;
+            let q =
+                candle_nn::rotary_emb::rope(&layer.q_norm.forward(&q)?.contiguous()?, &cos, &sin)?;
+            let k =
+                candle_nn::rotary_emb::rope(&layer.k_norm.forward(&k)?.contiguous()?, &cos, &sin)?;
             let (k, v) = match kv.take() {
                 Some((pk, pv)) => (Tensor::cat(&[&pk, &k], 2)?, Tensor::cat(&[&pv, &v], 2)?),
                 None => (k, v),
@@ -326,16 +333,18 @@ impl Gemma3 {
                 att = att.broadcast_add(m)?;
             }
             let att = candle_nn::ops::softmax_last_dim(&att)?;
-            let o = att
-                .matmul(&v)?
-                .transpose(1, 2)?
-                .reshape((1, l, self.n_head * self.head_dim))?;
+            let o =
+                att.matmul(&v)?
+                    .transpose(1, 2)?
+                    .reshape((1, l, self.n_head * self.head_dim))?;
             let o = layer.post_attn_norm.forward(&layer.wo.forward(&o)?)?;
             let h = (o + &x)?;
             let f = layer.ffn_norm.forward(&h)?;
             let g = layer.gate.forward(&f)?.gelu()?;
             let u = layer.up.forward(&f)?;
-            let f = layer.post_ffn_norm.forward(&layer.down.forward(&(g * u)?)?)?;
+            let f = layer
+                .post_ffn_norm
+                .forward(&layer.down.forward(&(g * u)?)?)?;
             x = (f + h)?;
         }
         cache.len = past + l;

@@ -135,8 +135,7 @@ impl GgufTokenizer {
             )))
             .map_err(|e| e.to_string())?;
         } else {
-            tk.with_normalizer(Some(space))
-                .map_err(|e| e.to_string())?;
+            tk.with_normalizer(Some(space)).map_err(|e| e.to_string())?;
         }
         tk.with_decoder(Some(DecoderWrapper::Sequence(Sequence::new(vec![
             DecoderWrapper::Replace(Replace::new("▁", " ").map_err(|e| e.to_string())?),
