@@ -76,6 +76,9 @@ pub fn llm_bench(file: &Path, json: bool, gen_tokens: u32) -> Result<()> {
     let per = |s: f64, n: usize| if n == 0 { f64::NAN } else { s / n as f64 };
     let free_tok_s = per(cold.gen_s, cold.gen_tokens);
     let cons_tok_s = per(cons.gen_s, cons.gen_tokens);
+    // The grammar's own cost per chosen token, relative to an unconstrained token.
+    let chosen = cons.gen_tokens - cons.forced_tokens;
+    let overhead = per(cons.grammar_s, chosen) / free_tok_s;
     let line = serde_json::json!({
         "backend": b.name(),
         "threads": b.threads(),
@@ -87,7 +90,8 @@ pub fn llm_bench(file: &Path, json: bool, gen_tokens: u32) -> Result<()> {
         "constrained_tokens": cons.gen_tokens,
         "constrained_forced_tokens": cons.forced_tokens,
         "constrained_tok_s": 1.0 / cons_tok_s,
-        "constrained_overhead": cons_tok_s / free_tok_s - 1.0,
+        "constrained_overhead": overhead,
+        "constrained_answer_s": cons.gen_s,
         "next_decision_prompt_s": next.prompt_s,
         "next_decision_cached_tokens": next.cached_tokens,
         "next_decision_prompt_tokens": next.prompt_tokens,

@@ -67,6 +67,8 @@ pub struct GenStats {
     pub gen_s: f64,
     /// Generated tokens that were forced (JSON punctuation), not chosen.
     pub forced_tokens: usize,
+    /// Time spent applying the grammar (masks, allowed-token selection), not in the model.
+    pub grammar_s: f64,
 }
 
 pub struct LocalBackend {
@@ -223,6 +225,7 @@ impl LocalBackend {
         let t0 = Instant::now();
         let mut out: Vec<u32> = Vec::new();
         let mut forced = 0;
+        let mut grammar_s = 0.0;
         let budget = self.model.context;
         let push = |me: &mut Self,
                     t: u32,
@@ -239,10 +242,17 @@ impl LocalBackend {
         while i < segs.len() {
             match &segs[i] {
                 Segment::Literal(text) => {
-                    for t in self.tok.encode(text, false).map_err(|e| self.err(e))? {
-                        logits = push(self, t, &mut cache, &mut out)?;
-                        forced += 1;
+                    // Forced text needs no choice: one forward pass over all its tokens.
+                    let toks = self.tok.encode(text, false).map_err(|e| self.err(e))?;
+                    if cache.len() + toks.len() + 1 >= budget {
+                        return Err(self.err("the answer ran past the configured context"));
                     }
+                    logits = self
+                        .model
+                        .forward(&toks, &mut cache)
+                        .map_err(|e| self.err(e))?;
+                    forced += toks.len();
+                    out.extend(toks);
                 }
                 Segment::FreeString { max_tokens } => {
                     // The closing literal's first token ends the string when the model picks it.
@@ -257,6 +267,7 @@ impl LocalBackend {
                         if n >= *max_tokens || Instant::now() > deadline {
                             break;
                         }
+                        let tg = Instant::now();
                         let masked = (&logits + &self.free_mask).map_err(|e| self.err(e))?;
                         let best_free = argmax(&masked).map_err(|e| self.err(e))?;
                         if let Some(&c) = close.first() {
@@ -267,9 +278,11 @@ impl LocalBackend {
                                     .map_err(|e| self.err(e))
                             };
                             if n > 0 && at(c)? >= at(best_free)? {
+                                grammar_s += tg.elapsed().as_secs_f64();
                                 break;
                             }
                         }
+                        grammar_s += tg.elapsed().as_secs_f64();
                         logits = push(self, best_free, &mut cache, &mut out)?;
                         n += 1;
                     }
@@ -295,6 +308,7 @@ impl LocalBackend {
                         if node.is_leaf() {
                             break;
                         }
+                        let tg = Instant::now();
                         let end = node.terminal.then_some(close).flatten();
                         let allowed: Vec<u32> = node.next().chain(end).collect();
                         let ids = Tensor::new(allowed.as_slice(), &Device::Cpu)
@@ -307,6 +321,7 @@ impl LocalBackend {
                             .max_by(|&a, &b| v[a].total_cmp(&v[b]))
                             .map(|k| allowed[k])
                             .ok_or_else(|| self.err("empty choice"))?;
+                        grammar_s += tg.elapsed().as_secs_f64();
                         if Some(pick) == end {
                             break;
                         }
@@ -320,6 +335,7 @@ impl LocalBackend {
         let gen_tokens = out.len();
         self.last.gen_tokens = gen_tokens;
         self.last.forced_tokens = forced;
+        self.last.grammar_s = grammar_s;
         self.last.gen_s = t0.elapsed().as_secs_f64();
         self.tok.decode(&out).map_err(|e| self.err(e))
     }
