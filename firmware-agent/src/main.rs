@@ -26,6 +26,20 @@ struct Cli {
     cmd: Cmd,
 }
 
+/// The planner of `run` and `replay`.
+#[derive(clap::Args)]
+struct PlannerArgs {
+    /// Planner: heuristic, local, remote or cassette (the last three need --backend).
+    #[arg(long, default_value = "heuristic")]
+    dcon: String,
+    /// Backend config for --dcon local / remote / cassette (config/backends/*.toml).
+    #[arg(long)]
+    backend: Option<PathBuf>,
+    /// Sentence-embedding model directory for the heuristic planner.
+    #[arg(long)]
+    embedder: Option<PathBuf>,
+}
+
 #[derive(Subcommand)]
 enum Cmd {
     /// Inspection tools.
@@ -43,13 +57,8 @@ enum Cmd {
         /// The instruction; otherwise the node waits for one on the instruction topic.
         #[arg(long)]
         instruction: Option<String>,
-        /// Planner: heuristic, remote or cassette (the last two need --backend).
-        #[arg(long, default_value = "heuristic")]
-        dcon: String,
-        #[arg(long)]
-        backend: Option<PathBuf>,
-        #[arg(long)]
-        embedder: Option<PathBuf>,
+        #[command(flatten)]
+        planner: PlannerArgs,
         /// Record inputs and outputs to this MCAP (replayable with `instructnav replay`).
         #[arg(long)]
         record: Option<PathBuf>,
@@ -70,13 +79,8 @@ enum Cmd {
         /// The instruction; taken from the recording's instruction topic when omitted.
         #[arg(long)]
         instruction: Option<String>,
-        /// Planner: heuristic, remote or cassette (the last two need --backend).
-        #[arg(long, default_value = "heuristic")]
-        dcon: String,
-        #[arg(long)]
-        backend: Option<PathBuf>,
-        #[arg(long)]
-        embedder: Option<PathBuf>,
+        #[command(flatten)]
+        planner: PlannerArgs,
         /// `max` (as fast as possible) or a factor of the recorded clock (1.0 = real time).
         #[arg(long, default_value = "max")]
         speed: String,
@@ -261,9 +265,7 @@ fn run() -> Result<()> {
         Cmd::Run {
             robot,
             instruction,
-            dcon,
-            backend,
-            embedder,
+            planner,
             record,
             duration_s,
         } => {
@@ -271,9 +273,9 @@ fn run() -> Result<()> {
             cli::robot::run_cmd(
                 &cfg,
                 instruction.clone(),
-                dcon,
-                backend.clone(),
-                embedder.clone(),
+                &planner.dcon,
+                planner.backend.clone(),
+                planner.embedder.clone(),
                 record.clone(),
                 *duration_s,
             )?;
@@ -283,9 +285,7 @@ fn run() -> Result<()> {
             out,
             robot,
             instruction,
-            dcon,
-            backend,
-            embedder,
+            planner,
             speed,
             summary,
         } => {
@@ -298,9 +298,9 @@ fn run() -> Result<()> {
                 out,
                 summary.as_deref(),
                 instruction.clone(),
-                dcon,
-                backend.as_deref(),
-                embedder.as_deref(),
+                &planner.dcon,
+                planner.backend.as_deref(),
+                planner.embedder.as_deref(),
                 speed,
             )?;
         }

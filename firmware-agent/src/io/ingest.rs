@@ -207,6 +207,20 @@ pub fn apply_camera_info(
     Ok(c)
 }
 
+/// Every pixel of `img` (rows `step` bytes apart, `N` bytes per pixel) through `f`.
+fn pixels<T, const N: usize>(img: &Image, step: usize, f: impl Fn(&[u8; N]) -> T) -> Vec<T> {
+    let (w, h) = (img.width as usize, img.height as usize);
+    let mut out = Vec::with_capacity(w * h);
+    for r in 0..h {
+        let row = &img.data[r * step..r * step + w * N];
+        out.extend(
+            row.chunks_exact(N)
+                .map(|b| f(b.try_into().expect("chunks of N bytes"))),
+        );
+    }
+    out
+}
+
 /// Decodes a serialized message of `kind` recorded with `type_name`.
 pub fn decode(
     kind: InputKind,
@@ -715,19 +729,13 @@ impl Ingest {
             "16UC1" | "mono16" => Ok(DepthBuf::Millimetres(self.mono16(topic, img)?)),
             "32FC1" => {
                 let step = self.geometry(topic, img, 4)?;
-                let mut d = Vec::with_capacity((img.width * img.height) as usize);
-                for r in 0..img.height as usize {
-                    let row = &img.data[r * step..r * step + img.width as usize * 4];
-                    d.extend(row.chunks_exact(4).map(|b| {
-                        let b = [b[0], b[1], b[2], b[3]];
-                        if img.is_bigendian != 0 {
-                            f32::from_be_bytes(b)
-                        } else {
-                            f32::from_le_bytes(b)
-                        }
-                    }));
-                }
-                Ok(DepthBuf::Metres(d))
+                Ok(DepthBuf::Metres(pixels(img, step, |b: &[u8; 4]| {
+                    if img.is_bigendian != 0 {
+                        f32::from_be_bytes(*b)
+                    } else {
+                        f32::from_le_bytes(*b)
+                    }
+                })))
             }
             other => Err(IngestError::Encoding {
                 topic: topic.to_string(),
@@ -746,18 +754,13 @@ impl Ingest {
             });
         }
         let step = self.geometry(topic, img, 2)?;
-        let mut d = Vec::with_capacity((img.width * img.height) as usize);
-        for r in 0..img.height as usize {
-            let row = &img.data[r * step..r * step + img.width as usize * 2];
-            d.extend(row.chunks_exact(2).map(|b| {
-                if img.is_bigendian != 0 {
-                    u16::from_be_bytes([b[0], b[1]])
-                } else {
-                    u16::from_le_bytes([b[0], b[1]])
-                }
-            }));
-        }
-        Ok(d)
+        Ok(pixels(img, step, |b: &[u8; 2]| {
+            if img.is_bigendian != 0 {
+                u16::from_be_bytes(*b)
+            } else {
+                u16::from_le_bytes(*b)
+            }
+        }))
     }
 
     fn rgb8(&self, topic: &str, img: &Image) -> Result<Vec<u8>, IngestError> {
@@ -773,16 +776,18 @@ impl Ingest {
             }
         };
         let step = self.geometry(topic, img, 3)?;
-        let mut px = Vec::with_capacity((img.width * img.height * 3) as usize);
-        for r in 0..img.height as usize {
-            let row = &img.data[r * step..r * step + img.width as usize * 3];
-            if bgr {
-                px.extend(row.chunks_exact(3).flat_map(|c| [c[2], c[1], c[0]]));
-            } else {
-                px.extend_from_slice(row);
-            }
-        }
-        Ok(px)
+        let px = pixels(
+            img,
+            step,
+            |c: &[u8; 3]| {
+                if bgr {
+                    [c[2], c[1], c[0]]
+                } else {
+                    *c
+                }
+            },
+        );
+        Ok(px.into_iter().flatten().collect())
     }
 
     /// Each detection's box (pixels, centre and size) becomes a full-box mask.

@@ -207,6 +207,24 @@ pub struct Twist {
 }
 ros_type!(Twist, "geometry_msgs/msg/Twist");
 
+impl Twist {
+    /// A ground robot's twist: `v` forward (m/s), `w` about z (rad/s).
+    pub fn planar(v: f64, w: f64) -> Self {
+        Twist {
+            linear: Vector3 {
+                x: v,
+                y: 0.0,
+                z: 0.0,
+            },
+            angular: Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: w,
+            },
+        }
+    }
+}
+
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TwistStamped {
     pub header: Header,

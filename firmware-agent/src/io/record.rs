@@ -145,16 +145,7 @@ impl<'a> SimRecorder<'a> {
                 covariance: Fixed::default(),
             },
             twist: TwistWithCovariance {
-                twist: Twist {
-                    linear: Vector3 {
-                        x: vx,
-                        ..Default::default()
-                    },
-                    angular: Vector3 {
-                        z: wz,
-                        ..Default::default()
-                    },
-                },
+                twist: Twist::planar(vx, wz),
                 covariance: Fixed::default(),
             },
         };
@@ -286,16 +277,7 @@ impl StepObserver for SimRecorder<'_> {
             // Discrete actions have no velocity; nothing a TurtleBot would publish.
             Command::Discrete(_) => return,
         };
-        let twist = Twist {
-            linear: Vector3 {
-                x: v as f64,
-                ..Default::default()
-            },
-            angular: Vector3 {
-                z: w as f64,
-                ..Default::default()
-            },
-        };
+        let twist = Twist::planar(v as f64, w as f64);
         let topic = self.topic(&self.ros.topics.cmd_vel.clone());
         if let Err(e) = self.bag.write(&topic, ns(CLOCK_BASE_S + t as f64), &twist) {
             tracing::error!("recording stopped: {e}");

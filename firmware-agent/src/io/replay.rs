@@ -12,7 +12,7 @@ use crate::config::{AgentConfig, RosConfig};
 use crate::dcon::planner::Planner;
 use crate::io::bag::{Bag, BagError, BagItem, BagWriter};
 use crate::io::ingest::{apply_camera_info, decode, Input, InputKind, TopicMap};
-use crate::io::msgs::{Header, StringMsg, Twist, TwistStamped, Vector3};
+use crate::io::msgs::{Header, StringMsg, Twist, TwistStamped};
 use crate::io::session::{Output, Session, SessionReport};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -112,16 +112,7 @@ pub fn write_output(w: &mut BagWriter, ros: &RosConfig, o: &Output) -> Result<()
     let t = &ros.topics;
     match o {
         Output::CmdVel { stamp, v, w: wz } => {
-            let twist = Twist {
-                linear: Vector3 {
-                    x: *v as f64,
-                    ..Default::default()
-                },
-                angular: Vector3 {
-                    z: *wz as f64,
-                    ..Default::default()
-                },
-            };
+            let twist = Twist::planar(*v as f64, *wz as f64);
             let topic = ros.resolve(&t.cmd_vel);
             if ros.twist_stamped {
                 let msg = TwistStamped {

@@ -280,16 +280,7 @@ impl Outputs {
     fn publish(&self, o: &Output) {
         let r = match o {
             Output::CmdVel { stamp, v, w } => {
-                let twist = Twist {
-                    linear: Vector3 {
-                        x: *v as f64,
-                        ..Default::default()
-                    },
-                    angular: Vector3 {
-                        z: *w as f64,
-                        ..Default::default()
-                    },
-                };
+                let twist = Twist::planar(*v as f64, *w as f64);
                 match (&self.twist, &self.stamped) {
                     (Some(p), _) => p.publish(twist).map_err(|e| format!("{e:?}")),
                     (_, Some(p)) => p
