@@ -201,6 +201,10 @@ enum DebugCmd {
         /// Unconstrained tokens to generate for the generation rate.
         #[arg(long, default_value_t = 48)]
         gen_tokens: u32,
+        /// Also write the measured prompt and its token ids here (JSON), to run the same prompt
+        /// through another engine (scripts/llama-cpp-bench.py).
+        #[arg(long)]
+        prompt_out: Option<PathBuf>,
     },
     /// Checks the configuration and prints the bytes of every arena `Agent::new` allocates.
     Memory {
@@ -485,7 +489,8 @@ fn run() -> Result<()> {
                 backend,
                 json,
                 gen_tokens,
-            } => cli::llm_bench::llm_bench(backend, *json, *gen_tokens)?,
+                prompt_out,
+            } => cli::llm_bench::llm_bench(backend, *json, *gen_tokens, prompt_out.as_deref())?,
             DebugCmd::Memory { robot } => {
                 let cfg = load_config(&cli, robot.as_ref())?;
                 let agent = Agent::new(&cfg)?;

@@ -38,7 +38,12 @@ fn sample_request(step: usize) -> DecisionRequest {
     }
 }
 
-pub fn llm_bench(file: &Path, json: bool, gen_tokens: u32) -> Result<()> {
+pub fn llm_bench(
+    file: &Path,
+    json: bool,
+    gen_tokens: u32,
+    prompt_out: Option<&Path>,
+) -> Result<()> {
     let cfg = BackendConfig::load(file)?;
     if cfg.kind != Kind::Local {
         anyhow::bail!(
@@ -64,6 +69,14 @@ pub fn llm_bench(file: &Path, json: bool, gen_tokens: u32) -> Result<()> {
             },
         }
     };
+    if let Some(out) = prompt_out {
+        let req = ask(0, false, gen_tokens);
+        let text = b.render(&req);
+        let ids = b.tokenize(&text)?;
+        let v = serde_json::json!({"prompt": text, "ids": ids, "gen_tokens": gen_tokens});
+        std::fs::write(out, v.to_string())
+            .with_context(|| format!("cannot write {}", out.display()))?;
+    }
     // 1. Cold prompt (empty prefix cache) and unconstrained generation.
     let c = b.generate(&ask(0, false, gen_tokens))?;
     let cold = b.last;

@@ -382,6 +382,11 @@ impl LocalBackend {
         Ok(text)
     }
 
+    /// Token ids of `text` as this backend feeds it (BOS first).
+    pub fn tokenize(&self, text: &str) -> Result<Vec<u32>, BackendError> {
+        self.tok.encode(text, true).map_err(|e| self.err(e))
+    }
+
     /// Generates with the grammar off even when the request has a schema (for measuring).
     pub fn generate_unconstrained(
         &mut self,
