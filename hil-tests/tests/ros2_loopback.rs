@@ -8,7 +8,8 @@
 #![cfg(feature = "ros2")]
 
 use instructnav_agent::config::AgentConfig;
-use instructnav_agent::dcon::planner::HeuristicPlanner;
+use instructnav_agent::dcon::planner::{HeuristicPlanner, Planner, PlannerError};
+use instructnav_agent::dcon::prompt::DecisionRequest;
 use instructnav_agent::io::ingest::{decode, Input, TopicMap};
 use instructnav_agent::io::msgs::*;
 use instructnav_agent::io::ros2::{
@@ -32,6 +33,28 @@ fn other_interfaces() -> Vec<String> {
         .unwrap_or_default()
 }
 
+/// The heuristic planner, stuck for 1.5 s on its first answer (a slow model, a network stall).
+struct SlowFirst {
+    inner: HeuristicPlanner,
+    answered: usize,
+}
+
+impl Planner for SlowFirst {
+    fn name(&self) -> String {
+        "slow-first-heuristic".into()
+    }
+    fn reset(&mut self, instruction: &str) {
+        self.inner.reset(instruction);
+    }
+    fn answer(&mut self, req: &DecisionRequest, prompt: &str) -> Result<String, PlannerError> {
+        if self.answered == 0 {
+            std::thread::sleep(Duration::from_millis(1500));
+        }
+        self.answered += 1;
+        self.inner.answer(req, prompt)
+    }
+}
+
 fn shift(h: &mut Header, dt: f64) {
     h.stamp = Time::from_secs(h.stamp.secs() + dt);
 }
@@ -48,6 +71,8 @@ fn fixture_played_over_dds_drives_the_agent_node() {
     let mut cfg: AgentConfig = config_for(&input);
     cfg.ros.domain_id = 37;
     cfg.ros.only_loopback = true;
+    // The first answer takes 1.5 s: past this deadline it falls back, and control must not wait.
+    cfg.ros.decision_deadline_s = 0.5;
     // The agent node, on its own thread, with its own DDS participant.
     let stop = Arc::new(AtomicBool::new(false));
     let agent = {
@@ -56,7 +81,12 @@ fn fixture_played_over_dds_drives_the_agent_node() {
         std::thread::spawn(move || {
             run_node(
                 &cfg,
-                Box::new(|| Ok(Box::new(HeuristicPlanner::default()) as _)),
+                Box::new(|| {
+                    Ok(Box::new(SlowFirst {
+                        inner: HeuristicPlanner::default(),
+                        answered: 0,
+                    }) as _)
+                }),
                 NodeOptions2 {
                     instruction: None,
                     record: None,
@@ -191,9 +221,32 @@ fn fixture_played_over_dds_drives_the_agent_node() {
         during.iter().any(|(_, c)| c.linear.x.abs() > 0.01),
         "the agent never drove"
     );
-    assert!(!decisions.is_empty(), "no decision published");
-    let first: serde_json::Value = serde_json::from_str(&decisions[0]).unwrap();
-    assert_eq!(first["planner"], "heuristic");
+    assert!(
+        decisions.len() >= 2,
+        "{} decisions published",
+        decisions.len()
+    );
+    let d: Vec<serde_json::Value> = decisions
+        .iter()
+        .map(|s| serde_json::from_str(s).unwrap())
+        .collect();
+    // The stuck first answer missed its deadline and fell back to Explore...
+    assert!(
+        d[0]["fallback"].as_str().unwrap_or("").contains("deadline"),
+        "{}",
+        d[0]
+    );
+    assert_eq!(d[0]["action"], "Explore");
+    // ...and a later decision was answered by the planner.
+    assert!(d[1..]
+        .iter()
+        .any(|r| r["fallback"].is_null() && r["planner"] == "slow-first-heuristic"));
+    // Control kept its 20 Hz while the planner was stuck: no gap between commands near 0.2 s.
+    let gaps = during
+        .windows(2)
+        .map(|w| w[1].0 - w[0].0)
+        .fold(0.0f64, f64::max);
+    assert!(gaps < 0.2, "longest gap between commands {gaps:.3} s");
     for (t, c) in cmds.iter().filter(|(t, _)| *t > t_end + 0.6) {
         assert!(
             c.linear.x == 0.0 && c.angular.z == 0.0,

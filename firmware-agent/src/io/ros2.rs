@@ -4,7 +4,8 @@
 //! worker thread owns the planner. The loop drains the subscriptions, ticks control on an absolute
 //! 20 Hz schedule, and hands a due decision to the worker; it never waits for an answer. A decision
 //! not answered within `ros.decision_deadline_s` is completed as a planner failure (Explore; the
-//! fallback is logged and published) and a late answer is discarded. Until the first `CameraInfo`
+//! fallback is logged and published); its late answer is discarded and, the worker being free
+//! again, a fresh decision is taken at once (trigger `after_late_answer`). Until the first `CameraInfo`
 //! arrives (at most [`CAMERA_INFO_WAIT_S`]; then the robot file's camera) the node holds the robot
 //! still with zero commands. Sensor topics are best-effort; commands and decisions reliable; the
 //! instruction and label names reliable and transient-local (latched), so late joiners get them.
@@ -430,6 +431,7 @@ pub fn run_node(
     let deadline = cfg.ros.decision_deadline_s as f64;
     let mut inflight: Option<(u64, PendingDecision, f64)> = None;
     let mut next_id = 0u64;
+    let mut worker_busy = false;
     let mut inbox: Vec<(String, Input)> = early;
     while !opts.stop.load(Ordering::SeqCst) {
         for s in &subs {
@@ -454,42 +456,39 @@ pub fn run_node(
                 next_tick = now + period;
             }
         }
-        match &inflight {
-            None => {
-                if let Some(p) = session.due(now) {
-                    next_id += 1;
-                    if worker.tx.send((next_id, p.clone())).is_err() {
-                        return Err(RosError::Planner("the planner thread ended".into()));
-                    }
-                    inflight = Some((next_id, p, now));
-                }
-            }
-            Some((id, _, sent)) => {
-                let id = *id;
-                let sent = *sent;
-                let answer = loop {
-                    match worker.rx.try_recv() {
-                        Ok((aid, a, ms)) if aid == id => break Some((a, ms)),
-                        Ok(_) => continue, // a late answer to a decision already completed
-                        Err(_) => break None,
-                    }
-                };
-                let who = (worker.name.clone(), false);
-                let done = match answer {
-                    Some((a, ms)) => Some((a, ms)),
-                    None if now - sent > deadline => Some((
-                        Err(format!("no answer within the {deadline} s deadline")),
-                        (now - sent) * 1e3,
-                    )),
-                    None => None,
-                };
-                if let Some((a, ms)) = done {
-                    let (_, p, _) = inflight.take().expect("in flight");
-                    if a.is_err() {
-                        tracing::warn!("decision fell back to Explore: {:?}", a);
-                    }
+        // Answers: the one awaited completes its decision; a late one (its decision already fell
+        // back at the deadline) frees the worker, and a fresh decision is taken at once.
+        while let Ok((aid, a, ms)) = worker.rx.try_recv() {
+            worker_busy = false;
+            match inflight.take() {
+                Some((id, p, _)) if id == aid => {
+                    let who = (worker.name.clone(), false);
                     out.extend(session.complete(p, a, ms, who, now));
                 }
+                other => {
+                    inflight = other;
+                    tracing::info!("late answer ({ms:.0} ms) discarded; deciding again");
+                    session.nav.replan = Some("after_late_answer");
+                }
+            }
+        }
+        if let Some((_, _, sent)) = &inflight {
+            if now - sent > deadline {
+                let (_, p, sent) = inflight.take().expect("in flight");
+                let e = format!("no answer within the {deadline} s deadline");
+                tracing::warn!("decision fell back to Explore: {e}");
+                let who = (worker.name.clone(), false);
+                out.extend(session.complete(p, Err(e), (now - sent) * 1e3, who, now));
+            }
+        }
+        if inflight.is_none() && !worker_busy {
+            if let Some(p) = session.due(now) {
+                next_id += 1;
+                if worker.tx.send((next_id, p.clone())).is_err() {
+                    return Err(RosError::Planner("the planner thread ended".into()));
+                }
+                worker_busy = true;
+                inflight = Some((next_id, p, now));
             }
         }
         for o in &out {
