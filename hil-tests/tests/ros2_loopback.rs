@@ -194,8 +194,10 @@ fn fixture_played_over_dds_drives_the_agent_node() {
         }
     }
     let t_end = now_s();
-    // The stream stops: within 0.5 s (the watchdog) the commands must be zero.
-    while now_s() < t_end + 1.5 {
+    // The stream stops: the watchdog zeroes the commands 0.5 s after the last frame (exactly
+    // checked on the recorded clock by the replay tests); here, on live time, allow 0.5 s more
+    // for delivery and scheduling.
+    while now_s() < t_end + 2.0 {
         drain(&mut cmds, &mut decisions);
         std::thread::sleep(Duration::from_millis(5));
     }
@@ -248,7 +250,7 @@ fn fixture_played_over_dds_drives_the_agent_node() {
         .map(|w| w[1].0 - w[0].0)
         .fold(0.0f64, f64::max);
     assert!(gaps < 1.0, "longest gap between commands {gaps:.3} s");
-    for (t, c) in cmds.iter().filter(|(t, _)| *t > t_end + 0.6) {
+    for (t, c) in cmds.iter().filter(|(t, _)| *t > t_end + 1.0) {
         assert!(
             c.linear.x == 0.0 && c.angular.z == 0.0,
             "command {c:?} {:.2} s after the stream stopped",
