@@ -7,7 +7,7 @@ use instructnav_agent::config::AgentConfig;
 use instructnav_agent::dcon::planner::HeuristicPlanner;
 use instructnav_agent::io::bag::{Bag, BagItem};
 use instructnav_agent::io::ingest::{decode, TopicMap};
-use instructnav_agent::io::replay::{camera_from_recording, replay, Speed};
+use instructnav_agent::io::replay::{camera_from_recording, replay, ReplayOptions};
 use std::path::Path;
 use std::time::Instant;
 
@@ -58,9 +58,7 @@ fn main() {
                 &input,
                 &out,
                 &mut HeuristicPlanner::default(),
-                None,
-                Speed::Max,
-                None,
+                ReplayOptions::default(),
             )
             .unwrap();
             rep.push(t0.elapsed().as_secs_f64() * 1e3);

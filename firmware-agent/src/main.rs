@@ -87,6 +87,12 @@ enum Cmd {
         /// Where to write the run summary (JSON); next to --out when omitted.
         #[arg(long)]
         summary: Option<PathBuf>,
+        /// Also write each decision's value maps as PNGs into this directory.
+        #[arg(long)]
+        maps: Option<PathBuf>,
+        /// With --maps: fused (the fused map with path and waypoint) or all (also the four sources).
+        #[arg(long, default_value = "fused")]
+        maps_which: String,
     },
     /// The simulator: procedural houses, episodes, baselines.
     Sim {
@@ -292,6 +298,8 @@ fn run() -> Result<()> {
             planner,
             speed,
             summary,
+            maps,
+            maps_which,
         } => {
             let cfg = load_config(&cli, robot.as_ref())?;
             let speed: instructnav_agent::io::replay::Speed =
@@ -306,6 +314,8 @@ fn run() -> Result<()> {
                 planner.backend.as_deref(),
                 planner.embedder.as_deref(),
                 speed,
+                maps.as_deref(),
+                maps_which,
             )?;
         }
         Cmd::Sim { sim_config, what } => {

@@ -9,7 +9,7 @@ use instructnav_agent::dcon::prompt::DecisionRequest;
 use instructnav_agent::io::bag::{Bag, BagItem, BagMessage, BagWriter, Damage};
 use instructnav_agent::io::cdr;
 use instructnav_agent::io::msgs::{StringMsg, Twist};
-use instructnav_agent::io::replay::{camera_from_recording, replay, ReplaySummary, Speed};
+use instructnav_agent::io::replay::{camera_from_recording, replay, ReplayOptions, ReplaySummary};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -65,7 +65,7 @@ pub fn replay_with(
     out: &Path,
     planner: &mut dyn Planner,
 ) -> ReplaySummary {
-    replay(cfg, input, out, planner, None, Speed::Max, None).expect("replay")
+    replay(cfg, input, out, planner, ReplayOptions::default()).expect("replay")
 }
 
 /// Replays with the heuristic planner.

@@ -588,3 +588,32 @@ fn pose_from_tf_and_stamped_commands_by_config() {
     assert_eq!(stamped, plain);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn replay_writes_each_decisions_value_maps_as_png() {
+    use instructnav_agent::io::replay::{replay, ReplayOptions};
+    use instructnav_agent::viz::MapPictures;
+    let dir = scratch("maps");
+    let input = objnav();
+    let cfg = config_for(&input);
+    let maps = dir.join("maps");
+    let s = replay(
+        &cfg,
+        &input,
+        &dir.join("out.mcap"),
+        &mut instructnav_agent::dcon::planner::HeuristicPlanner::default(),
+        ReplayOptions {
+            maps: Some((&maps, MapPictures::All)),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    for k in 0..s.session.decisions {
+        for name in ["fused", "semantic", "action", "trajectory", "intuition"] {
+            let f = maps.join(format!("{k:03}-{name}.png"));
+            let b = std::fs::read(&f).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+            assert_eq!(&b[..8], b"\x89PNG\r\n\x1a\n", "{}", f.display());
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -2,7 +2,8 @@
 
 use anyhow::{Context, Result};
 use instructnav_agent::config::AgentConfig;
-use instructnav_agent::io::replay::{camera_from_recording, replay, Speed};
+use instructnav_agent::io::replay::{camera_from_recording, replay, ReplayOptions, Speed};
+use instructnav_agent::viz::MapPictures;
 use std::path::Path;
 
 #[allow(clippy::too_many_arguments)]
@@ -16,6 +17,8 @@ pub fn replay_cmd(
     backend: Option<&Path>,
     embedder: Option<&Path>,
     speed: Speed,
+    maps: Option<&Path>,
+    which: &str,
 ) -> Result<()> {
     if dcon == "oracle" {
         anyhow::bail!("--dcon oracle needs the simulator's ground truth; a recording has none");
@@ -27,15 +30,19 @@ pub fn replay_cmd(
         indicatif::ProgressStyle::with_template("{spinner} {pos} messages  {msg}  {elapsed}")
             .expect("valid template"),
     );
-    let s = replay(
-        &cfg,
-        input,
-        out,
-        planner.as_mut(),
+    let which = match which {
+        "none" => MapPictures::None,
+        "fused" => MapPictures::Fused,
+        "all" => MapPictures::All,
+        other => anyhow::bail!("unknown --maps-which `{other}` (expected none, fused or all)"),
+    };
+    let opts = ReplayOptions {
         instruction,
         speed,
-        Some(&pb),
-    )?;
+        progress: Some(&pb),
+        maps: maps.map(|d| (d, which)),
+    };
+    let s = replay(&cfg, input, out, planner.as_mut(), opts)?;
     pb.finish_and_clear();
     let file = match summary {
         Some(f) => f.to_path_buf(),

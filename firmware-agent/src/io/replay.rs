@@ -143,16 +143,42 @@ fn output_name(o: &Output) -> &'static str {
     }
 }
 
+/// How to replay.
+#[derive(Debug, Clone)]
+pub struct ReplayOptions<'a> {
+    /// The instruction; `None` takes it from the recording's instruction topic.
+    pub instruction: Option<String>,
+    pub speed: Speed,
+    pub progress: Option<&'a indicatif::ProgressBar>,
+    /// Each decision's value maps as PNGs into this directory.
+    pub maps: Option<(&'a Path, crate::viz::MapPictures)>,
+}
+
+impl Default for ReplayOptions<'_> {
+    fn default() -> Self {
+        ReplayOptions {
+            instruction: None,
+            speed: Speed::Max,
+            progress: None,
+            maps: None,
+        }
+    }
+}
+
 /// Replays `input` through the agent and writes its outputs to `output`.
 pub fn replay(
     cfg: &AgentConfig,
     input: &Path,
     output: &Path,
     planner: &mut dyn Planner,
-    instruction: Option<String>,
-    speed: Speed,
-    progress: Option<&indicatif::ProgressBar>,
+    opts: ReplayOptions,
 ) -> Result<ReplaySummary, ReplayError> {
+    let ReplayOptions {
+        instruction,
+        speed,
+        progress,
+        maps,
+    } = opts;
     let bag = Bag::open(input)?;
     let mut out = BagWriter::create(output)?;
     let mut session = Session::new(cfg, instruction)?;
@@ -225,6 +251,10 @@ pub fn replay(
             let who = (planner.name(), planner.privileged());
             for o in session.complete(p, answer, ms, who, t) {
                 emit(&mut out, o, &mut summary)?;
+            }
+            if let Some((dir, which)) = maps {
+                let k = session.report.decisions as usize - 1;
+                crate::viz::write_decision_maps(&session.nav.agent, dir, k, which);
             }
         }
         if let Some(pb) = progress {

@@ -18,7 +18,7 @@ use crate::io::sim::{frame, pose_of};
 pub use crate::navigator::DecisionRecord;
 use crate::navigator::Navigator;
 use crate::values::Weights;
-use crate::viz::{render_window, write_rgb_png, GridPicture};
+use crate::viz::write_decision_maps;
 use crate::Agent;
 use instructnav_sim::policy::{Command, Policy, RobotMode, StepContext};
 use instructnav_sim::render::instance_labels;
@@ -45,13 +45,7 @@ pub struct Ablation {
     pub intuition: bool,
 }
 
-/// Which value-map pictures to write per decision.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum MapPictures {
-    None,
-    Fused,
-    All,
-}
+pub use crate::viz::MapPictures;
 
 pub struct AgentPolicy {
     nav: Navigator,
@@ -178,46 +172,8 @@ impl AgentPolicy {
     }
 
     fn write_maps(&self, k: usize) {
-        let (Some(dir), true) = (&self.maps_dir, self.maps != MapPictures::None) else {
-            return;
-        };
-        let dir = dir.join(&self.nav.episode);
-        if std::fs::create_dir_all(&dir).is_err() {
-            return;
-        }
-        let v = &self.nav.agent.values;
-        let spec = self.nav.agent.map.spec;
-        let robot = spec.cell_of(self.nav.agent.pose().x, self.nav.agent.pose().y);
-        let waypoint = self
-            .nav
-            .agent
-            .last_outcome()
-            .and_then(|o| o.waypoint)
-            .map(|w| (w.row, w.col));
-        let maps: [(&str, &[f32]); 5] = [
-            ("fused", &v.fused),
-            ("semantic", &v.semantic),
-            ("action", &v.action),
-            ("trajectory", &v.trajectory),
-            ("intuition", &v.intuition),
-        ];
-        let n = if self.maps == MapPictures::All { 5 } else { 1 };
-        for (name, data) in maps.iter().take(n) {
-            let pic = GridPicture {
-                map: &self.nav.agent.map,
-                values: data,
-                robot,
-                waypoint,
-                path: if *name == "fused" {
-                    self.nav.agent.path()
-                } else {
-                    &[]
-                },
-            };
-            let (w, h, px) = render_window(&pic, self.nav.agent.map.bounds(), 2);
-            if let Err(e) = write_rgb_png(&dir.join(format!("{k:03}-{name}.png")), w, h, &px) {
-                tracing::warn!("{e}");
-            }
+        if let Some(dir) = &self.maps_dir {
+            write_decision_maps(&self.nav.agent, &dir.join(&self.nav.episode), k, self.maps);
         }
     }
 
