@@ -137,47 +137,7 @@ impl LocalBackend {
 
     /// The prompt text for `req` under the configured template.
     pub fn render(&self, req: &ChatRequest) -> String {
-        let text = |m: &crate::ChatMessage| {
-            m.parts
-                .iter()
-                .filter_map(|p| match p {
-                    Part::Text { text } => Some(text.as_str()),
-                    Part::ImagePng { .. } => None,
-                })
-                .collect::<Vec<_>>()
-                .join("\n")
-        };
-        if self.cfg.template == "plain" {
-            return req
-                .messages
-                .iter()
-                .map(text)
-                .collect::<Vec<_>>()
-                .join("\n\n");
-        }
-        let mut out = String::new();
-        let mut system = String::new();
-        for m in &req.messages {
-            match m.role {
-                Role::System => {
-                    system.push_str(&text(m));
-                    system.push_str("\n\n");
-                }
-                Role::User => {
-                    out.push_str("<start_of_turn>user\n");
-                    out.push_str(&std::mem::take(&mut system));
-                    out.push_str(&text(m));
-                    out.push_str("<end_of_turn>\n");
-                }
-                Role::Assistant => {
-                    out.push_str("<start_of_turn>model\n");
-                    out.push_str(&text(m));
-                    out.push_str("<end_of_turn>\n");
-                }
-            }
-        }
-        out.push_str("<start_of_turn>model\n");
-        out
+        render_prompt(&self.cfg.template, req)
     }
 
     /// Runs the prompt, reusing the prefix cache; returns the cache and the last logits.
@@ -434,5 +394,86 @@ impl TextBackend for LocalBackend {
             prompt_tokens: Some(ids.len() as u32),
             completion_tokens: Some(self.last.gen_tokens as u32),
         })
+    }
+}
+
+/// The prompt text for `req` under `template` (`gemma3` or `plain`).
+pub fn render_prompt(template: &str, req: &ChatRequest) -> String {
+    let text = |m: &crate::ChatMessage| {
+        m.parts
+            .iter()
+            .filter_map(|p| match p {
+                Part::Text { text } => Some(text.as_str()),
+                Part::ImagePng { .. } => None,
+            })
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    if template == "plain" {
+        return req
+            .messages
+            .iter()
+            .map(text)
+            .collect::<Vec<_>>()
+            .join("\n\n");
+    }
+    let mut out = String::new();
+    let mut system = String::new();
+    for m in &req.messages {
+        match m.role {
+            Role::System => {
+                system.push_str(&text(m));
+                system.push_str("\n\n");
+            }
+            Role::User => {
+                out.push_str("<start_of_turn>user\n");
+                out.push_str(&std::mem::take(&mut system));
+                out.push_str(&text(m));
+                out.push_str("<end_of_turn>\n");
+            }
+            Role::Assistant => {
+                out.push_str("<start_of_turn>model\n");
+                out.push_str(&text(m));
+                out.push_str("<end_of_turn>\n");
+            }
+        }
+    }
+    out.push_str("<start_of_turn>model\n");
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{ChatMessage, GenerateOptions};
+
+    fn req() -> ChatRequest {
+        ChatRequest {
+            messages: vec![
+                ChatMessage::text(Role::System, "You guide a robot."),
+                ChatMessage::text(Role::User, "Find the sofa."),
+                ChatMessage::text(Role::Assistant, "{}"),
+                ChatMessage::text(Role::User, "Answer with JSON."),
+            ],
+            options: GenerateOptions::default(),
+        }
+    }
+
+    #[test]
+    fn gemma3_template_folds_the_system_text_into_the_first_user_turn() {
+        assert_eq!(
+            render_prompt("gemma3", &req()),
+            "<start_of_turn>user\nYou guide a robot.\n\nFind the sofa.<end_of_turn>\n\
+             <start_of_turn>model\n{}<end_of_turn>\n\
+             <start_of_turn>user\nAnswer with JSON.<end_of_turn>\n<start_of_turn>model\n"
+        );
+    }
+
+    #[test]
+    fn plain_template_joins_the_texts() {
+        assert_eq!(
+            render_prompt("plain", &req()),
+            "You guide a robot.\n\nFind the sofa.\n\n{}\n\nAnswer with JSON."
+        );
     }
 }
