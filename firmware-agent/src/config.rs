@@ -339,9 +339,12 @@ impl RosConfig {
 
     /// The domain id to use: `ROS_DOMAIN_ID` when set and valid (0..=232), else the config's.
     pub fn effective_domain_id(&self) -> u16 {
-        std::env::var("ROS_DOMAIN_ID")
-            .ok()
-            .and_then(|v| v.trim().parse::<u16>().ok())
+        self.domain_id_with(std::env::var("ROS_DOMAIN_ID").ok().as_deref())
+    }
+
+    /// [`Self::effective_domain_id`] for a given `ROS_DOMAIN_ID` value.
+    pub fn domain_id_with(&self, env: Option<&str>) -> u16 {
+        env.and_then(|v| v.trim().parse::<u16>().ok())
             .filter(|&d| d <= 232)
             .unwrap_or(self.domain_id)
     }
@@ -642,6 +645,29 @@ fn check(file: &Path, key: &'static str, value: f32, lo: f32, hi: f32) -> Result
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ros_names_and_domain() {
+        let mut r = RosConfig::default();
+        assert_eq!(r.resolve("cmd_vel"), "/cmd_vel");
+        assert_eq!(r.resolve("/tf"), "/tf");
+        r.namespace = "robot1".into();
+        assert_eq!(
+            r.resolve("oakd/stereo/image_raw"),
+            "/robot1/oakd/stereo/image_raw"
+        );
+        r.namespace = "/robot1/".into();
+        assert_eq!(r.resolve("cmd_vel"), "/robot1/cmd_vel");
+        r.domain_id = 7;
+        assert_eq!(r.domain_id_with(None), 7);
+        assert_eq!(r.domain_id_with(Some(" 42 ")), 42);
+        assert_eq!(r.domain_id_with(Some("233")), 7, "out of the ROS 2 range");
+        assert_eq!(r.domain_id_with(Some("x")), 7);
+        // The shipped robot file's [ros] section parses and keeps the defaults' names.
+        let shipped = AgentConfig::embedded().ros;
+        assert_eq!(shipped.topics.depth, "oakd/stereo/image_raw");
+        assert_eq!(shipped.pose_source, PoseSource::Odom);
+    }
 
     fn with_agent(edit: impl Fn(&str) -> String) -> Result<AgentConfig, ConfigError> {
         AgentConfig::from_strs(
