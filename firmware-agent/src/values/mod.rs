@@ -280,48 +280,88 @@ impl ValueMaps {
         self.queue.clear();
         self.queue.push(start as u32);
         self.reachable[start] = true;
-        let ok = |i: usize, nav: &[bool]| nav[i] || i == start;
+        let cols = spec.cols;
+        // 8-connected, diagonals only between two open orthogonal neighbours. Offsets in index
+        // space: interior cells (not on the window's border) need no bounds checks per neighbour.
+        let (n, s_, w, e) = (-(cols as isize), cols as isize, -1isize, 1isize);
+        let orth = [n, s_, w, e];
+        let diag = [
+            (n + w, n, w),
+            (n + e, n, e),
+            (s_ + w, s_, w),
+            (s_ + e, s_, e),
+        ];
         let mut head = 0;
         while head < self.queue.len() {
             let i = self.queue[head] as usize;
             head += 1;
             let (r, c) = spec.cell_of_index(i);
-            for (dr, dc) in [
-                (-1i32, 0i32),
-                (1, 0),
-                (0, -1),
-                (0, 1),
-                (-1, -1),
-                (-1, 1),
-                (1, -1),
-                (1, 1),
-            ] {
-                let (nr, nc) = (r as i32 + dr, c as i32 + dc);
-                if nr < win.r0 as i32
-                    || nc < win.c0 as i32
-                    || nr >= win.r1 as i32
-                    || nc >= win.c1 as i32
-                {
-                    continue;
-                }
-                let j = spec.index(nr as usize, nc as usize);
-                if self.reachable[j] || !ok(j, &self.navigable) {
-                    continue;
-                }
-                if dr != 0 && dc != 0 {
-                    let a = spec.index(r, nc as usize);
-                    let b = spec.index(nr as usize, c);
-                    if !(ok(a, &self.navigable) && ok(b, &self.navigable)) {
-                        continue;
+            let interior = r > win.r0 && r + 1 < win.r1 && c > win.c0 && c + 1 < win.c1;
+            if interior {
+                let open = |j: usize, nav: &[bool]| nav[j] || j == start;
+                for d in orth {
+                    let j = (i as isize + d) as usize;
+                    if !self.reachable[j] && open(j, &self.navigable) {
+                        self.reachable[j] = true;
+                        self.queue.push(j as u32);
                     }
                 }
-                self.reachable[j] = true;
-                // Capacity is the grid size and each cell enters once: never reallocates.
-                self.queue.push(j as u32);
+                for (d, a, b) in diag {
+                    let j = (i as isize + d) as usize;
+                    if self.reachable[j] || !open(j, &self.navigable) {
+                        continue;
+                    }
+                    let (ja, jb) = ((i as isize + a) as usize, (i as isize + b) as usize);
+                    if open(ja, &self.navigable) && open(jb, &self.navigable) {
+                        self.reachable[j] = true;
+                        self.queue.push(j as u32);
+                    }
+                }
+                continue;
             }
+            self.expand_border(r, c, win, start);
         }
         // The robot's own cell is a candidate only if it is navigable.
         self.reachable[start] = self.navigable[start];
+    }
+
+    /// [`Self::flood_reachable`]'s step for a cell on the window's border (bounds checked).
+    fn expand_border(&mut self, r: usize, c: usize, win: Window, start: usize) {
+        let spec = self.spec;
+        let ok = |i: usize, nav: &[bool]| nav[i] || i == start;
+        for (dr, dc) in [
+            (-1i32, 0i32),
+            (1, 0),
+            (0, -1),
+            (0, 1),
+            (-1, -1),
+            (-1, 1),
+            (1, -1),
+            (1, 1),
+        ] {
+            let (nr, nc) = (r as i32 + dr, c as i32 + dc);
+            if nr < win.r0 as i32
+                || nc < win.c0 as i32
+                || nr >= win.r1 as i32
+                || nc >= win.c1 as i32
+            {
+                continue;
+            }
+            let j = spec.index(nr as usize, nc as usize);
+            if self.reachable[j] || !ok(j, &self.navigable) {
+                continue;
+            }
+            if dr != 0 && dc != 0 {
+                let a = spec.index(r, nc as usize);
+                let b = spec.index(nr as usize, c);
+                if !(ok(a, &self.navigable) && ok(b, &self.navigable)) {
+                    continue;
+                }
+            }
+            self.reachable[j] = true;
+            // Capacity is the grid size and each cell enters once: never reallocates.
+            self.queue.push(j as u32);
+        }
     }
 
     /// New episode: same grid size, possibly a new origin; clears every map in place.
@@ -440,6 +480,82 @@ pub fn wrap_angle(a: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The flood fill (interior fast path + border path) against a plain bounds-checked BFS, on
+    /// random grids and windows, with the robot on open and on blocked cells.
+    #[test]
+    fn flood_reachable_matches_a_plain_bfs() {
+        let spec = GridSpec {
+            rows: 23,
+            cols: 31,
+            resolution: 0.1,
+            origin: [0.0, 0.0],
+        };
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        for trial in 0..200 {
+            let mut v = ValueMaps::new(spec, 0.3);
+            let density = 10 + (trial % 5) as u64 * 10;
+            for b in v.navigable.iter_mut() {
+                *b = rnd() % 100 >= density;
+            }
+            let (r0, c0) = ((rnd() % 5) as usize, (rnd() % 5) as usize);
+            let win = Window {
+                r0,
+                c0,
+                r1: spec.rows - (rnd() % 4) as usize,
+                c1: spec.cols - (rnd() % 4) as usize,
+            };
+            let (sr, sc) = (
+                win.r0 + (rnd() as usize % win.rows()),
+                win.c0 + (rnd() as usize % win.cols()),
+            );
+            let [x, y] = spec.center(sr, sc);
+            v.flood_reachable(win, Pose2 { x, y, yaw: 0.0 });
+            // Reference.
+            let start = spec.index(sr, sc);
+            let open = |i: usize| v.navigable[i] || i == start;
+            let mut seen = vec![false; spec.len()];
+            let mut queue = vec![(sr, sc)];
+            seen[start] = true;
+            while let Some((r, c)) = queue.pop() {
+                for dr in -1i32..=1 {
+                    for dc in -1i32..=1 {
+                        let (nr, nc) = (r as i32 + dr, c as i32 + dc);
+                        if (dr, dc) == (0, 0)
+                            || nr < win.r0 as i32
+                            || nc < win.c0 as i32
+                            || nr >= win.r1 as i32
+                            || nc >= win.c1 as i32
+                        {
+                            continue;
+                        }
+                        let (nr, nc) = (nr as usize, nc as usize);
+                        let j = spec.index(nr, nc);
+                        let corner_ok = dr == 0
+                            || dc == 0
+                            || (open(spec.index(r, nc)) && open(spec.index(nr, c)));
+                        if !seen[j] && open(j) && corner_ok {
+                            seen[j] = true;
+                            queue.push((nr, nc));
+                        }
+                    }
+                }
+            }
+            seen[start] = v.navigable[start];
+            for r in win.r0..win.r1 {
+                for c in win.c0..win.c1 {
+                    let i = spec.index(r, c);
+                    assert_eq!(v.reachable[i], seen[i], "trial {trial}, cell ({r}, {c})");
+                }
+            }
+        }
+    }
 
     #[test]
     fn cone_matches_atan2_including_edges() {
