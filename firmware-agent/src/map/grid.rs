@@ -68,6 +68,18 @@ impl GridSpec {
     }
 }
 
+/// The 8-neighbourhood as (row, column) steps: the four orthogonal ones first, then the diagonals.
+pub const NEIGHBOURS_8: [(isize, isize); 8] = [
+    (-1, 0),
+    (1, 0),
+    (0, -1),
+    (0, 1),
+    (-1, -1),
+    (-1, 1),
+    (1, -1),
+    (1, 1),
+];
+
 /// A half-open rectangle of cells `[r0, r1) x [c0, c1)`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Window {

@@ -85,16 +85,7 @@ pub struct AStar {
     pub expanded: usize,
 }
 
-const NEIGHBOURS: [(isize, isize); 8] = [
-    (-1, 0),
-    (1, 0),
-    (0, -1),
-    (0, 1),
-    (-1, -1),
-    (-1, 1),
-    (1, -1),
-    (1, 1),
-];
+use crate::map::grid::NEIGHBOURS_8 as NEIGHBOURS;
 
 impl AStar {
     pub fn new(spec: GridSpec, open_capacity: usize, path_capacity: usize) -> Self {

@@ -329,21 +329,12 @@ impl ValueMaps {
     fn expand_border(&mut self, r: usize, c: usize, win: Window, start: usize) {
         let spec = self.spec;
         let ok = |i: usize, nav: &[bool]| nav[i] || i == start;
-        for (dr, dc) in [
-            (-1i32, 0i32),
-            (1, 0),
-            (0, -1),
-            (0, 1),
-            (-1, -1),
-            (-1, 1),
-            (1, -1),
-            (1, 1),
-        ] {
-            let (nr, nc) = (r as i32 + dr, c as i32 + dc);
-            if nr < win.r0 as i32
-                || nc < win.c0 as i32
-                || nr >= win.r1 as i32
-                || nc >= win.c1 as i32
+        for (dr, dc) in crate::map::grid::NEIGHBOURS_8 {
+            let (nr, nc) = (r as isize + dr, c as isize + dc);
+            if nr < win.r0 as isize
+                || nc < win.c0 as isize
+                || nr >= win.r1 as isize
+                || nc >= win.c1 as isize
             {
                 continue;
             }
