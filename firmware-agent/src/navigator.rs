@@ -3,6 +3,8 @@
 //! and what an answer does ([`Navigator::complete`]): parse (a failure falls back to Explore, and
 //! the fallback is recorded), align the landmark to an observed label (unobserved → Explore), apply
 //! it to the value maps and plan the A* path (no path → Explore), and record the decision.
+//! Alignment is exact → synonyms → embedding similarity ≥ [`EMBED_THRESHOLD`] when an embedder
+//! is set.
 //!
 //! Who answers is not the navigator's business: the simulator and replay ask the planner in
 //! lock-step ([`Navigator::decide`]); the robot runtime asks it on another thread with a deadline
@@ -10,7 +12,7 @@
 
 use crate::dcon::align::align;
 use crate::dcon::parse::parse_dcon;
-use crate::dcon::planner::Planner;
+use crate::dcon::planner::{similarity_fn, Planner, SharedEmbedder, EMBED_THRESHOLD};
 use crate::dcon::prompt::{DecisionRequest, Templates};
 use crate::dcon::NavAction;
 use crate::values::Pose2;
@@ -74,6 +76,8 @@ pub struct Navigator {
     /// Set by the caller on an external reason to re-plan (a pose jump); fires once.
     pub replan: Option<&'static str>,
     pub records: Vec<DecisionRecord>,
+    /// Embedding similarity for landmark alignment (MiniLM), when given.
+    pub embedder: Option<SharedEmbedder>,
 }
 
 impl Navigator {
@@ -92,6 +96,7 @@ impl Navigator {
             stuck: 0,
             replan: None,
             records: Vec::new(),
+            embedder: None,
         }
     }
 
@@ -247,8 +252,10 @@ impl Navigator {
             }
         };
         let (norm_action, norm_landmark) = action.normalise(landmark.as_deref());
+        let sim = self.embedder.as_ref().map(similarity_fn);
+        let sim = sim.as_ref().map(|f| f as &dyn Fn(&str, &str) -> f32);
         let aligned = norm_landmark
-            .and_then(|l| align(l, &p.request.observed, None, 1.0))
+            .and_then(|l| align(l, &p.request.observed, sim, EMBED_THRESHOLD))
             .map(str::to_string);
         if norm_action == NavAction::Approach && aligned.is_none() {
             fallback.get_or_insert(format!(

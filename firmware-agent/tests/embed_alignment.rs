@@ -53,3 +53,38 @@ fn heuristic_with_minilm_aligns_unknown_words() {
     .unwrap();
     assert_eq!(a.action, NavAction::Explore);
 }
+
+/// The navigator aligns a model's landmark through the embedder too (an LLM may say "dresser").
+#[test]
+fn navigator_aligns_a_models_landmark_with_minilm() {
+    use instructnav_agent::config::AgentConfig;
+    use instructnav_agent::navigator::{Navigator, PendingDecision};
+    let e = Embedder::load(&Embedder::default_dir()).unwrap_or_else(|err| panic!("{err}"));
+    let answer = r#"{"Reason": "r", "Action": "Approach", "Landmark": "dresser", "Flag": true}"#;
+    let aligned = |embedder| {
+        let agent = instructnav_agent::Agent::new(&AgentConfig::embedded()).unwrap();
+        let mut nav = Navigator::new(agent);
+        nav.embedder = embedder;
+        nav.reset("t", "Find the dresser.", Default::default());
+        let p = PendingDecision {
+            trigger: "start",
+            step: 0,
+            time_s: 0.0,
+            request: req(&["toilet", "wardrobe"], "Find the dresser."),
+            prompt: String::new(),
+        };
+        let who = ("llm".to_string(), false);
+        nav.complete(p, Ok(answer.into()), 0.0, who, None)
+            .aligned_landmark
+            .clone()
+    };
+    assert_eq!(
+        aligned(Some(Rc::new(RefCell::new(e)))).as_deref(),
+        Some("wardrobe")
+    );
+    assert_eq!(
+        aligned(None),
+        None,
+        "without the embedder no table knows dresser"
+    );
+}

@@ -24,7 +24,7 @@ pub fn replay_cmd(
         anyhow::bail!("--dcon oracle needs the simulator's ground truth; a recording has none");
     }
     let cfg = camera_from_recording(cfg, input)?;
-    let (mut planner, _embedder) = crate::cli::sim::build_planner(dcon, backend, embedder)?;
+    let (mut planner, embedder) = crate::cli::sim::build_planner(dcon, backend, embedder)?;
     let pb = indicatif::ProgressBar::new_spinner();
     pb.set_style(
         indicatif::ProgressStyle::with_template("{spinner} {pos} messages  {msg}  {elapsed}")
@@ -41,6 +41,7 @@ pub fn replay_cmd(
         speed,
         progress: Some(&pb),
         maps: maps.map(|d| (d, which)),
+        embedder,
     };
     let s = replay(&cfg, input, out, planner.as_mut(), opts)?;
     pb.finish_and_clear();

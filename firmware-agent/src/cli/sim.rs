@@ -363,14 +363,14 @@ pub fn agent_policy(
         other => anyhow::bail!("unknown --maps `{other}` (expected none, fused or all)"),
     };
     let cfg = instructnav_agent::io::sim::agent_config_for(sim, base);
-    let mut policy = AgentPolicy::new(
+    let policy = AgentPolicy::new(
         &cfg,
         planner,
         intuition,
         ablation,
         maps,
         Some(out.join("maps")),
-    )?;
-    policy.embedder = embedder;
+    )?
+    .with_embedder(embedder);
     Ok(Box::new(policy))
 }

@@ -144,7 +144,7 @@ fn output_name(o: &Output) -> &'static str {
 }
 
 /// How to replay.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct ReplayOptions<'a> {
     /// The instruction; `None` takes it from the recording's instruction topic.
     pub instruction: Option<String>,
@@ -152,6 +152,8 @@ pub struct ReplayOptions<'a> {
     pub progress: Option<&'a indicatif::ProgressBar>,
     /// Each decision's value maps as PNGs into this directory.
     pub maps: Option<(&'a Path, crate::viz::MapPictures)>,
+    /// Embedding similarity for landmark alignment.
+    pub embedder: Option<crate::dcon::planner::SharedEmbedder>,
 }
 
 impl Default for ReplayOptions<'_> {
@@ -161,6 +163,7 @@ impl Default for ReplayOptions<'_> {
             speed: Speed::Max,
             progress: None,
             maps: None,
+            embedder: None,
         }
     }
 }
@@ -178,10 +181,12 @@ pub fn replay(
         speed,
         progress,
         maps,
+        embedder,
     } = opts;
     let bag = Bag::open(input)?;
     let mut out = BagWriter::create(output)?;
     let mut session = Session::new(cfg, instruction)?;
+    session.nav.embedder = embedder;
     if let Some(i) = session.instruction() {
         planner.reset(i);
     }

@@ -63,8 +63,6 @@ pub struct AgentPolicy {
     look_ticks: usize,
     last_ref_v: f32,
     pub waypoints: Vec<[f32; 2]>,
-    /// Embedding similarity for landmark alignment (MiniLM), when given.
-    pub embedder: Option<crate::dcon::planner::SharedEmbedder>,
 }
 
 impl AgentPolicy {
@@ -111,8 +109,13 @@ impl AgentPolicy {
             look_ticks: 0,
             last_ref_v: 0.0,
             waypoints: Vec::new(),
-            embedder: None,
         })
+    }
+
+    /// Landmark alignment uses this embedding model's similarity.
+    pub fn with_embedder(mut self, e: Option<crate::dcon::planner::SharedEmbedder>) -> Self {
+        self.nav.embedder = e;
+        self
     }
 
     pub fn with_templates(mut self, t: Templates) -> Self {
