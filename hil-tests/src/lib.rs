@@ -118,6 +118,12 @@ pub struct HeuristicLlmServer {
 
 impl HeuristicLlmServer {
     pub fn start() -> Self {
+        Self::start_with(None)
+    }
+
+    /// With `prose_every = Some(n)`, every n-th first ask (a single message) is answered with
+    /// unparsable prose, to exercise a planner's re-ask; a re-ask always gets a proper answer.
+    pub fn start_with(prose_every: Option<usize>) -> Self {
         let server = tiny_http::Server::http("127.0.0.1:0").expect("bind 127.0.0.1");
         let port = server.server_addr().to_ip().expect("ip").port();
         let stop = Arc::new(AtomicBool::new(false));
@@ -134,6 +140,7 @@ impl HeuristicLlmServer {
                 }
                 let v: serde_json::Value = serde_json::from_str(&body).unwrap_or_default();
                 let prompt = v["messages"][0]["content"].as_str().unwrap_or("");
+                let first_ask = v["messages"].as_array().is_some_and(|m| m.len() == 1);
                 let observed = line_after(prompt, "Observed objects:");
                 let req = DecisionRequest {
                     instruction: line_after(prompt, "Instruction:").to_string(),
@@ -146,8 +153,13 @@ impl HeuristicLlmServer {
                 };
                 let mut h = HeuristicPlanner::default();
                 h.reset(&req.instruction);
-                let answer = h.answer(&req, prompt).unwrap_or_default();
                 n += 1;
+                let answer = match prose_every {
+                    Some(k) if first_ask && n % k == 0 => {
+                        "Let me think about where the goal could be.".to_string()
+                    }
+                    _ => h.answer(&req, prompt).unwrap_or_default(),
+                };
                 let resp = serde_json::json!({"choices": [{"index": 0, "message": {"role": "assistant", "content": answer}}]});
                 let json = tiny_http::Header::from_bytes("content-type", "application/json")
                     .expect("header");
