@@ -130,13 +130,20 @@ fn main() {
         weights: Weights::ONES,
     };
     let mut vm = Vec::new();
+    let mut stages = Vec::new();
     let mut wp = None;
     for _ in 0..20 {
         let (w, t) = time(|| agent.values.compute(&agent.map, &q));
         wp = w;
         vm.push(t);
+        stages.push(agent.values.times);
     }
     stats("  of which value maps + fusion + argmax", vm);
+    for k in 0..stages[0].named().len() {
+        let name = stages[0].named()[k].0;
+        let us = stages.iter().map(|s| s.named()[k].1 as f64).collect();
+        stats(&format!("    stage {name}"), us);
+    }
     let wp = wp.unwrap();
     let start = spec.cell_of(q.robot.x, q.robot.y).unwrap();
     let params = agent.plan_params();

@@ -37,6 +37,18 @@ pub struct MapOverflow {
     pub trajectory_evicted: u64,
 }
 
+/// The raw per-cell layers (indexed like the grid), for passes that classify whole rows at once
+/// instead of calling [`WorldMap::class`] per cell.
+#[derive(Debug, Clone, Copy)]
+pub struct Layers<'a> {
+    pub seen: &'a [bool],
+    /// Occupancy evidence: positive means obstacle (for a seen cell).
+    pub evidence: &'a [i8],
+    /// Instance index + 1 owning the cell, 0 for none (an owned seen cell is an obstacle).
+    pub object: &'a [u16],
+    pub visited: &'a [bool],
+}
+
 #[derive(Debug, Clone)]
 pub struct WorldMap {
     pub spec: GridSpec,
@@ -137,6 +149,16 @@ impl WorldMap {
             CellClass::Obstacle
         } else {
             CellClass::Navigable
+        }
+    }
+
+    /// The layers [`class`](Self::class) is derived from, as slices.
+    pub fn layers(&self) -> Layers<'_> {
+        Layers {
+            seen: &self.seen,
+            evidence: &self.evidence,
+            object: &self.object,
+            visited: &self.visited,
         }
     }
 

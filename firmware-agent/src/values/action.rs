@@ -5,62 +5,60 @@
 //! heading + π/2. For `Explore`: 1 on the frontier, the navigable cells with an unknown 4-neighbour.
 //! `Approach`: 0 everywhere (the semantic map leads). The robot's own cell has no bearing and gets 0.
 
-use super::{for_window, Cone, Pose2};
+use super::cells::{NAVIGABLE, OBSTACLE};
+use super::{fill_window, mark_bearing, Cone, Pose2};
 use crate::dcon::NavAction;
-use crate::map::{CellClass, GridSpec, Window, WorldMap};
+use crate::map::{GridSpec, Window};
 use std::f32::consts::FRAC_PI_4;
 
+#[allow(clippy::too_many_arguments)]
 pub fn compute(
-    map: &WorldMap,
     spec: &GridSpec,
     win: Window,
     robot: Pose2,
     action: NavAction,
+    flags: &[u8],
     nav: &[bool],
     out: &mut [f32],
 ) {
     if action == NavAction::Explore {
-        for r in win.r0..win.r1 {
-            for c in win.c0..win.c1 {
-                let i = spec.index(r, c);
-                out[i] = if nav[i] && is_frontier(map, spec, r, c) {
-                    1.0
-                } else {
-                    0.0
-                };
-            }
-        }
+        frontier(spec, win, flags, out);
         return;
     }
     let Some(offset) = action.sector_offset() else {
-        for_window(win, spec, |i| out[i] = 0.0);
+        fill_window(out, spec, win, 0.0);
         return;
     };
     let cone = Cone::new(robot.yaw + offset, FRAC_PI_4);
-    for r in win.r0..win.r1 {
-        for c in win.c0..win.c1 {
-            let i = spec.index(r, c);
-            out[i] = 0.0;
-            if !nav[i] {
-                continue;
-            }
-            let [x, y] = spec.center(r, c);
-            let (dx, dy) = (x - robot.x, y - robot.y);
-            if dx * dx + dy * dy < 1e-12 {
-                continue;
-            }
-            if cone.contains(dx, dy) {
-                out[i] = 1.0;
-            }
-        }
-    }
+    mark_bearing(spec, win, robot, nav, out, |dx, dy, _| {
+        cone.contains(dx, dy)
+    });
 }
 
-/// A navigable cell with an unknown 4-neighbour (cells beyond the grid edge do not count).
-pub fn is_frontier(map: &WorldMap, spec: &GridSpec, r: usize, c: usize) -> bool {
-    let unknown = |rr: usize, cc: usize| map.class(spec.index(rr, cc)) == CellClass::Unknown;
-    (r > 0 && unknown(r - 1, c))
-        || (r + 1 < spec.rows && unknown(r + 1, c))
-        || (c > 0 && unknown(r, c - 1))
-        || (c + 1 < spec.cols && unknown(r, c + 1))
+/// 1 on navigable cells with an unknown 4-neighbour, else 0. Every cell ever seen lies inside the
+/// window, so a neighbour outside it is unknown; cells beyond the grid edge do not count.
+fn frontier(spec: &GridSpec, win: Window, flags: &[u8], out: &mut [f32]) {
+    const KNOWN: u8 = NAVIGABLE | OBSTACLE;
+    let cols = spec.cols;
+    let n = win.cols();
+    // Stand-ins for a missing neighbour row or cell: unknown inside the grid, known beyond it.
+    let outside = |at_grid_edge: bool| if at_grid_edge { KNOWN } else { 0 };
+    let (left_edge, right_edge) = (outside(win.c0 == 0), outside(win.c1 == spec.cols));
+    let (pad_up, pad_down) = (outside(win.r0 == 0), outside(win.r1 == spec.rows));
+    for r in win.r0..win.r1 {
+        let row = |rr: usize| &flags[rr * cols + win.c0..rr * cols + win.c1];
+        let here = row(r);
+        let up = (r > win.r0).then(|| row(r - 1));
+        let down = (r + 1 < win.r1).then(|| row(r + 1));
+        let dst = &mut out[r * cols + win.c0..r * cols + win.c1];
+        for j in 0..n {
+            let u = up.map_or(pad_up, |u| u[j]);
+            let d = down.map_or(pad_down, |d| d[j]);
+            let l = if j == 0 { left_edge } else { here[j - 1] };
+            let rt = if j + 1 == n { right_edge } else { here[j + 1] };
+            let unknown_near =
+                (u & KNOWN == 0) | (d & KNOWN == 0) | (l & KNOWN == 0) | (rt & KNOWN == 0);
+            dst[j] = ((here[j] & NAVIGABLE != 0) & unknown_near) as u8 as f32;
+        }
+    }
 }

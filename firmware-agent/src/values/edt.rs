@@ -6,81 +6,127 @@
 //! Phase 1, per column: `g(r, c)` = distance to the nearest seed in the same column (two sweeps).
 //! Phase 2, per row: `D²(r, x) = min_q (x - q)² + g(r, q)²`, the lower envelope of parabolas rooted at
 //! every column with a finite `g`. Cells with no seed get `f32::INFINITY`.
+//! The envelope is built in exact integer arithmetic: two parabolas rooted at `v < q` meet at
+//! `s = ((g_q² + q²) - (g_v² + v²)) / (2(q - v))`, kept as a fraction and compared by cross
+//! multiplication (numerators below 2·n², denominators below 2n, products far inside i64), so no
+//! rounding can pick a wrong parabola and no division sits in the inner loop.
 
 use crate::map::{GridSpec, Window};
 
 /// Scratch buffers for one transform, sized once for the largest grid line.
 #[derive(Debug, Clone)]
 pub struct EdtScratch {
-    f: Vec<f64>,
+    /// `g²` of each column of the current row.
+    f: Vec<i64>,
+    /// Roots of the parabolas on the envelope.
     v: Vec<usize>,
-    z: Vec<f64>,
+    /// Where parabola `k` starts being the lowest: `z[k] = num / den`, `den > 0`.
+    z: Vec<Frac>,
+}
+
+/// A fraction with a positive denominator (`den == 0` encodes +inf and -inf by the sign of `num`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Frac {
+    num: i64,
+    den: i64,
+}
+
+impl Frac {
+    const NEG_INF: Frac = Frac { num: -1, den: 0 };
+    const INF: Frac = Frac { num: 1, den: 0 };
+
+    /// `self <= o`, for `self` finite.
+    #[inline]
+    fn le(self, o: Frac) -> bool {
+        if o.den == 0 {
+            return o.num > 0;
+        }
+        self.num * o.den <= o.num * self.den
+    }
+
+    /// The number of integers `x >= 0` with `x <= self`, for `self` finite.
+    #[inline]
+    fn floor_plus_one(self) -> i64 {
+        self.num.div_euclid(self.den) + 1
+    }
 }
 
 impl EdtScratch {
     pub fn new(spec: &GridSpec) -> Self {
         let n = spec.rows.max(spec.cols);
         Self {
-            f: vec![0.0; n],
+            f: vec![0; n],
             v: vec![0; n],
-            z: vec![0.0; n + 1],
+            z: vec![Frac::INF; n + 1],
         }
     }
 
     pub fn bytes(&self) -> usize {
-        self.f.capacity() * 8 + self.v.capacity() * 8 + self.z.capacity() * 8
+        self.f.capacity() * 8 + self.v.capacity() * 8 + self.z.capacity() * 16
     }
+}
+
+/// Which cells seed a transform: those whose byte in `flags` (indexed like the grid) has a bit of
+/// `mask` set.
+#[derive(Debug, Clone, Copy)]
+pub struct Seeds<'a> {
+    pub flags: &'a [u8],
+    pub mask: u8,
 }
 
 /// Phase 1 of both transforms: the distance (in cells, capped at `cap`) from each cell of `win` to
 /// the nearest seed in its column, into `out`. Both sweeps walk the grid row by row (all columns at
-/// once), which is cache-friendly and vectorises. Returns whether any seed exists.
-fn column_distances(
-    spec: &GridSpec,
-    win: Window,
-    cap: f32,
-    out: &mut [f32],
-    is_seed: impl Fn(usize) -> bool,
-) -> bool {
+/// once) with compare-selects only, which is cache-friendly and vectorises. Returns whether any seed
+/// exists.
+fn column_distances(spec: &GridSpec, win: Window, cap: f32, out: &mut [f32], seeds: Seeds) -> bool {
     let cols = spec.cols;
-    let mut any = false;
+    let mask = seeds.mask;
+    let mut any = 0u8;
     for r in win.r0..win.r1 {
         let base = r * cols;
-        for c in win.c0..win.c1 {
-            let i = base + c;
-            out[i] = if is_seed(i) {
-                any = true;
-                0.0
-            } else if r > win.r0 {
-                (out[i - cols] + 1.0).min(cap)
-            } else {
-                cap
-            };
+        let flags = &seeds.flags[base + win.c0..base + win.c1];
+        for &f in flags {
+            any |= f & mask;
+        }
+        if r == win.r0 {
+            let row = &mut out[base + win.c0..base + win.c1];
+            for (o, &f) in row.iter_mut().zip(flags) {
+                *o = if f & mask != 0 { 0.0 } else { cap };
+            }
+            continue;
+        }
+        let (head, tail) = out.split_at_mut(base);
+        let above = &head[base - cols + win.c0..base - cols + win.c1];
+        let row = &mut tail[win.c0..win.c1];
+        for ((o, &a), &f) in row.iter_mut().zip(above).zip(flags) {
+            let up = a + 1.0;
+            let up = if up < cap { up } else { cap };
+            *o = if f & mask != 0 { 0.0 } else { up };
         }
     }
     for r in (win.r0..win.r1.saturating_sub(1)).rev() {
         let (head, tail) = out.split_at_mut((r + 1) * cols);
         let row = &mut head[r * cols + win.c0..r * cols + win.c1];
         for (x, b) in row.iter_mut().zip(&tail[win.c0..win.c1]) {
-            *x = x.min(b + 1.0);
+            let down = b + 1.0;
+            *x = if down < *x { down } else { *x };
         }
     }
-    any
+    any != 0
 }
 
 /// Squared EDT over `win` of `spec` into `out` (indexed like the grid; cells outside `win` are not
-/// touched). Seeds are the cells for which `is_seed(index)` holds. Returns whether any seed exists.
+/// touched), in cells². Returns whether any seed exists; with none, `out` is left undefined.
 pub fn squared_edt(
     spec: &GridSpec,
     win: Window,
     scratch: &mut EdtScratch,
     out: &mut [f32],
-    is_seed: impl Fn(usize) -> bool,
+    seeds: Seeds,
 ) -> bool {
     let cols = spec.cols;
-    let inf = f32::INFINITY;
     // Phase 1: column distances, stored in `out` as plain (not squared) cell counts.
-    let any = column_distances(spec, win, f32::INFINITY, out, is_seed);
+    let any = column_distances(spec, win, f32::INFINITY, out, seeds);
     if !any {
         return false;
     }
@@ -95,50 +141,65 @@ pub fn squared_edt(
             if !g.is_finite() {
                 continue;
             }
-            let fq = (g as f64) * (g as f64);
+            let g = g as i64;
+            let fq = g * g;
             f[q] = fq;
             if k < 0 {
                 k = 0;
                 v[0] = q;
-                z[0] = f64::NEG_INFINITY;
-                z[1] = f64::INFINITY;
+                z[0] = Frac::NEG_INF;
+                z[1] = Frac::INF;
                 continue;
             }
-            let qf = q as f64;
-            let mut s;
-            loop {
-                let vk = v[k as usize];
-                let vkf = vk as f64;
-                s = ((fq + qf * qf) - (f[vk] + vkf * vkf)) / (2.0 * qf - 2.0 * vkf);
-                if s <= z[k as usize] {
-                    k -= 1;
-                    // z[0] is -inf, so k never drops below 0 here.
-                } else {
-                    break;
+            let qi = q as i64;
+            let meet = |vk: usize| {
+                let vi = vk as i64;
+                Frac {
+                    num: (fq + qi * qi) - (f[vk] + vi * vi),
+                    den: 2 * (qi - vi),
                 }
+            };
+            let mut s = meet(v[k as usize]);
+            // z[0] is -inf, so the envelope never empties.
+            while k > 0 && s.le(z[k as usize]) {
+                k -= 1;
+                s = meet(v[k as usize]);
             }
             k += 1;
             v[k as usize] = q;
             z[k as usize] = s;
-            z[k as usize + 1] = f64::INFINITY;
+            z[k as usize + 1] = Frac::INF;
         }
         if k < 0 {
             // No seed in any column reachable from this row: cannot happen when `any` is set, since
             // phase 1 propagates every seed along its whole column; keep the row infinite anyway.
-            row.fill(inf);
+            row.fill(f32::INFINITY);
             continue;
         }
-        let mut k = 0usize;
-        for (x, cell) in row.iter_mut().enumerate() {
-            let xf = x as f64;
-            while z[k + 1] < xf {
-                k += 1;
+        // Parabola `j` is lowest on the integers in (z[j], z[j + 1]]: fill each such span with a
+        // plain arithmetic loop. Values are integers below 2^24, exact in f32.
+        let mut x0 = 0usize;
+        for j in 0..=k as usize {
+            let x1 = if j == k as usize {
+                n
+            } else {
+                z[j + 1].floor_plus_one().clamp(x0 as i64, n as i64) as usize
+            };
+            let (vj, fj) = (v[j] as f32, f[v[j]] as f32);
+            for (x, cell) in row[x0..x1].iter_mut().enumerate() {
+                let dx = (x0 + x) as f32 - vj;
+                *cell = dx * dx + fj;
             }
-            let dx = xf - v[k] as f64;
-            *cell = (dx * dx + f[v[k]]) as f32;
+            x0 = x1;
         }
     }
     true
+}
+
+/// Test seeds as flag bytes with mask 1.
+#[cfg(test)]
+fn bytes(seeds: &[bool]) -> Vec<u8> {
+    seeds.iter().map(|&s| s as u8).collect()
 }
 
 #[cfg(test)]
@@ -169,7 +230,16 @@ mod tests {
         };
         let mut out = vec![0.0; rows * cols];
         let mut s = EdtScratch::new(&spec);
-        squared_edt(&spec, spec.full_window(), &mut s, &mut out, |i| seeds[i]);
+        squared_edt(
+            &spec,
+            spec.full_window(),
+            &mut s,
+            &mut out,
+            Seeds {
+                flags: &bytes(seeds),
+                mask: 1,
+            },
+        );
         out
     }
 
@@ -206,7 +276,7 @@ mod tests {
             let spec = GridSpec { rows, cols, resolution: 1.0, origin: [0.0, 0.0] };
             let mut out = vec![-1.0; rows * cols];
             let mut s = EdtScratch::new(&spec);
-            squared_edt(&spec, win, &mut s, &mut out, |i| seeds[i]);
+            squared_edt(&spec, win, &mut s, &mut out, Seeds { flags: &bytes(&seeds), mask: 1 });
             for i in 0..rows * cols {
                 if win.contains((i / cols, i % cols)) { prop_assert_eq!(out[i], full[i]); } else { prop_assert_eq!(out[i], -1.0); }
             }
@@ -228,11 +298,11 @@ pub fn bounded_distance(
     cap_cells: usize,
     row_buf: &mut Vec<f32>,
     out: &mut [f32],
-    is_seed: impl Fn(usize) -> bool,
+    seeds: Seeds,
 ) -> bool {
     let cols = spec.cols;
     let k = cap_cells;
-    let any = column_distances(spec, win, (k + 1) as f32, out, is_seed);
+    let any = column_distances(spec, win, (k + 1) as f32, out, seeds);
     let n = win.cols();
     let cap2 = (k * k) as f32;
     // Squared column distances of one row, padded by `k` on both sides with values past the cap.
@@ -282,10 +352,10 @@ mod bounded_tests {
             let seeds: Vec<bool> = (0..rows * cols).map(|i| bits[i] == 0).collect();
             let mut exact = vec![0.0; rows * cols];
             let mut s = EdtScratch::new(&spec);
-            let any = squared_edt(&spec, spec.full_window(), &mut s, &mut exact, |i| seeds[i]);
+            let any = squared_edt(&spec, spec.full_window(), &mut s, &mut exact, Seeds { flags: &bytes(&seeds), mask: 1 });
             let mut out = vec![0.0; rows * cols];
             let mut buf = Vec::with_capacity(cols + 2 * cap);
-            let any2 = bounded_distance(&spec, spec.full_window(), cap, &mut buf, &mut out, |i| seeds[i]);
+            let any2 = bounded_distance(&spec, spec.full_window(), cap, &mut buf, &mut out, Seeds { flags: &bytes(&seeds), mask: 1 });
             prop_assert_eq!(any, any2);
             for i in 0..rows * cols {
                 if exact[i] <= (cap * cap) as f32 {

@@ -6,66 +6,81 @@
 //! The waypoint is the argmax over the navigable cells the robot can reach; ties go to the cell
 //! nearest the robot, then row-major order.
 
-use super::{
-    for_window, Pose2, ValueMaps, Waypoint, Weights, REFERENCE_CLIP, REFERENCE_OBSTACLE_CLEARANCE_M,
-};
+use super::{Pose2, ValueMaps, Waypoint, Weights, REFERENCE_CLIP, REFERENCE_OBSTACLE_CLEARANCE_M};
 use crate::map::{GridSpec, Window};
 
-pub fn fuse(v: &mut ValueMaps, win: Window, w: Weights, reference: bool) {
-    let spec = v.spec;
-    for_window(win, &spec, |i| {
-        if !v.navigable[i] {
-            v.fused[i] = 0.0;
-            return;
-        }
-        let m = w.semantic * v.semantic[i]
-            + w.action * v.action[i]
-            + w.trajectory * v.trajectory[i]
-            + w.intuition * v.intuition[i];
-        v.fused[i] = if reference {
-            if v.obstacle_dist[i] < REFERENCE_OBSTACLE_CLEARANCE_M {
-                0.0
+/// Writes the fused map over `win` and, per row, the largest value over the row's reachable cells
+/// into `v.row_max`. Returns the largest over the window (`None` when no cell is reachable).
+pub fn fuse(v: &mut ValueMaps, win: Window, w: Weights, reference: bool) -> Option<f32> {
+    let cols = v.spec.cols;
+    let (lo, hi) = REFERENCE_CLIP;
+    let mut best = f32::NEG_INFINITY;
+    for r in win.r0..win.r1 {
+        let row = r * cols + win.c0..r * cols + win.c1;
+        let cells = v.fused[row.clone()]
+            .iter_mut()
+            .zip(&v.navigable[row.clone()])
+            .zip(&v.semantic[row.clone()])
+            .zip(&v.action[row.clone()])
+            .zip(&v.trajectory[row.clone()])
+            .zip(&v.intuition[row.clone()])
+            .zip(&v.obstacle_dist[row.clone()]);
+        for ((((((out, &nav), &s), &a), &t), &i), &clear) in cells {
+            let m = w.semantic * s + w.action * a + w.trajectory * t + w.intuition * i;
+            let m = if reference {
+                let clipped = if m < lo {
+                    lo
+                } else if m > hi {
+                    hi
+                } else {
+                    m
+                };
+                if clear < REFERENCE_OBSTACLE_CLEARANCE_M {
+                    0.0
+                } else {
+                    clipped
+                }
             } else {
-                m.clamp(REFERENCE_CLIP.0, REFERENCE_CLIP.1)
-            }
-        } else {
-            m
-        };
-    });
+                m
+            };
+            *out = if nav { m } else { 0.0 };
+        }
+        let m = super::lanes::masked_max(&v.fused[row.clone()], &v.reachable[row]);
+        v.row_max[r] = m;
+        best = if m > best { m } else { best };
+    }
+    (best > f32::NEG_INFINITY).then_some(best)
 }
 
-/// Navigable argmax of `fused` over `win`, with the deterministic tie-break.
+/// The waypoint for the maximum `best` that [`fuse`] returned: among the `candidates` of `win`
+/// holding it, the one nearest the robot, first in row-major order on equal distance. Only rows
+/// whose `row_max` is `best` are scanned.
 pub fn argmax(
     fused: &[f32],
-    nav: &[bool],
+    candidates: &[bool],
+    row_max: &[f32],
+    best: f32,
     spec: &GridSpec,
     win: Window,
     robot: Pose2,
 ) -> Option<Waypoint> {
-    let mut best: Option<(f32, f32, usize)> = None;
-    for r in win.r0..win.r1 {
+    let cols = spec.cols;
+    let mut pick: Option<(f32, usize)> = None;
+    for r in (win.r0..win.r1).filter(|&r| row_max[r] == best) {
+        let base = r * cols;
         for c in win.c0..win.c1 {
-            let i = spec.index(r, c);
-            if !nav[i] {
-                continue;
-            }
-            let v = fused[i];
-            // Distances matter only for candidates at least as good as the best so far.
-            if best.is_some_and(|(bv, _, _)| v < bv) {
+            let i = base + c;
+            if !(candidates[i] && fused[i] == best) {
                 continue;
             }
             let [x, y] = spec.center(r, c);
             let d2 = (x - robot.x).powi(2) + (y - robot.y).powi(2);
-            let better = match best {
-                None => true,
-                Some((bv, bd, _)) => v > bv || d2 < bd,
-            };
-            if better {
-                best = Some((v, d2, i));
+            if pick.is_none_or(|(bd, _)| d2 < bd) {
+                pick = Some((d2, i));
             }
         }
     }
-    best.map(|(value, _, i)| {
+    pick.map(|(_, i)| {
         let (row, col) = spec.cell_of_index(i);
         let [x, y] = spec.center(row, col);
         Waypoint {
@@ -73,7 +88,7 @@ pub fn argmax(
             col,
             x,
             y,
-            value,
+            value: fused[i],
         }
     })
 }

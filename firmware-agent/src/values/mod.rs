@@ -7,15 +7,18 @@
 //! seed of every transform lies inside it, so the result is the same as over the whole grid.
 
 pub mod action;
+pub mod cells;
 pub mod edt;
 pub mod fusion;
 pub mod intuition;
+pub mod lanes;
+pub mod reach;
 pub mod semantic;
 pub mod trajectory;
 
 use crate::config::ValueProfile;
 use crate::dcon::NavAction;
-use crate::map::{CellClass, GridSpec, LabelId, Window, WorldMap};
+use crate::map::{GridSpec, LabelId, Window, WorldMap};
 use edt::EdtScratch;
 
 /// A planar pose in the map frame (REP-103: x forward/east, y left/north, yaw counter-clockwise).
@@ -86,6 +89,53 @@ pub struct Waypoint {
     pub value: f32,
 }
 
+/// Wall time of each stage of the last [`ValueMaps::compute`], in microseconds: where a decision's
+/// time goes, for the benchmark and for anyone tuning the arena size.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct StageTimes {
+    pub classify_us: f32,
+    pub clearance_us: f32,
+    pub semantic_us: f32,
+    pub trajectory_us: f32,
+    pub action_us: f32,
+    pub intuition_us: f32,
+    pub reachable_us: f32,
+    pub fuse_us: f32,
+    pub argmax_us: f32,
+}
+
+impl StageTimes {
+    pub fn total_us(&self) -> f32 {
+        self.named().iter().map(|(_, t)| t).sum()
+    }
+
+    pub fn named(&self) -> [(&'static str, f32); 9] {
+        [
+            ("classify", self.classify_us),
+            ("clearance", self.clearance_us),
+            ("semantic", self.semantic_us),
+            ("trajectory", self.trajectory_us),
+            ("action", self.action_us),
+            ("intuition", self.intuition_us),
+            ("reachable", self.reachable_us),
+            ("fuse", self.fuse_us),
+            ("argmax", self.argmax_us),
+        ]
+    }
+}
+
+/// Microseconds since the previous lap.
+struct Lap(std::time::Instant);
+
+impl Lap {
+    fn next(&mut self) -> f32 {
+        let now = std::time::Instant::now();
+        let us = (now - self.0).as_secs_f32() * 1e6;
+        self.0 = now;
+        us
+    }
+}
+
 /// The reference code's semantic cut-off: cells farther than this from the landmark get 0.
 pub const REFERENCE_SEMANTIC_CUTOFF_M: f32 = 1.5;
 /// The reference code zeroes the fused map this close to an obstacle.
@@ -112,10 +162,15 @@ pub struct ValueMaps {
     /// Navigable cells connected to the robot's cell (8-connected, no corner cutting): the only
     /// waypoint candidates, since a waypoint the robot cannot reach is no plan.
     pub reachable: Vec<bool>,
-    queue: Vec<u32>,
+    reach: reach::ReachScratch,
+    cells: cells::CellFlags,
     dist: Vec<f32>,
     edt: EdtScratch,
+    /// Per row of the grid: the largest fused value over its reachable cells (last compute).
+    row_max: Vec<f32>,
     window: Window,
+    /// Stage timings of the last [`compute`](Self::compute).
+    pub times: StageTimes,
 }
 
 impl ValueMaps {
@@ -138,9 +193,12 @@ impl ValueMaps {
             obstacle_dist: vec![f32::INFINITY; n],
             navigable: vec![false; n],
             reachable: vec![false; n],
-            queue: Vec::with_capacity(n),
+            reach: reach::ReachScratch::new(&spec),
+            cells: cells::CellFlags::new(&spec),
             dist: vec![0.0; n],
             edt: EdtScratch::new(&spec),
+            row_max: vec![f32::NEG_INFINITY; spec.rows],
+            times: StageTimes::default(),
             window: Window {
                 r0: 0,
                 c0: 0,
@@ -161,9 +219,14 @@ impl ValueMaps {
         [
             (
                 "values.grids",
-                (grids + self.row_buf.capacity()) * 4 + self.navigable.capacity(),
+                (grids + self.row_buf.capacity()) * 4
+                    + self.navigable.capacity()
+                    + self.reachable.capacity(),
             ),
-            ("values.edt_scratch", self.edt.bytes()),
+            (
+                "values.edt_scratch",
+                self.edt.bytes() + self.reach.bytes() + self.cells.bytes(),
+            ),
         ]
     }
 
@@ -200,12 +263,12 @@ impl ValueMaps {
             return None;
         }
         let spec = self.spec;
-        for r in win.r0..win.r1 {
-            for c in win.c0..win.c1 {
-                let i = spec.index(r, c);
-                self.navigable[i] = map.is_navigable(i);
-            }
-        }
+        let mut lap = Lap(std::time::Instant::now());
+        let mut t = StageTimes::default();
+        self.cells
+            .classify(map, win, q.landmark, &mut self.navigable);
+        t.classify_us = lap.next();
+        let flags = &self.cells.flags;
         // Obstacle clearance (used by the reference profile and by the planner's inflation).
         edt::bounded_distance(
             &spec,
@@ -213,40 +276,47 @@ impl ValueMaps {
             self.clearance_cap_cells,
             &mut self.row_buf,
             &mut self.obstacle_dist,
-            |i| map.class(i) == CellClass::Obstacle,
+            edt::Seeds {
+                flags,
+                mask: cells::OBSTACLE,
+            },
         );
+        t.clearance_us = lap.next();
 
         let reference = q.profile == ValueProfile::ReferenceCode;
         semantic::compute(
-            map,
             &spec,
             win,
-            q.landmark,
+            q.landmark.is_some(),
             reference.then_some(REFERENCE_SEMANTIC_CUTOFF_M),
+            flags,
             &self.navigable,
             &mut self.edt,
             &mut self.dist,
             &mut self.semantic,
         );
+        t.semantic_us = lap.next();
         trajectory::compute(
-            map,
             &spec,
             win,
             reference,
+            flags,
             &self.navigable,
             &mut self.edt,
             &mut self.dist,
             &mut self.trajectory,
         );
+        t.trajectory_us = lap.next();
         action::compute(
-            map,
             &spec,
             win,
             q.robot,
             q.action,
+            flags,
             &self.navigable,
             &mut self.action,
         );
+        t.action_us = lap.next();
         intuition::compute(
             &spec,
             win,
@@ -255,103 +325,46 @@ impl ValueMaps {
             &self.navigable,
             &mut self.intuition,
         );
+        t.intuition_us = lap.next();
+        self.flood_reachable(win, q.robot);
+        t.reachable_us = lap.next();
         let weights = if reference {
             Weights::REFERENCE_CODE
         } else {
             q.weights
         };
-        fusion::fuse(self, win, weights, reference);
-        self.flood_reachable(win, q.robot);
-        fusion::argmax(&self.fused, &self.reachable, &spec, win, q.robot)
+        let best = fusion::fuse(self, win, weights, reference);
+        t.fuse_us = lap.next();
+        let waypoint = best.and_then(|best| {
+            fusion::argmax(
+                &self.fused,
+                &self.reachable,
+                &self.row_max,
+                best,
+                &spec,
+                win,
+                q.robot,
+            )
+        });
+        t.argmax_us = lap.next();
+        self.times = t;
+        waypoint
     }
 
-    /// Marks the navigable cells of `win` connected to the robot's cell (breadth-first, in the
-    /// preallocated queue). A robot off the grid reaches nothing.
+    /// Marks the navigable cells of `win` the robot can reach ([`reach`]). A robot off the grid or
+    /// outside the window reaches nothing.
     fn flood_reachable(&mut self, win: Window, robot: Pose2) {
         let spec = self.spec;
-        for_window(win, &spec, |i| self.reachable[i] = false);
-        let Some((r0, c0)) = spec.cell_of(robot.x, robot.y) else {
-            return;
-        };
-        if !win.contains((r0, c0)) {
-            return;
-        }
-        let start = spec.index(r0, c0);
-        self.queue.clear();
-        self.queue.push(start as u32);
-        self.reachable[start] = true;
-        let cols = spec.cols;
-        // 8-connected, diagonals only between two open orthogonal neighbours. Offsets in index
-        // space: interior cells (not on the window's border) need no bounds checks per neighbour.
-        let (n, s_, w, e) = (-(cols as isize), cols as isize, -1isize, 1isize);
-        let orth = [n, s_, w, e];
-        let diag = [
-            (n + w, n, w),
-            (n + e, n, e),
-            (s_ + w, s_, w),
-            (s_ + e, s_, e),
-        ];
-        let mut head = 0;
-        while head < self.queue.len() {
-            let i = self.queue[head] as usize;
-            head += 1;
-            let (r, c) = spec.cell_of_index(i);
-            let interior = r > win.r0 && r + 1 < win.r1 && c > win.c0 && c + 1 < win.c1;
-            if interior {
-                let open = |j: usize, nav: &[bool]| nav[j] || j == start;
-                for d in orth {
-                    let j = (i as isize + d) as usize;
-                    if !self.reachable[j] && open(j, &self.navigable) {
-                        self.reachable[j] = true;
-                        self.queue.push(j as u32);
-                    }
-                }
-                for (d, a, b) in diag {
-                    let j = (i as isize + d) as usize;
-                    if self.reachable[j] || !open(j, &self.navigable) {
-                        continue;
-                    }
-                    let (ja, jb) = ((i as isize + a) as usize, (i as isize + b) as usize);
-                    if open(ja, &self.navigable) && open(jb, &self.navigable) {
-                        self.reachable[j] = true;
-                        self.queue.push(j as u32);
-                    }
-                }
-                continue;
-            }
-            self.expand_border(r, c, win, start);
-        }
-        // The robot's own cell is a candidate only if it is navigable.
-        self.reachable[start] = self.navigable[start];
-    }
-
-    /// [`Self::flood_reachable`]'s step for a cell on the window's border (bounds checked).
-    fn expand_border(&mut self, r: usize, c: usize, win: Window, start: usize) {
-        let spec = self.spec;
-        let ok = |i: usize, nav: &[bool]| nav[i] || i == start;
-        for (dr, dc) in crate::map::grid::NEIGHBOURS_8 {
-            let (nr, nc) = (r as isize + dr, c as isize + dc);
-            if nr < win.r0 as isize
-                || nc < win.c0 as isize
-                || nr >= win.r1 as isize
-                || nc >= win.c1 as isize
-            {
-                continue;
-            }
-            let j = spec.index(nr as usize, nc as usize);
-            if self.reachable[j] || !ok(j, &self.navigable) {
-                continue;
-            }
-            if dr != 0 && dc != 0 {
-                let a = spec.index(r, nc as usize);
-                let b = spec.index(nr as usize, c);
-                if !(ok(a, &self.navigable) && ok(b, &self.navigable)) {
-                    continue;
-                }
-            }
-            self.reachable[j] = true;
-            // Capacity is the grid size and each cell enters once: never reallocates.
-            self.queue.push(j as u32);
+        match spec.cell_of(robot.x, robot.y).filter(|&c| win.contains(c)) {
+            Some(start) => reach::fill_reachable(
+                &spec,
+                win,
+                &self.navigable,
+                start,
+                &mut self.reach,
+                &mut self.reachable,
+            ),
+            None => for_window(win, &spec, |i| self.reachable[i] = false),
         }
     }
 
@@ -406,22 +419,80 @@ pub(crate) fn for_window(w: Window, spec: &GridSpec, mut f: impl FnMut(usize)) {
     }
 }
 
-/// Min and max of `dist` over navigable cells of `w` (`None` if there is none).
+/// Sets every cell of `w` to `v`.
+pub(crate) fn fill_window(out: &mut [f32], spec: &GridSpec, w: Window, v: f32) {
+    for r in w.r0..w.r1 {
+        out[r * spec.cols + w.c0..r * spec.cols + w.c1].fill(v);
+    }
+}
+
+/// Min and max of the squared cell distances `d2` over navigable cells of `w`, converted to metres
+/// (`sqrt` is monotonic, so this equals the range of the metric distances), `None` if no cell is
+/// navigable.
 pub(crate) fn navigable_range(
-    dist: &[f32],
+    d2: &[f32],
     nav: &[bool],
     spec: &GridSpec,
     w: Window,
 ) -> Option<(f32, f32)> {
     let mut lo = f32::INFINITY;
     let mut hi = f32::NEG_INFINITY;
-    for_window(w, spec, |i| {
-        if nav[i] {
-            lo = lo.min(dist[i]);
-            hi = hi.max(dist[i]);
+    for r in w.r0..w.r1 {
+        let row = r * spec.cols + w.c0..r * spec.cols + w.c1;
+        let (l, h) = lanes::masked_min_max(&d2[row.clone()], &nav[row]);
+        lo = if l < lo { l } else { lo };
+        hi = if h > hi { h } else { hi };
+    }
+    let res = spec.resolution;
+    (lo <= hi).then(|| (lo.sqrt() * res, hi.sqrt() * res))
+}
+
+/// `out = f(d)` on navigable cells of `w` and 0 elsewhere, where `d = sqrt(d2) · resolution` is the
+/// metric distance of the cell. `f` should be branch-free (selects) so the row loop vectorises.
+#[inline]
+pub(crate) fn map_navigable(
+    spec: &GridSpec,
+    w: Window,
+    d2: &[f32],
+    nav: &[bool],
+    out: &mut [f32],
+    f: impl Fn(f32) -> f32,
+) {
+    let res = spec.resolution;
+    for r in w.r0..w.r1 {
+        let row = r * spec.cols + w.c0..r * spec.cols + w.c1;
+        let cells = out[row.clone()]
+            .iter_mut()
+            .zip(&d2[row.clone()])
+            .zip(&nav[row]);
+        for ((o, &d2), &n) in cells {
+            let v = f(d2.sqrt() * res);
+            *o = if n { v } else { 0.0 };
         }
-    });
-    (lo <= hi).then_some((lo, hi))
+    }
+}
+
+/// `out = 1` on navigable cells of `w` other than the robot's own where `inside(dx, dy, d²)` holds
+/// for the offset `(dx, dy)` from the robot to the cell centre, 0 elsewhere.
+#[inline]
+pub(crate) fn mark_bearing(
+    spec: &GridSpec,
+    w: Window,
+    robot: Pose2,
+    nav: &[bool],
+    out: &mut [f32],
+    inside: impl Fn(f32, f32, f32) -> bool,
+) {
+    for r in w.r0..w.r1 {
+        let base = r * spec.cols;
+        for c in w.c0..w.c1 {
+            let [x, y] = spec.center(r, c);
+            let (dx, dy) = (x - robot.x, y - robot.y);
+            let d2 = dx * dx + dy * dy;
+            let hit = nav[base + c] & (d2 >= 1e-12) & inside(dx, dy, d2);
+            out[base + c] = hit as u8 as f32;
+        }
+    }
 }
 
 /// A cone on the floor with apex at the robot: bearings within `half` (inclusive, with a 1e-5 rad
@@ -447,10 +518,13 @@ impl Cone {
     pub(crate) fn contains(&self, dx: f32, dy: f32) -> bool {
         let dot = dx * self.ux + dy * self.uy;
         let k = self.cos_half * self.cos_half * (dx * dx + dy * dy);
+        // Both forms evaluated, no branch: this runs per cell inside vectorised row loops.
+        let narrow = (dot >= 0.0) & (dot * dot >= k);
+        let wide = (dot >= 0.0) | (dot * dot <= k);
         if self.cos_half >= 0.0 {
-            dot >= 0.0 && dot * dot >= k
+            narrow
         } else {
-            dot >= 0.0 || dot * dot <= k
+            wide
         }
     }
 }
@@ -472,13 +546,13 @@ pub fn wrap_angle(a: f32) -> f32 {
 mod tests {
     use super::*;
 
-    /// The flood fill (interior fast path + border path) against a plain bounds-checked BFS, on
-    /// random grids and windows, with the robot on open and on blocked cells.
+    /// The bit-row flood fill against a plain 8-connected, no-corner-cutting BFS, on random grids
+    /// and windows wider than one 64-cell word, with the robot on open and on blocked cells.
     #[test]
     fn flood_reachable_matches_a_plain_bfs() {
         let spec = GridSpec {
             rows: 23,
-            cols: 31,
+            cols: 150,
             resolution: 0.1,
             origin: [0.0, 0.0],
         };
@@ -495,12 +569,12 @@ mod tests {
             for b in v.navigable.iter_mut() {
                 *b = rnd() % 100 >= density;
             }
-            let (r0, c0) = ((rnd() % 5) as usize, (rnd() % 5) as usize);
+            let (r0, c0) = ((rnd() % 5) as usize, (rnd() % 70) as usize);
             let win = Window {
                 r0,
                 c0,
                 r1: spec.rows - (rnd() % 4) as usize,
-                c1: spec.cols - (rnd() % 4) as usize,
+                c1: spec.cols - (rnd() % 8) as usize,
             };
             let (sr, sc) = (
                 win.r0 + (rnd() as usize % win.rows()),

@@ -6,50 +6,49 @@
 //! With a `cutoff` (the reference-code profile) the denominator gets the authors' `+1e-6` and cells
 //! farther than `cutoff` metres are set to 0.
 
-use super::edt::{squared_edt, EdtScratch};
-use super::{for_window, navigable_range};
-use crate::map::{GridSpec, LabelId, Window, WorldMap};
+use super::cells::LANDMARK;
+use super::edt::{squared_edt, EdtScratch, Seeds};
+use super::{fill_window, map_navigable, navigable_range};
+use crate::map::{GridSpec, Window};
 
+/// `landmark`: whether a landmark was asked for and aligned (its cells carry [`LANDMARK`] in `flags`).
 #[allow(clippy::too_many_arguments)]
 pub fn compute(
-    map: &WorldMap,
     spec: &GridSpec,
     win: Window,
-    landmark: Option<LabelId>,
+    landmark: bool,
     cutoff: Option<f32>,
+    flags: &[u8],
     nav: &[bool],
     edt: &mut EdtScratch,
     dist: &mut [f32],
     out: &mut [f32],
 ) {
-    let found = match landmark {
-        Some(l) => squared_edt(spec, win, edt, dist, |i| map.object_label(i) == Some(l)),
-        None => false,
+    let seeds = Seeds {
+        flags,
+        mask: LANDMARK,
     };
+    let found = landmark && squared_edt(spec, win, edt, dist, seeds);
     let range = if found {
-        for_window(win, spec, |i| dist[i] = dist[i].sqrt() * spec.resolution);
         navigable_range(dist, nav, spec, win)
     } else {
         None
     };
     let Some((lo, hi)) = range else {
-        for_window(win, spec, |i| out[i] = 0.0);
+        fill_window(out, spec, win, 0.0);
         return;
     };
     let span = hi - lo;
-    for_window(win, spec, |i| {
-        out[i] = if !nav[i] {
-            0.0
-        } else if let Some(cut) = cutoff {
-            if dist[i] > cut {
+    match cutoff {
+        Some(cut) => map_navigable(spec, win, dist, nav, out, |d| {
+            let v = 1.0 - (d - lo) / (span + 1e-6);
+            if d > cut {
                 0.0
             } else {
-                1.0 - (dist[i] - lo) / (span + 1e-6)
+                v
             }
-        } else if span == 0.0 {
-            1.0
-        } else {
-            1.0 - (dist[i] - lo) / span
-        };
-    });
+        }),
+        None if span == 0.0 => map_navigable(spec, win, dist, nav, out, |_| 1.0),
+        None => map_navigable(spec, win, dist, nav, out, |d| 1.0 - (d - lo) / span),
+    }
 }
