@@ -86,41 +86,33 @@ fn main() {
 
     // Fully known areas: a 16 m x 16 m house (320 x 320 cells) and the whole 40 m x 40 m arena
     // (800 x 800), 20 % obstacle cells, a trajectory across. The second is the worst case.
-    fill_known(&mut agent, 320);
-    let w = agent.map.bounds();
-    let mut dec = Vec::new();
-    for k in 0..40 {
-        let (out, t) = time(|| agent.apply(&decisions[k % 2]));
-        assert!(out.waypoint.is_some());
-        dec.push(t);
+    for n in [320, 800] {
+        fill_known(&mut agent, n);
+        let w = agent.map.bounds();
+        let mut dec = Vec::new();
+        for k in 0..30 {
+            let (out, t) = time(|| agent.apply(&decisions[k % 2]));
+            assert!(out.waypoint.is_some());
+            dec.push(t);
+        }
+        stats(
+            &format!("decision, fully known {}x{} cells", w.rows(), w.cols()),
+            dec,
+        );
+        split(&agent, &cfg, NavAction::Approach);
+        split(&agent, &cfg, NavAction::Explore);
     }
-    stats(
-        &format!(
-            "decision, fully known {}x{} cells (house)",
-            w.rows(),
-            w.cols()
-        ),
-        dec,
-    );
-    fill_known(&mut agent, 800);
-    let spec = agent.map.spec;
-    let w = agent.map.bounds();
-    let mut dec = Vec::new();
-    for k in 0..20 {
-        let (out, t) = time(|| agent.apply(&decisions[k % 2]));
-        assert!(out.waypoint.is_some());
-        dec.push(t);
-    }
-    stats(
-        &format!("decision, fully known grid {}x{} cells", w.rows(), w.cols()),
-        dec,
-    );
+}
 
-    // The same, split: value maps + fusion + argmax alone, then A* alone.
+/// The last decision's parts, timed alone: value maps + fusion + argmax (with each stage), then A*.
+fn split(agent: &Agent, cfg: &AgentConfig, action: NavAction) {
+    let spec = agent.map.spec;
     let q = ValueQuery {
         robot: agent.pose(),
-        action: NavAction::Approach,
-        landmark: agent.map.labels.find("sofa"),
+        action,
+        landmark: (action == NavAction::Approach)
+            .then(|| agent.map.labels.find("sofa"))
+            .flatten(),
         intuition: Some(IntuitionCone {
             yaw: 0.5,
             hfov: cfg.camera.hfov(),
@@ -129,16 +121,17 @@ fn main() {
         profile: cfg.values.profile,
         weights: Weights::ONES,
     };
+    let mut values = agent.values.clone();
     let mut vm = Vec::new();
     let mut stages = Vec::new();
     let mut wp = None;
     for _ in 0..20 {
-        let (w, t) = time(|| agent.values.compute(&agent.map, &q));
+        let (w, t) = time(|| values.compute(&agent.map, &q));
         wp = w;
         vm.push(t);
-        stages.push(agent.values.times);
+        stages.push(values.times);
     }
-    stats("  of which value maps + fusion + argmax", vm);
+    stats(&format!("  {action:?}: value maps + fusion + argmax"), vm);
     for k in 0..stages[0].named().len() {
         let name = stages[0].named()[k].0;
         let us = stages.iter().map(|s| s.named()[k].1 as f64).collect();
@@ -156,18 +149,20 @@ fn main() {
     for _ in 0..20 {
         let (r, t) = time(|| {
             planner
-                .plan(agent.values.plan_grid(), start, (wp.row, wp.col), &params)
+                .plan(values.plan_grid(), start, (wp.row, wp.col), &params)
                 .map(|p| p.len())
         });
         assert!(r.is_ok(), "{r:?}");
         pl.push(t);
     }
-    println!(
-        "  A* path {} cells, {} expansions",
-        planner.path().len(),
-        planner.expanded
+    stats(
+        &format!(
+            "  {action:?}: A* ({} cells, {} expansions)",
+            planner.path().len(),
+            planner.expanded
+        ),
+        pl,
     );
-    stats("  of which A*", pl);
 }
 
 /// Marks a centred `n x n` block of the grid known: 20 % obstacles (pseudo-random, fixed seed), the

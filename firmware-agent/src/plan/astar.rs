@@ -14,15 +14,17 @@
 //! path arena, is an error, never a reallocation.
 
 use crate::map::{Cell, GridSpec, Window};
-use std::cmp::Ordering;
+use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-/// What the planner reads, all indexed like the grid: the navigable mask, the fused value map,
-/// obstacle distances in metres, and the window holding every navigable cell.
+/// What the planner reads, all indexed like the grid: the navigable mask, the fused value map and its
+/// maximum over the navigable cells (the `max m` of the step cost), obstacle distances in metres, and
+/// the window holding every navigable cell.
 #[derive(Debug, Clone, Copy)]
 pub struct PlanGrid<'a> {
     pub navigable: &'a [bool],
     pub fused: &'a [f32],
+    pub fused_max: f32,
     pub obstacle_dist: &'a [f32],
     pub window: Window,
 }
@@ -50,34 +52,29 @@ pub enum PlanError {
     PathTooLong,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Open {
-    f: f32,
-    i: u32,
+/// An open-set entry: `f` (non-negative, so its IEEE bits order like the value) in the high half and
+/// the cell index in the low half. One integer comparison orders by `f`, then by index, which keeps
+/// the search deterministic.
+#[inline]
+fn open_key(f: f32, i: usize) -> Reverse<u64> {
+    Reverse(((f.to_bits() as u64) << 32) | i as u64)
 }
-impl Eq for Open {}
-impl Ord for Open {
-    fn cmp(&self, o: &Self) -> Ordering {
-        // Min-heap on f, then on index for determinism.
-        o.f.total_cmp(&self.f).then_with(|| o.i.cmp(&self.i))
-    }
-}
-impl PartialOrd for Open {
-    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
-        Some(self.cmp(o))
-    }
+
+/// Per-cell search state, packed so one cache line serves a relaxation.
+#[derive(Debug, Clone, Copy, Default)]
+struct Node {
+    g: f32,
+    parent: u32,
+    /// `2·generation` while open, `2·generation + 1` once closed; anything else is stale.
+    stamp: u32,
 }
 
 #[derive(Debug, Clone)]
 pub struct AStar {
     spec: GridSpec,
-    g: Vec<f32>,
-    parent: Vec<u32>,
-    /// Generation stamp: `g` and `parent` are valid only where `seen == generation`.
-    seen: Vec<u32>,
-    closed: Vec<u32>,
+    nodes: Vec<Node>,
     generation: u32,
-    open: BinaryHeap<Open>,
+    open: BinaryHeap<Reverse<u64>>,
     open_capacity: usize,
     path: Vec<Cell>,
     path_capacity: usize,
@@ -92,10 +89,7 @@ impl AStar {
         let n = spec.len();
         Self {
             spec,
-            g: vec![0.0; n],
-            parent: vec![0; n],
-            seen: vec![0; n],
-            closed: vec![0; n],
+            nodes: vec![Node::default(); n],
             generation: 0,
             open: BinaryHeap::with_capacity(open_capacity),
             open_capacity,
@@ -109,11 +103,11 @@ impl AStar {
         [
             (
                 "astar.grids",
-                self.g.capacity() * 4 + self.parent.capacity() * 4 + self.seen.capacity() * 8,
+                self.nodes.capacity() * std::mem::size_of::<Node>(),
             ),
             (
                 "astar.open+path",
-                self.open.capacity() * std::mem::size_of::<Open>()
+                self.open.capacity() * std::mem::size_of::<u64>()
                     + self.path.capacity() * std::mem::size_of::<Cell>(),
             ),
         ]
@@ -147,8 +141,9 @@ impl AStar {
         let PlanGrid {
             navigable,
             fused,
+            fused_max: vmax,
             obstacle_dist,
-            window: win,
+            window: _,
         } = grid;
         let spec = self.spec;
         self.path.clear();
@@ -165,66 +160,69 @@ impl AStar {
         if !(navigable[gi] || gi == si) {
             return Err(PlanError::GoalNotNavigable);
         }
-        self.generation = self.generation.wrapping_add(1);
-        if self.generation == 0 {
-            // Wrapped after 4 billion searches: stale stamps could alias, so reset them.
-            self.seen.fill(0);
-            self.closed.fill(0);
+        self.generation += 1;
+        if self.generation >= u32::MAX / 2 {
+            // After 2 billion searches the stamps could alias: reset them.
+            self.nodes.fill(Node::default());
             self.generation = 1;
         }
-        let gen = self.generation;
-        let mut vmax = 0.0f32;
-        crate::values::for_window(win, &spec, |i| {
-            if fused[i] > vmax {
-                vmax = fused[i];
-            }
-        });
+        let (open_stamp, closed_stamp) = (2 * self.generation, 2 * self.generation + 1);
         let inv_vmax = if vmax > 0.0 { 1.0 / vmax } else { 0.0 };
         let res = spec.resolution;
-        let h = |r: usize, c: usize| {
+        let h = |i: usize| {
+            let (r, c) = spec.cell_of_index(i);
             let dr = (r as f32 - goal.0 as f32).abs();
             let dc = (c as f32 - goal.1 as f32).abs();
             res * (dr.max(dc) + (std::f32::consts::SQRT_2 - 1.0) * dr.min(dc))
         };
         let traversable = |i: usize| i == si || navigable[i];
+        // Neighbour k as an index offset, with the two orthogonal cells a diagonal step passes.
+        let cols = spec.cols as isize;
+        let step: [(isize, isize, isize); 8] =
+            NEIGHBOURS.map(|(dr, dc)| (dr * cols + dc, dr * cols, dc));
+        let (diag_len, orth_len) = (res * std::f32::consts::SQRT_2, res);
 
-        self.g[si] = 0.0;
-        self.parent[si] = si as u32;
-        self.seen[si] = gen;
-        self.open.push(Open {
-            f: h(start.0, start.1),
-            i: si as u32,
-        });
-        while let Some(Open { i, .. }) = self.open.pop() {
-            let i = i as usize;
-            if self.closed[i] == gen {
+        self.nodes[si] = Node {
+            g: 0.0,
+            parent: si as u32,
+            stamp: open_stamp,
+        };
+        self.open.push(open_key(h(si), si));
+        while let Some(Reverse(key)) = self.open.pop() {
+            let i = (key & 0xffff_ffff) as usize;
+            if self.nodes[i].stamp == closed_stamp {
                 continue;
             }
-            self.closed[i] = gen;
+            self.nodes[i].stamp = closed_stamp;
             self.expanded += 1;
             if i == gi {
                 return self.reconstruct(si, gi);
             }
+            let gi_here = self.nodes[i].g;
             let (r, c) = spec.cell_of_index(i);
-            for (k, &(dr, dc)) in NEIGHBOURS.iter().enumerate() {
-                let (nr, nc) = (r as isize + dr, c as isize + dc);
-                if nr < 0 || nc < 0 || nr >= spec.rows as isize || nc >= spec.cols as isize {
-                    continue;
+            // Only cells on the grid's edge need bounds checks.
+            let edge = r == 0 || c == 0 || r + 1 == spec.rows || c + 1 == spec.cols;
+            for (k, &(dj, da, db)) in step.iter().enumerate() {
+                if edge {
+                    let (dr, dc) = NEIGHBOURS[k];
+                    let (nr, nc) = (r as isize + dr, c as isize + dc);
+                    if nr < 0 || nc < 0 || nr >= spec.rows as isize || nc >= spec.cols as isize {
+                        continue;
+                    }
                 }
-                let (nr, nc) = (nr as usize, nc as usize);
-                let j = spec.index(nr, nc);
-                if self.closed[j] == gen || !traversable(j) {
+                let j = (i as isize + dj) as usize;
+                let node = self.nodes[j];
+                if node.stamp == closed_stamp || !traversable(j) {
                     continue;
                 }
                 let diagonal = k >= 4;
-                if diagonal && !(traversable(spec.index(r, nc)) && traversable(spec.index(nr, c))) {
+                if diagonal
+                    && !(traversable((i as isize + da) as usize)
+                        && traversable((i as isize + db) as usize))
+                {
                     continue;
                 }
-                let len = if diagonal {
-                    res * std::f32::consts::SQRT_2
-                } else {
-                    res
-                };
+                let len = if diagonal { diag_len } else { orth_len };
                 let d = obstacle_dist[j];
                 let inflation = if d < p.radius_m {
                     p.lethal_cost
@@ -234,20 +232,19 @@ impl AStar {
                     0.0
                 };
                 let value_term = p.value_cost * (1.0 - (fused[j] * inv_vmax).clamp(0.0, 1.0));
-                let ng = self.g[i] + len * (1.0 + value_term + inflation);
-                if self.seen[j] == gen && ng >= self.g[j] {
+                let ng = gi_here + len * (1.0 + value_term + inflation);
+                if node.stamp == open_stamp && ng >= node.g {
                     continue;
                 }
                 if self.open.len() >= self.open_capacity {
                     return Err(PlanError::OpenSetFull);
                 }
-                self.seen[j] = gen;
-                self.g[j] = ng;
-                self.parent[j] = i as u32;
-                self.open.push(Open {
-                    f: ng + h(nr, nc),
-                    i: j as u32,
-                });
+                self.nodes[j] = Node {
+                    g: ng,
+                    parent: i as u32,
+                    stamp: open_stamp,
+                };
+                self.open.push(open_key(ng + h(j), j));
             }
         }
         Err(PlanError::NoPath)
@@ -264,7 +261,7 @@ impl AStar {
             if i == si {
                 break;
             }
-            i = self.parent[i] as usize;
+            i = self.nodes[i].parent as usize;
         }
         self.path.reverse();
         Ok(&self.path)
@@ -274,7 +271,7 @@ impl AStar {
     pub fn last_cost(&self) -> Option<f32> {
         self.path
             .last()
-            .map(|&(r, c)| self.g[self.spec.index(r, c)])
+            .map(|&(r, c)| self.nodes[self.spec.index(r, c)].g)
     }
 }
 
@@ -287,6 +284,7 @@ mod tests {
         PlanGrid {
             navigable: nav,
             fused: f,
+            fused_max: f.iter().cloned().fold(0.0, f32::max),
             obstacle_dist: d,
             window: m.spec.full_window(),
         }
@@ -399,5 +397,114 @@ mod tests {
             .plan(grid(&nv, &fused, &d, &m), (0, 0), (0, 4), &p)
             .unwrap();
         assert!(path.iter().all(|&(r, _)| r == 0));
+    }
+
+    /// A* with its heuristic and packed open keys finds the same optimal cost as a plain Dijkstra
+    /// over the same step costs, on random grids with random values and clearances.
+    #[test]
+    fn cost_equals_plain_dijkstra_on_random_grids() {
+        let (rows, cols) = (17, 23);
+        let spec = GridSpec {
+            rows,
+            cols,
+            resolution: 0.05,
+            origin: [0.0, 0.0],
+        };
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let p = PlanParams {
+            radius_m: 0.1,
+            margin_m: 0.1,
+            inflation_cost: 2.0,
+            value_cost: 1.5,
+            lethal_cost: 20.0,
+        };
+        let mut solved = 0;
+        for _ in 0..200 {
+            let n = spec.len();
+            let nav: Vec<bool> = (0..n).map(|_| rnd() % 100 >= 25).collect();
+            let fused: Vec<f32> = (0..n).map(|_| (rnd() % 1000) as f32 / 1000.0).collect();
+            let clear: Vec<f32> = (0..n).map(|_| (rnd() % 400) as f32 / 1000.0).collect();
+            let (s, g) = ((rnd() as usize) % n, (rnd() as usize) % n);
+            if !nav[g] {
+                continue;
+            }
+            let grid = PlanGrid {
+                navigable: &nav,
+                fused: &fused,
+                fused_max: fused.iter().cloned().fold(0.0, f32::max),
+                obstacle_dist: &clear,
+                window: spec.full_window(),
+            };
+            let mut a = AStar::new(spec, 4 * n, n);
+            let got = a
+                .plan(grid, spec.cell_of_index(s), spec.cell_of_index(g), &p)
+                .map(|_| ());
+            let got = got.map(|()| a.last_cost().unwrap());
+            // Reference: Dijkstra over the same moves and step costs, in f64.
+            let vmax = fused.iter().cloned().fold(0.0f32, f32::max);
+            let cost = |j: usize, len: f64| {
+                let d = clear[j];
+                let infl = if d < p.radius_m {
+                    p.lethal_cost
+                } else if d < p.radius_m + p.margin_m {
+                    p.inflation_cost * (1.0 - (d - p.radius_m) / p.margin_m)
+                } else {
+                    0.0
+                };
+                let v = p.value_cost * (1.0 - (fused[j] / vmax).clamp(0.0, 1.0));
+                len * (1.0 + v as f64 + infl as f64)
+            };
+            let open = |j: usize| j == s || nav[j];
+            let mut dist = vec![f64::INFINITY; n];
+            let mut heap = BinaryHeap::new();
+            dist[s] = 0.0;
+            heap.push(Reverse(((0.0f64).to_bits(), s)));
+            while let Some(Reverse((db, i))) = heap.pop() {
+                let d = f64::from_bits(db);
+                if d > dist[i] {
+                    continue;
+                }
+                let (r, c) = spec.cell_of_index(i);
+                for (dr, dc) in NEIGHBOURS {
+                    let (nr, nc) = (r as isize + dr, c as isize + dc);
+                    if nr < 0 || nc < 0 || nr >= rows as isize || nc >= cols as isize {
+                        continue;
+                    }
+                    let (nr, nc) = (nr as usize, nc as usize);
+                    let j = spec.index(nr, nc);
+                    let diag = dr != 0 && dc != 0;
+                    if !open(j) || (diag && !(open(spec.index(r, nc)) && open(spec.index(nr, c)))) {
+                        continue;
+                    }
+                    let len = if diag { 0.05 * 2f64.sqrt() } else { 0.05 };
+                    let nd = d + cost(j, len);
+                    if nd < dist[j] {
+                        dist[j] = nd;
+                        heap.push(Reverse((nd.to_bits(), j)));
+                    }
+                }
+            }
+            match got {
+                Ok(c) => {
+                    solved += 1;
+                    assert!(
+                        (c as f64 - dist[g]).abs() < 1e-3 * dist[g].max(1.0),
+                        "A* {c} vs Dijkstra {}",
+                        dist[g]
+                    );
+                }
+                Err(e) => {
+                    assert_eq!(e, PlanError::NoPath);
+                    assert!(dist[g].is_infinite());
+                }
+            }
+        }
+        assert!(solved > 50, "{solved}");
     }
 }

@@ -44,8 +44,10 @@ impl CellFlags {
         let objects = map.objects();
         let table = &mut self.landmark_instance;
         table.fill(false);
+        let mut any_landmark = false;
         for (k, o) in objects.iter().enumerate() {
             table[k + 1] = Some(o.label) == landmark;
+            any_landmark |= table[k + 1];
         }
         let layers = map.layers();
         let cols = map.spec.cols;
@@ -57,15 +59,22 @@ impl CellFlags {
                 .zip(&layers.seen[row.clone()])
                 .zip(&layers.evidence[row.clone()])
                 .zip(&layers.object[row.clone()])
-                .zip(&layers.visited[row]);
+                .zip(&layers.visited[row.clone()]);
             for (((((flag, nav), &seen), &evidence), &object), &visited) in cells {
                 let occupied = (evidence > 0) | (object != 0);
                 let free = seen & !occupied;
                 *nav = free;
-                *flag = free as u8
-                    | (((seen & occupied) as u8) << 1)
-                    | ((table[object as usize] as u8) << 2)
-                    | ((visited as u8) << 3);
+                *flag = free as u8 | (((seen & occupied) as u8) << 1) | ((visited as u8) << 3);
+            }
+            // Object cells are few: a second, branchy loop keeps the table lookup (a gather) out
+            // of the vectorised one above.
+            if any_landmark {
+                let owned = self.flags[row.clone()].iter_mut().zip(&layers.object[row]);
+                for (flag, &object) in owned {
+                    if object != 0 && table[object as usize] {
+                        *flag |= LANDMARK;
+                    }
+                }
             }
         }
     }

@@ -22,6 +22,8 @@ pub struct EdtScratch {
     v: Vec<usize>,
     /// Where parabola `k` starts being the lowest: `z[k] = num / den`, `den > 0`.
     z: Vec<Frac>,
+    /// Window columns holding a seed: the only ones with a finite `g`, in every row.
+    seeded: Vec<u32>,
 }
 
 /// A fraction with a positive denominator (`den == 0` encodes +inf and -inf by the sign of `num`).
@@ -58,11 +60,15 @@ impl EdtScratch {
             f: vec![0; n],
             v: vec![0; n],
             z: vec![Frac::INF; n + 1],
+            seeded: Vec::with_capacity(n),
         }
     }
 
     pub fn bytes(&self) -> usize {
-        self.f.capacity() * 8 + self.v.capacity() * 8 + self.z.capacity() * 16
+        self.f.capacity() * 8
+            + self.v.capacity() * 8
+            + self.z.capacity() * 16
+            + self.seeded.capacity() * 4
     }
 }
 
@@ -130,18 +136,20 @@ pub fn squared_edt(
     if !any {
         return false;
     }
-    // Phase 2: lower envelope of parabolas along each row.
+    // Phase 2: lower envelope of parabolas along each row. After phase 1 a column's `g` is finite
+    // in every row if the column holds a seed and infinite in every row otherwise, so the parabolas
+    // of every row are rooted at the same columns: list them once.
     let n = win.cols();
-    let EdtScratch { f, v, z } = scratch;
+    let EdtScratch { f, v, z, seeded } = scratch;
+    seeded.clear();
+    let first = &out[win.r0 * cols + win.c0..win.r0 * cols + win.c1];
+    seeded.extend((0..n as u32).filter(|&q| first[q as usize].is_finite()));
     for r in win.r0..win.r1 {
         let row = &mut out[r * cols + win.c0..r * cols + win.c1];
         let mut k: isize = -1;
-        for q in 0..n {
-            let g = row[q];
-            if !g.is_finite() {
-                continue;
-            }
-            let g = g as i64;
+        for &q in seeded.iter() {
+            let q = q as usize;
+            let g = row[q] as i64;
             let fq = g * g;
             f[q] = fq;
             if k < 0 {

@@ -9,12 +9,14 @@
 use super::{Pose2, ValueMaps, Waypoint, Weights, REFERENCE_CLIP, REFERENCE_OBSTACLE_CLEARANCE_M};
 use crate::map::{GridSpec, Window};
 
-/// Writes the fused map over `win` and, per row, the largest value over the row's reachable cells
-/// into `v.row_max`. Returns the largest over the window (`None` when no cell is reachable).
+/// Writes the fused map over `win`, per row the largest value over the row's reachable cells into
+/// `v.row_max`, and the largest over all navigable cells into `v.fused_max`. Returns the largest over
+/// the reachable cells (`None` when no cell is reachable).
 pub fn fuse(v: &mut ValueMaps, win: Window, w: Weights, reference: bool) -> Option<f32> {
     let cols = v.spec.cols;
     let (lo, hi) = REFERENCE_CLIP;
     let mut best = f32::NEG_INFINITY;
+    let mut all = 0.0f32;
     for r in win.r0..win.r1 {
         let row = r * cols + win.c0..r * cols + win.c1;
         let cells = v.fused[row.clone()]
@@ -45,10 +47,13 @@ pub fn fuse(v: &mut ValueMaps, win: Window, w: Weights, reference: bool) -> Opti
             };
             *out = if nav { m } else { 0.0 };
         }
-        let m = super::lanes::masked_max(&v.fused[row.clone()], &v.reachable[row]);
+        let m = super::lanes::masked_max(&v.fused[row.clone()], &v.reachable[row.clone()]);
         v.row_max[r] = m;
         best = if m > best { m } else { best };
+        let a = super::lanes::masked_max(&v.fused[row.clone()], &v.navigable[row]);
+        all = if a > all { a } else { all };
     }
+    v.fused_max = all;
     (best > f32::NEG_INFINITY).then_some(best)
 }
 

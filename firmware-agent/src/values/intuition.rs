@@ -3,7 +3,18 @@
 //! the robot at most the depth range. No choice (or `Stop`) gives 0 everywhere.
 
 use super::{fill_window, mark_bearing, Cone, IntuitionCone, Pose2};
-use crate::map::{GridSpec, Window};
+use crate::map::{Cell, GridSpec, Window};
+
+/// The grid cell nearest a robot that stands off the grid (`None` for a non-finite pose); cells
+/// within the range of such a robot still lie around that border cell.
+fn clamp_cell(spec: &GridSpec, robot: Pose2) -> Option<Cell> {
+    if !(robot.x.is_finite() && robot.y.is_finite()) {
+        return None;
+    }
+    let fc = ((robot.x - spec.origin[0]) / spec.resolution).clamp(0.0, spec.cols as f32 - 1.0);
+    let fr = ((robot.y - spec.origin[1]) / spec.resolution).clamp(0.0, spec.rows as f32 - 1.0);
+    Some((spec.rows - 1 - fr as usize, fc as usize))
+}
 
 pub fn compute(
     spec: &GridSpec,
@@ -19,7 +30,79 @@ pub fn compute(
     };
     let r2 = cone.range * cone.range;
     let view = Cone::new(cone.yaw, cone.hfov * 0.5);
-    mark_bearing(spec, win, robot, nav, out, |dx, dy, d2| {
+    // Only cells within the range can be 1: test the square around the robot, zero the rest.
+    fill_window(out, spec, win, 0.0);
+    let reach = (cone.range / spec.resolution).ceil() as usize + 1;
+    let Some((rr, rc)) = spec
+        .cell_of(robot.x, robot.y)
+        .or_else(|| clamp_cell(spec, robot))
+    else {
+        return;
+    };
+    let square = Window {
+        r0: rr.saturating_sub(reach).max(win.r0),
+        c0: rc.saturating_sub(reach).max(win.c0),
+        r1: (rr + reach + 1).min(win.r1),
+        c1: (rc + reach + 1).min(win.c1),
+    };
+    if square.is_empty() {
+        return;
+    }
+    mark_bearing(spec, square, robot, nav, out, |dx, dy, d2| {
         (d2 <= r2) & view.contains(dx, dy)
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The square around the robot holds every cell in range: same result as testing every cell,
+    /// for robots on the grid, near its edge and off it.
+    #[test]
+    fn restricting_to_the_range_square_changes_nothing() {
+        let spec = GridSpec {
+            rows: 60,
+            cols: 80,
+            resolution: 0.1,
+            origin: [-1.0, -2.0],
+        };
+        let win = Window {
+            r0: 3,
+            c0: 5,
+            r1: 57,
+            c1: 77,
+        };
+        let nav: Vec<bool> = (0..spec.len()).map(|i| i % 7 != 3).collect();
+        let mut out = vec![0.5; spec.len()];
+        let mut brute = vec![0.5; spec.len()];
+        for (x, y) in [
+            (2.0, 1.0),
+            (-0.95, -1.9),
+            (6.9, 3.9),
+            (-2.0, 1.0),
+            (9.0, 5.0),
+            (20.0, 20.0),
+        ] {
+            for yaw in [0.0f32, 1.0, 2.5, -2.0] {
+                let robot = Pose2 { x, y, yaw };
+                let cone = IntuitionCone {
+                    yaw,
+                    hfov: 1.38,
+                    range: 1.5,
+                };
+                compute(&spec, win, robot, Some(cone), &nav, &mut out);
+                let view = Cone::new(yaw, 0.69);
+                mark_bearing(&spec, win, robot, &nav, &mut brute, |dx, dy, d2| {
+                    (d2 <= 2.25) & view.contains(dx, dy)
+                });
+                let diff = (0..spec.len()).find(|&i| out[i] != brute[i]);
+                assert_eq!(diff, None, "robot ({x}, {y}) yaw {yaw}");
+            }
+        }
+        assert!(
+            out.iter().any(|&v| v == 0.5),
+            "cells outside the window untouched"
+        );
+    }
 }

@@ -168,6 +168,8 @@ pub struct ValueMaps {
     edt: EdtScratch,
     /// Per row of the grid: the largest fused value over its reachable cells (last compute).
     row_max: Vec<f32>,
+    /// The largest fused value over navigable cells (0 when there is none), for the planner.
+    fused_max: f32,
     window: Window,
     /// Stage timings of the last [`compute`](Self::compute).
     pub times: StageTimes,
@@ -198,6 +200,7 @@ impl ValueMaps {
             dist: vec![0.0; n],
             edt: EdtScratch::new(&spec),
             row_max: vec![f32::NEG_INFINITY; spec.rows],
+            fused_max: 0.0,
             times: StageTimes::default(),
             window: Window {
                 r0: 0,
@@ -235,6 +238,7 @@ impl ValueMaps {
         crate::plan::PlanGrid {
             navigable: &self.navigable,
             fused: &self.fused,
+            fused_max: self.fused_max,
             obstacle_dist: &self.obstacle_dist,
             window: self.window,
         }
@@ -260,6 +264,7 @@ impl ValueMaps {
         }
         self.window = win;
         if win.is_empty() {
+            self.fused_max = 0.0;
             return None;
         }
         let spec = self.spec;
