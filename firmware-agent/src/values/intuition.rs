@@ -100,9 +100,6 @@ mod tests {
                 assert_eq!(diff, None, "robot ({x}, {y}) yaw {yaw}");
             }
         }
-        assert!(
-            out.iter().any(|&v| v == 0.5),
-            "cells outside the window untouched"
-        );
+        assert!(out.contains(&0.5), "cells outside the window untouched");
     }
 }

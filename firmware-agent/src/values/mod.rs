@@ -156,7 +156,6 @@ pub struct ValueMaps {
     /// [`clearance_cap_m`](Self::clearance_cap_m) and infinite beyond (or with no obstacle).
     pub obstacle_dist: Vec<f32>,
     clearance_cap_cells: usize,
-    row_buf: Vec<f32>,
     /// 1 on navigable cells, 0 elsewhere, for the current window.
     pub navigable: Vec<bool>,
     /// Navigable cells connected to the robot's cell (8-connected, no corner cutting): the only
@@ -185,7 +184,6 @@ impl ValueMaps {
             + 1;
         Self {
             clearance_cap_cells: cap,
-            row_buf: Vec::with_capacity(spec.cols + 2 * cap),
             spec,
             semantic: vec![0.0; n],
             action: vec![0.0; n],
@@ -198,7 +196,7 @@ impl ValueMaps {
             reach: reach::ReachScratch::new(&spec),
             cells: cells::CellFlags::new(&spec),
             dist: vec![0.0; n],
-            edt: EdtScratch::new(&spec),
+            edt: EdtScratch::new(&spec, cap),
             row_max: vec![f32::NEG_INFINITY; spec.rows],
             fused_max: 0.0,
             times: StageTimes::default(),
@@ -222,9 +220,7 @@ impl ValueMaps {
         [
             (
                 "values.grids",
-                (grids + self.row_buf.capacity()) * 4
-                    + self.navigable.capacity()
-                    + self.reachable.capacity(),
+                grids * 4 + self.navigable.capacity() + self.reachable.capacity(),
             ),
             (
                 "values.edt_scratch",
@@ -279,7 +275,7 @@ impl ValueMaps {
             &spec,
             win,
             self.clearance_cap_cells,
-            &mut self.row_buf,
+            &mut self.edt,
             &mut self.obstacle_dist,
             edt::Seeds {
                 flags,
@@ -431,23 +427,9 @@ pub(crate) fn fill_window(out: &mut [f32], spec: &GridSpec, w: Window, v: f32) {
     }
 }
 
-/// Min and max of the squared cell distances `d2` over navigable cells of `w`, converted to metres
-/// (`sqrt` is monotonic, so this equals the range of the metric distances), `None` if no cell is
-/// navigable.
-pub(crate) fn navigable_range(
-    d2: &[f32],
-    nav: &[bool],
-    spec: &GridSpec,
-    w: Window,
-) -> Option<(f32, f32)> {
-    let mut lo = f32::INFINITY;
-    let mut hi = f32::NEG_INFINITY;
-    for r in w.r0..w.r1 {
-        let row = r * spec.cols + w.c0..r * spec.cols + w.c1;
-        let (l, h) = lanes::masked_min_max(&d2[row.clone()], &nav[row]);
-        lo = if l < lo { l } else { lo };
-        hi = if h > hi { h } else { hi };
-    }
+/// A range of squared cell distances in metres (`sqrt` is monotonic, so this is the range of the
+/// metric distances); `None` when it is empty (no navigable cell).
+pub(crate) fn metres((lo, hi): (f32, f32), spec: &GridSpec) -> Option<(f32, f32)> {
     let res = spec.resolution;
     (lo <= hi).then(|| (lo.sqrt() * res, hi.sqrt() * res))
 }
@@ -488,14 +470,18 @@ pub(crate) fn mark_bearing(
     out: &mut [f32],
     inside: impl Fn(f32, f32, f32) -> bool,
 ) {
+    let (ox, res) = (spec.origin[0], spec.resolution);
     for r in w.r0..w.r1 {
         let base = r * spec.cols;
-        for c in w.c0..w.c1 {
-            let [x, y] = spec.center(r, c);
-            let (dx, dy) = (x - robot.x, y - robot.y);
+        let dy = spec.center(r, 0)[1] - robot.y;
+        let cells = (w.c0 as i32..w.c1 as i32)
+            .zip(&nav[base + w.c0..base + w.c1])
+            .zip(&mut out[base + w.c0..base + w.c1]);
+        // Same arithmetic as `GridSpec::center`, on i32 columns so the conversion vectorises.
+        for ((c, &n), o) in cells {
+            let dx = (ox + (c as f32 + 0.5) * res) - robot.x;
             let d2 = dx * dx + dy * dy;
-            let hit = nav[base + c] & (d2 >= 1e-12) & inside(dx, dy, d2);
-            out[base + c] = hit as u8 as f32;
+            *o = (n & (d2 >= 1e-12) & inside(dx, dy, d2)) as u8 as f32;
         }
     }
 }

@@ -8,7 +8,7 @@
 
 use super::cells::LANDMARK;
 use super::edt::{squared_edt, EdtScratch, Seeds};
-use super::{fill_window, map_navigable, navigable_range};
+use super::{fill_window, map_navigable, metres};
 use crate::map::{GridSpec, Window};
 
 /// `landmark`: whether a landmark was asked for and aligned (its cells carry [`LANDMARK`] in `flags`).
@@ -28,9 +28,8 @@ pub fn compute(
         flags,
         mask: LANDMARK,
     };
-    let found = landmark && squared_edt(spec, win, edt, dist, seeds);
-    let range = if found {
-        navigable_range(dist, nav, spec, win)
+    let range = if landmark {
+        squared_edt(spec, win, edt, dist, seeds, nav).and_then(|r| metres(r, spec))
     } else {
         None
     };

@@ -6,7 +6,7 @@
 
 use super::cells::VISITED;
 use super::edt::{squared_edt, EdtScratch, Seeds};
-use super::{fill_window, map_navigable, navigable_range};
+use super::{fill_window, map_navigable, metres};
 use crate::map::{GridSpec, Window};
 
 #[allow(clippy::too_many_arguments)]
@@ -24,11 +24,7 @@ pub fn compute(
         flags,
         mask: VISITED,
     };
-    let range = if squared_edt(spec, win, edt, dist, seeds) {
-        navigable_range(dist, nav, spec, win)
-    } else {
-        None
-    };
+    let range = squared_edt(spec, win, edt, dist, seeds, nav).and_then(|r| metres(r, spec));
     let (lo, span) = match range {
         Some((lo, hi)) if reference => (lo, hi - lo + 1e-6),
         Some((lo, hi)) if hi > lo => (lo, hi - lo),
