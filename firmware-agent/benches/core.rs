@@ -86,11 +86,35 @@ fn main() {
 
     // Fully known areas: a 16 m x 16 m house (320 x 320 cells) and the whole 40 m x 40 m arena
     // (800 x 800), 20 % obstacle cells, a trajectory across. The second is the worst case.
-    for n in [320, 800] {
+    for (n, lawnmower) in [(320, false), (800, false), (800, true)] {
         fill_known(&mut agent, n);
+        if lawnmower {
+            // A whole-arena exploration leaves a long trajectory that crosses every column: rows
+            // 1 m apart, joined at alternate ends (the slow case for the trajectory map).
+            let spec = agent.map.spec;
+            for (k, r) in (20..spec.rows - 20).step_by(20).enumerate() {
+                let cols: Vec<usize> = (20..spec.cols - 20).collect();
+                let order: Box<dyn Iterator<Item = &usize>> = if k % 2 == 0 {
+                    Box::new(cols.iter())
+                } else {
+                    Box::new(cols.iter().rev())
+                };
+                for &c in order {
+                    let [x, y] = spec.center(r, c);
+                    agent.map.push_pose(x, y, 0.0);
+                }
+            }
+            println!("with a lawnmower trajectory over the arena:");
+        }
         let w = agent.map.bounds();
         let mut dec = Vec::new();
+        let spec = agent.map.spec;
         for k in 0..30 {
+            // The robot moved since the last decision: a few newly visited cells each time.
+            for j in 0..3 {
+                let [x, y] = spec.center(spec.rows / 2 + 10 + k, spec.cols / 2 + 3 * k + j);
+                agent.map.push_pose(x, y, 0.0);
+            }
             let (out, t) = time(|| agent.apply(&decisions[k % 2]));
             assert!(out.waypoint.is_some());
             dec.push(t);
@@ -122,20 +146,30 @@ fn split(agent: &Agent, cfg: &AgentConfig, action: NavAction) {
         weights: Weights::ONES,
     };
     let mut values = agent.values.clone();
-    let mut vm = Vec::new();
-    let mut stages = Vec::new();
     let mut wp = None;
-    for _ in 0..20 {
-        let (w, t) = time(|| values.compute(&agent.map, &q));
-        wp = w;
-        vm.push(t);
-        stages.push(values.times);
-    }
-    stats(&format!("  {action:?}: value maps + fusion + argmax"), vm);
-    for k in 0..stages[0].named().len() {
-        let name = stages[0].named()[k].0;
-        let us = stages.iter().map(|s| s.named()[k].1 as f64).collect();
-        stats(&format!("    stage {name}"), us);
+    // Full: as after the window grew (the trajectory field is recomputed). Kept: the usual case
+    // between decisions, the field kept and the (here: no) newly visited cells folded in.
+    for (what, full) in [("full", true), ("trajectory field kept", false)] {
+        let mut vm = Vec::new();
+        let mut stages = Vec::new();
+        for _ in 0..20 {
+            if full {
+                values.trajectory_field.invalidate();
+            }
+            let (w, t) = time(|| values.compute(&agent.map, &q));
+            wp = w;
+            vm.push(t);
+            stages.push(values.times);
+        }
+        stats(
+            &format!("  {action:?}: value maps + fusion + argmax, {what}"),
+            vm,
+        );
+        for k in 0..stages[0].named().len() {
+            let name = stages[0].named()[k].0;
+            let us = stages.iter().map(|s| s.named()[k].1 as f64).collect();
+            stats(&format!("    stage {name}"), us);
+        }
     }
     let wp = wp.unwrap();
     let start = spec.cell_of(q.robot.x, q.robot.y).unwrap();

@@ -57,6 +57,11 @@ pub struct WorldMap {
     /// Instance index + 1 owning the cell, 0 for none.
     object: Vec<u16>,
     visited: Vec<bool>,
+    /// Cells in the order they were first visited (each at most once, so the capacity of one entry
+    /// per cell is never exceeded): lets a consumer fold in only what is new.
+    visited_log: Vec<u32>,
+    /// Bumped by [`clear`](Self::clear): a consumer's cache of an older epoch is void.
+    epoch: u64,
     objects: Vec<ObjectInstance>,
     max_objects: usize,
     pub labels: LabelTable,
@@ -81,6 +86,8 @@ impl WorldMap {
             seen: vec![false; n],
             object: vec![0; n],
             visited: vec![false; n],
+            visited_log: Vec::with_capacity(n),
+            epoch: 0,
             objects: Vec::with_capacity(max_objects),
             max_objects,
             labels: LabelTable::new(max_labels),
@@ -102,7 +109,10 @@ impl WorldMap {
             ("map.evidence", self.evidence.capacity()),
             ("map.seen", self.seen.capacity()),
             ("map.object", self.object.capacity() * 2),
-            ("map.visited", self.visited.capacity()),
+            (
+                "map.visited",
+                self.visited.capacity() + self.visited_log.capacity() * 4,
+            ),
             (
                 "map.objects+labels",
                 self.objects.capacity() * std::mem::size_of::<ObjectInstance>()
@@ -118,6 +128,8 @@ impl WorldMap {
         self.seen.fill(false);
         self.object.fill(0);
         self.visited.fill(false);
+        self.visited_log.clear();
+        self.epoch += 1;
         self.objects.clear();
         self.labels.clear();
         self.trajectory.clear();
@@ -170,6 +182,16 @@ impl WorldMap {
     #[inline]
     pub fn is_seen(&self, i: usize) -> bool {
         self.seen[i]
+    }
+
+    /// Visited cells (grid indices) in the order of their first visit.
+    pub fn visited_log(&self) -> &[u32] {
+        &self.visited_log
+    }
+
+    /// Changes whenever cells stop being visited (a cleared map), so caches keyed on it stay exact.
+    pub fn epoch(&self) -> u64 {
+        self.epoch
     }
 
     #[inline]
@@ -275,7 +297,10 @@ impl WorldMap {
     pub fn push_pose(&mut self, x: f32, y: f32, yaw: f32) {
         if let Some(cell) = self.spec.cell_of(x, y) {
             let i = self.spec.index(cell.0, cell.1);
-            self.visited[i] = true;
+            if !self.visited[i] {
+                self.visited[i] = true;
+                self.visited_log.push(i as u32);
+            }
             self.grow(cell);
         }
         if self.trajectory.len() < self.trajectory.capacity() {

@@ -185,8 +185,30 @@ pub fn squared_edt(
     mask: &[bool],
 ) -> Option<(f32, f32)> {
     let cols = spec.cols;
+    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+    let any = squared_edt_rows(spec, win, scratch, out, seeds, |r, row| {
+        let m = &mask[r * cols + win.c0..r * cols + win.c1];
+        let (l, h) = super::lanes::masked_min_max(row, m);
+        lo = if l < lo { l } else { lo };
+        hi = if h > hi { h } else { hi };
+    });
+    any.then_some((lo, hi))
+}
+
+/// [`squared_edt`] that hands each finished row (window columns only) to `row_done(row_index,
+/// row)` while it is in cache, instead of computing a range. Returns whether any seed exists;
+/// `row_done` is not called when none does.
+pub fn squared_edt_rows(
+    spec: &GridSpec,
+    win: Window,
+    scratch: &mut EdtScratch,
+    out: &mut [f32],
+    seeds: Seeds,
+    mut row_done: impl FnMut(usize, &[f32]),
+) -> bool {
+    let cols = spec.cols;
     if !sweep_down(spec, win, f32::INFINITY, out, seeds) {
-        return None;
+        return false;
     }
     // After phase 1 a column's `g` is finite in every row if the column holds a seed and infinite in
     // every row otherwise, so every row's parabolas are rooted at the same columns. The downward
@@ -203,15 +225,11 @@ pub fn squared_edt(
     seeded.clear();
     let last = &out[(win.r1 - 1) * cols + win.c0..(win.r1 - 1) * cols + win.c1];
     seeded.extend((0..n as u32).filter(|&q| last[q as usize].is_finite()));
-    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
     sweep_up(spec, win, out, below, |r, row| {
         lower_envelope(row, seeded, f, v, z);
-        let m = &mask[r * cols + win.c0..r * cols + win.c1];
-        let (l, h) = super::lanes::masked_min_max(row, m);
-        lo = if l < lo { l } else { lo };
-        hi = if h > hi { h } else { hi };
+        row_done(r, row);
     });
-    Some((lo, hi))
+    true
 }
 
 /// Phase 2 on one row: replaces the column distances `row` (finite exactly at `seeded`) by

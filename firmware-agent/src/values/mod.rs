@@ -163,6 +163,8 @@ pub struct ValueMaps {
     pub reachable: Vec<bool>,
     reach: reach::ReachScratch,
     cells: cells::CellFlags,
+    /// The distance field behind the trajectory map, kept across decisions.
+    pub trajectory_field: trajectory::TrajectoryField,
     dist: Vec<f32>,
     edt: EdtScratch,
     /// Per row of the grid: the largest fused value over its reachable cells (last compute).
@@ -195,6 +197,7 @@ impl ValueMaps {
             reachable: vec![false; n],
             reach: reach::ReachScratch::new(&spec),
             cells: cells::CellFlags::new(&spec),
+            trajectory_field: trajectory::TrajectoryField::new(&spec),
             dist: vec![0.0; n],
             edt: EdtScratch::new(&spec, cap),
             row_max: vec![f32::NEG_INFINITY; spec.rows],
@@ -223,8 +226,11 @@ impl ValueMaps {
                 grids * 4 + self.navigable.capacity() + self.reachable.capacity(),
             ),
             (
-                "values.edt_scratch",
-                self.edt.bytes() + self.reach.bytes() + self.cells.bytes(),
+                "values.scratch",
+                self.edt.bytes()
+                    + self.reach.bytes()
+                    + self.cells.bytes()
+                    + self.trajectory_field.bytes(),
             ),
         ]
     }
@@ -298,6 +304,8 @@ impl ValueMaps {
         );
         t.semantic_us = lap.next();
         trajectory::compute(
+            &mut self.trajectory_field,
+            map,
             &spec,
             win,
             reference,
@@ -388,6 +396,7 @@ impl ValueMaps {
 
     fn zero(&mut self, w: Window) {
         let spec = self.spec;
+        self.trajectory_field.invalidate();
         for_window(w, &spec, |i| {
             self.semantic[i] = 0.0;
             self.action[i] = 0.0;
