@@ -1,17 +1,20 @@
-//! The local text backend: a GGUF Gemma 3 on candle behind [`TextBackend`].
+//! The local text backend: a GGUF Gemma 3 or Llama on candle behind [`TextBackend`].
 //!
 //! - Chat templates: `gemma3` (`<start_of_turn>user ... <end_of_turn>`, system text folded into
-//!   the first user turn as Gemma 3 has no system role) for instruct models, `plain` (the message
-//!   texts joined) for base models.
+//!   the first user turn as Gemma 3 has no system role) and `llama3`
+//!   (`<|start_header_id|>role<|end_header_id|>\n\n ... <|eot_id|>`) for instruct models, `plain`
+//!   (the message texts joined) for base models.
 //! - Sampling: greedy at temperature 0, else seeded temperature / top-p (candle's
-//!   `LogitsProcessor`); stops at EOS / `<end_of_turn>`, a stop string, `max_tokens` or the deadline.
+//!   `LogitsProcessor`); stops at EOS / `<end_of_turn>` / `<|eot_id|>`, a stop string, `max_tokens` or the deadline.
 //! - Prefix cache: the KV cache of the previous prompt is kept; a new prompt reuses it up to their
 //!   longest common token prefix, so the constant part of the DCoN prompt is processed once.
 //! - With a JSON schema in the request (the DCoN answer), decoding is grammar-constrained
 //!   ([`super::grammar`]) and always yields a parsable answer with allowed values.
 
-use super::gemma3::{argmax, Gemma3, KvCache};
+use super::common::KvCache;
+use super::gemma3::argmax;
 use super::grammar::{free_string_token, segments, Segment, Trie};
+use super::model::LocalModel;
 use super::tokenizer::GgufTokenizer;
 use crate::chat::{ChatRequest, Completion, Part, Role, TextBackend};
 use crate::BackendError;
@@ -27,7 +30,7 @@ use std::time::Instant;
 pub struct LocalConfig {
     /// GGUF file, relative to the backend file.
     pub model: PathBuf,
-    /// `gemma3` (instruct) or `plain` (base models).
+    /// `gemma3` or `llama3` (instruct models) or `plain` (base models).
     #[serde(default = "default_template")]
     pub template: String,
     /// Positions the model may use (RoPE tables and masks are sized to this).
@@ -73,7 +76,7 @@ pub struct GenStats {
 
 pub struct LocalBackend {
     file: String,
-    model: Gemma3,
+    model: LocalModel,
     tok: GgufTokenizer,
     cfg: LocalConfig,
     end_of_turn: Option<u32>,
@@ -92,13 +95,13 @@ impl LocalBackend {
             file: name.clone(),
             message: m,
         };
-        if !matches!(cfg.template.as_str(), "gemma3" | "plain") {
+        if !matches!(cfg.template.as_str(), "gemma3" | "llama3" | "plain") {
             return Err(err(format!(
-                "template = {:?}: expected \"gemma3\" or \"plain\"",
+                "template = {:?}: expected \"gemma3\", \"llama3\" or \"plain\"",
                 cfg.template
             )));
         }
-        let (model, ct) = Gemma3::load(&cfg.model, cfg.context, cfg.requantize)
+        let (model, ct) = LocalModel::load(&cfg.model, cfg.context, cfg.requantize)
             .map_err(|e| err(e.to_string()))?;
         let tok = GgufTokenizer::from_gguf(&ct)
             .map_err(|e| err(format!("{}: {e}", cfg.model.display())))?;
@@ -113,7 +116,9 @@ impl LocalBackend {
             Tensor::from_vec(mask, model.vocab(), &Device::Cpu).map_err(|e| err(e.to_string()))?;
         Ok(LocalBackend {
             file: name,
-            end_of_turn: tok.token_id("<end_of_turn>"),
+            end_of_turn: tok
+                .token_id("<end_of_turn>")
+                .or_else(|| tok.token_id("<|eot_id|>")),
             model,
             tok,
             cfg,
@@ -186,7 +191,7 @@ impl LocalBackend {
         let mut out: Vec<u32> = Vec::new();
         let mut forced = 0;
         let mut grammar_s = 0.0;
-        let budget = self.model.context;
+        let budget = self.model.context();
         let push = |me: &mut Self,
                     t: u32,
                     cache: &mut KvCache,
@@ -332,7 +337,7 @@ impl LocalBackend {
                 text.truncate(k);
                 break;
             }
-            if cache.len() + 1 >= self.model.context {
+            if cache.len() + 1 >= self.model.context() {
                 break;
             }
             logits = self.step(t, &mut cache)?;
@@ -374,11 +379,11 @@ impl TextBackend for LocalBackend {
         let deadline = Instant::now() + req.options.deadline;
         let prompt = self.render(req);
         let ids = self.tok.encode(&prompt, true).map_err(|e| self.err(e))?;
-        if ids.len() + 8 >= self.model.context {
+        if ids.len() + 8 >= self.model.context() {
             return Err(self.err(format!(
                 "the prompt is {} tokens; the configured context is {}",
                 ids.len(),
-                self.model.context
+                self.model.context()
             )));
         }
         let (cache, logits) = self.prefill(&ids)?;
@@ -397,7 +402,7 @@ impl TextBackend for LocalBackend {
     }
 }
 
-/// The prompt text for `req` under `template` (`gemma3` or `plain`).
+/// The prompt text for `req` under `template` (`gemma3`, `llama3` or `plain`).
 pub fn render_prompt(template: &str, req: &ChatRequest) -> String {
     let text = |m: &crate::ChatMessage| {
         m.parts
@@ -416,6 +421,22 @@ pub fn render_prompt(template: &str, req: &ChatRequest) -> String {
             .map(text)
             .collect::<Vec<_>>()
             .join("\n\n");
+    }
+    if template == "llama3" {
+        let mut out = String::new();
+        for m in &req.messages {
+            let role = match m.role {
+                Role::System => "system",
+                Role::User => "user",
+                Role::Assistant => "assistant",
+            };
+            out.push_str(&format!(
+                "<|start_header_id|>{role}<|end_header_id|>\n\n{}<|eot_id|>",
+                text(m)
+            ));
+        }
+        out.push_str("<|start_header_id|>assistant<|end_header_id|>\n\n");
+        return out;
     }
     let mut out = String::new();
     let mut system = String::new();
@@ -466,6 +487,18 @@ mod tests {
             "<start_of_turn>user\nYou guide a robot.\n\nFind the sofa.<end_of_turn>\n\
              <start_of_turn>model\n{}<end_of_turn>\n\
              <start_of_turn>user\nAnswer with JSON.<end_of_turn>\n<start_of_turn>model\n"
+        );
+    }
+
+    #[test]
+    fn llama3_template_has_a_header_per_message() {
+        assert_eq!(
+            render_prompt("llama3", &req()),
+            "<|start_header_id|>system<|end_header_id|>\n\nYou guide a robot.<|eot_id|>\
+             <|start_header_id|>user<|end_header_id|>\n\nFind the sofa.<|eot_id|>\
+             <|start_header_id|>assistant<|end_header_id|>\n\n{}<|eot_id|>\
+             <|start_header_id|>user<|end_header_id|>\n\nAnswer with JSON.<|eot_id|>\
+             <|start_header_id|>assistant<|end_header_id|>\n\n"
         );
     }
 

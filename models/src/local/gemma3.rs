@@ -12,18 +12,12 @@
 //! Q5_0 tensors (this GGUF stores q/k/v and gate/up so, as 640 is not a multiple of 256) run on
 //! candle's scalar Q5_0 kernel; with `requantize` they are converted to Q8_0 at load.
 
+use super::common::{causal_mask, gguf_arch, rope_tables};
+pub use super::common::{KvCache, ModelError};
 use candle_core::quantized::{gguf_file, GgmlDType, QMatMul, QTensor};
 use candle_core::{DType, Device, IndexOp, Module, Tensor, D};
 use candle_transformers::quantized_nn::RmsNorm;
 use std::path::Path;
-
-#[derive(Debug, thiserror::Error)]
-pub enum ModelError {
-    #[error("{file}: {message}")]
-    File { file: String, message: String },
-    #[error("model: {0}")]
-    Candle(#[from] candle_core::Error),
-}
 
 struct Layer {
     wq: QMatMul,
@@ -40,34 +34,6 @@ struct Layer {
     up: QMatMul,
     down: QMatMul,
     sliding: bool,
-}
-
-/// Keys and values per layer, `(1, n_kv_head, positions, head_dim)`.
-#[derive(Clone, Default)]
-pub struct KvCache {
-    layers: Vec<Option<(Tensor, Tensor)>>,
-    len: usize,
-}
-
-impl KvCache {
-    pub fn len(&self) -> usize {
-        self.len
-    }
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
-    /// Keeps the first `n` positions (a shared prompt prefix).
-    pub fn truncate(&mut self, n: usize) -> candle_core::Result<()> {
-        if n >= self.len {
-            return Ok(());
-        }
-        for (k, v) in self.layers.iter_mut().flatten() {
-            *k = k.narrow(2, 0, n)?;
-            *v = v.narrow(2, 0, n)?;
-        }
-        self.len = n;
-        Ok(())
-    }
 }
 
 pub struct Gemma3 {
@@ -89,24 +55,6 @@ pub struct Gemma3 {
     pub requantized: usize,
 }
 
-fn rope_tables(
-    head_dim: usize,
-    base: f32,
-    context: usize,
-    dev: &Device,
-) -> candle_core::Result<(Tensor, Tensor)> {
-    let inv: Vec<f32> = (0..head_dim)
-        .step_by(2)
-        .map(|i| 1.0 / base.powf(i as f32 / head_dim as f32))
-        .collect();
-    let inv = Tensor::new(inv.as_slice(), dev)?.reshape((1, head_dim / 2))?;
-    let pos = Tensor::arange(0u32, context as u32, dev)?
-        .to_dtype(DType::F32)?
-        .reshape((context, 1))?;
-    let angles = pos.matmul(&inv)?;
-    Ok((angles.cos()?, angles.sin()?))
-}
-
 impl Gemma3 {
     /// Loads `path` (architecture `gemma3`) for at most `context` positions.
     pub fn load(
@@ -124,16 +72,26 @@ impl Gemma3 {
             ))
         })?;
         let ct = gguf_file::Content::read(&mut f).map_err(|e| file_err(e.to_string()))?;
-        let arch = ct
-            .metadata
-            .get("general.architecture")
-            .and_then(|v| v.to_string().ok().cloned())
-            .unwrap_or_default();
+        let arch = gguf_arch(&ct);
         if arch != "gemma3" {
-            return Err(file_err(format!(
-                "architecture {arch:?} is not gemma3 (for Llama use kind = \"local\" with arch = \"llama\")"
-            )));
+            return Err(file_err(format!("architecture {arch:?} is not gemma3")));
         }
+        let m = Self::from_gguf(&ct, &mut f, path, context, requantize)?;
+        Ok((m, ct))
+    }
+
+    /// Builds the model from an open GGUF whose architecture is `gemma3`.
+    pub fn from_gguf(
+        ct: &gguf_file::Content,
+        f: &mut std::fs::File,
+        path: &Path,
+        context: usize,
+        requantize: bool,
+    ) -> Result<Self, ModelError> {
+        let file_err = |m: String| ModelError::File {
+            file: path.display().to_string(),
+            message: m,
+        };
         let md = |k: &str| {
             ct.metadata
                 .get(&format!("gemma3.{k}"))
@@ -168,7 +126,7 @@ impl Gemma3 {
         let dev = Device::Cpu;
         let mut requantized = 0;
         let mut tensor = |name: &str| -> Result<QTensor, ModelError> {
-            ct.tensor(&mut f, name, &dev)
+            ct.tensor(f, name, &dev)
                 .map_err(|e| file_err(format!("tensor {name}: {e}")))
         };
         let mut matmul = |name: &str,
@@ -221,71 +179,35 @@ impl Gemma3 {
                 sliding: (i + 1) % pattern.max(1) != 0,
             });
         }
-        let rope_local = rope_tables(head_dim, base_local, context, &dev)?;
-        let rope_global = rope_tables(head_dim, base_global, context, &dev)?;
-        Ok((
-            Gemma3 {
-                embed,
-                hidden,
-                layers,
-                norm,
-                output,
-                n_head,
-                n_kv,
-                head_dim,
-                window,
-                rope_local,
-                rope_global,
-                context,
-                device: dev,
-                requantized,
-            },
-            ct,
-        ))
+        let rope_local = rope_tables(head_dim, base_local, None, context, &dev)?;
+        let rope_global = rope_tables(head_dim, base_global, None, context, &dev)?;
+        Ok(Gemma3 {
+            embed,
+            hidden,
+            layers,
+            norm,
+            output,
+            n_head,
+            n_kv,
+            head_dim,
+            window,
+            rope_local,
+            rope_global,
+            context,
+            device: dev,
+            requantized,
+        })
     }
 
     pub fn new_cache(&self) -> KvCache {
-        KvCache {
-            layers: vec![None; self.layers.len()],
-            len: 0,
-        }
-    }
-
-    /// Additive mask `(L, T)` for `L` new positions after `past` cached ones.
-    fn mask(&self, l: usize, past: usize, sliding: bool) -> candle_core::Result<Tensor> {
-        let t = past + l;
-        let mut m = vec![0f32; l * t];
-        for i in 0..l {
-            let qi = past + i;
-            for j in 0..t {
-                let hidden = j > qi || (sliding && qi - j > self.window);
-                if hidden {
-                    m[i * t + j] = f32::NEG_INFINITY;
-                }
-            }
-        }
-        Tensor::from_vec(m, (1, 1, l, t), &self.device)
+        KvCache::new(self.layers.len())
     }
 
     /// Runs `tokens` after what `cache` holds; returns the logits `(vocab,)` of the last one.
     pub fn forward(&self, tokens: &[u32], cache: &mut KvCache) -> Result<Tensor, ModelError> {
         let l = tokens.len();
-        let past = cache.len;
-        if l == 0 {
-            return Err(ModelError::Candle(candle_core::Error::Msg(
-                "forward with no tokens".into(),
-            )));
-        }
-        if past + l > self.context {
-            return Err(ModelError::Candle(candle_core::Error::Msg(format!(
-                "{} positions exceed the configured context of {}",
-                past + l,
-                self.context
-            ))));
-        }
-        if cache.layers.len() != self.layers.len() {
-            *cache = self.new_cache();
-        }
+        let past = cache.len();
+        cache.check(l, self.context, self.layers.len())?;
         let ids = Tensor::new(tokens, &self.device)?;
         let mut x = self
             .embed
@@ -294,7 +216,10 @@ impl Gemma3 {
             .unsqueeze(0)?;
         x = (x * (self.hidden as f64).sqrt())?;
         let masks = if l > 1 {
-            Some((self.mask(l, past, true)?, self.mask(l, past, false)?))
+            Some((
+                causal_mask(l, past, Some(self.window), &self.device)?,
+                causal_mask(l, past, None, &self.device)?,
+            ))
         } else {
             None
         };
@@ -347,7 +272,7 @@ impl Gemma3 {
                 .forward(&layer.down.forward(&(g * u)?)?)?;
             x = (f + h)?;
         }
-        cache.len = past + l;
+        cache.advance(l);
         let last = x.i((.., l - 1, ..))?;
         let logits = self.output.forward(&self.norm.forward(&last)?)?;
         Ok(logits.squeeze(0)?.to_dtype(DType::F32)?)

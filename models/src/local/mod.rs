@@ -1,9 +1,13 @@
-//! Local models on candle (CPU): GGUF Gemma 3 with the GGUF's own SentencePiece tokenizer,
-//! prefix-cached prompts and grammar-constrained answers.
+//! Local models on candle (CPU): GGUF Gemma 3 and Llama (3 / 3.1, and Llama-architecture GGUFs
+//! generally) with the GGUF's own tokenizer (SentencePiece or byte-level BPE), prefix-cached
+//! prompts and grammar-constrained answers.
 
 pub mod backend;
+pub mod common;
 pub mod gemma3;
 pub mod grammar;
+pub mod llama;
+pub mod model;
 pub mod tokenizer;
 
 pub use backend::{LocalBackend, LocalConfig};

@@ -1,5 +1,10 @@
-//! The tokenizer of a GGUF file whose `tokenizer.ggml.model` is `llama` (SentencePiece BPE:
-//! Llama 2, Gemma, Mistral), built as a `tokenizers` BPE model from the GGUF vocabulary.
+//! The tokenizer of a GGUF file, built as a `tokenizers` BPE model from the GGUF vocabulary:
+//! `tokenizer.ggml.model = "llama"` (SentencePiece BPE: Llama 2, Gemma, Mistral) or `"gpt2"`
+//! (byte-level BPE with a merge list: Llama 3).
+//!
+//! Byte-level BPE (`gpt2`): the merges are stored; text is split by Llama 3's pre-tokenizer pattern
+//! (contractions, letter runs with one leading non-letter, digit triples, punctuation runs,
+//! newlines, spaces), each piece mapped to the 256 printable byte symbols, then merged.
 //!
 //! SentencePiece BPE merges, at each step, the adjacent pair whose concatenation is the vocabulary
 //! piece with the highest score. The same result as a ranked merge list: every split of a normal
@@ -15,7 +20,15 @@ use tokenizers::decoders::fuse::Fuse;
 use tokenizers::decoders::sequence::Sequence;
 use tokenizers::models::bpe::BPE;
 use tokenizers::normalizers::replace::Replace;
-use tokenizers::{AddedToken, DecoderWrapper, NormalizerWrapper, Tokenizer};
+use tokenizers::pre_tokenizers::byte_level::ByteLevel;
+use tokenizers::pre_tokenizers::split::{Split, SplitPattern};
+use tokenizers::{
+    AddedToken, DecoderWrapper, NormalizerWrapper, PreTokenizerWrapper, SplitDelimiterBehavior,
+    Tokenizer,
+};
+
+/// Llama 3's pre-tokenizer split pattern (`tokenizer.ggml.pre = "llama-bpe"`).
+const LLAMA3_SPLIT: &str = r"(?i:'s|'t|'re|'ve|'m|'ll|'d)|[^\r\n\p{L}\p{N}]?\p{L}+|\p{N}{1,3}| ?[^\s\p{L}\p{N}]+[\r\n]*|\s*[\r\n]+|\s+(?!\S)|\s+";
 
 /// SentencePiece token types as GGUF stores them.
 const NORMAL: i32 = 1;
@@ -50,10 +63,14 @@ impl GgufTokenizer {
         let model = meta(ct, "tokenizer.ggml.model")?
             .to_string()
             .map_err(|e| e.to_string())?;
-        if model != "llama" {
-            return Err(format!(
-                "tokenizer.ggml.model = {model:?}: only SentencePiece BPE (\"llama\") is supported"
-            ));
+        match model.as_str() {
+            "llama" => {}
+            "gpt2" => return Self::byte_level(ct),
+            _ => {
+                return Err(format!(
+                    "tokenizer.ggml.model = {model:?}: supported are \"llama\" (SentencePiece BPE) and \"gpt2\" (byte-level BPE)"
+                ))
+            }
         }
         let tokens = strings(meta(ct, "tokenizer.ggml.tokens")?, "tokenizer.ggml.tokens")?;
         let scores: Vec<f32> = meta(ct, "tokenizer.ggml.scores")?
@@ -160,10 +177,100 @@ impl GgufTokenizer {
         tk.add_tokens(user).map_err(|e| e.to_string())?;
         let pieces = tokens
             .iter()
-            .map(|t| match byte_piece(t) {
+            .zip(&types)
+            .map(|(t, &ty)| match byte_piece(t) {
+                _ if ty == CONTROL => String::new(),
                 Some(b) if b.is_ascii() => (b as char).to_string(),
                 Some(_) => String::new(),
                 None => t.replace('▁', " "),
+            })
+            .collect();
+        Ok(GgufTokenizer {
+            tokenizer: tk,
+            bos,
+            eos,
+            pieces,
+            add_bos,
+        })
+    }
+
+    /// The byte-level BPE (`tokenizer.ggml.model = "gpt2"`) of Llama 3.
+    fn byte_level(ct: &Content) -> Result<Self, String> {
+        let tokens = strings(meta(ct, "tokenizer.ggml.tokens")?, "tokenizer.ggml.tokens")?;
+        let merges = strings(meta(ct, "tokenizer.ggml.merges")?, "tokenizer.ggml.merges")?;
+        let types: Vec<i32> = match ct.metadata.get("tokenizer.ggml.token_type") {
+            Some(v) => v
+                .to_vec()
+                .map_err(|e| e.to_string())?
+                .iter()
+                .map(|v| v.to_i32().unwrap_or(NORMAL))
+                .collect(),
+            None => vec![NORMAL; tokens.len()],
+        };
+        if types.len() != tokens.len() {
+            return Err(format!("{} tokens but {} types", tokens.len(), types.len()));
+        }
+        let mut vocab = AHashMap::with_capacity(tokens.len());
+        for (i, t) in tokens.iter().enumerate() {
+            vocab.entry(t.clone()).or_insert(i as u32);
+        }
+        let merges = merges
+            .iter()
+            .map(|m| {
+                m.split_once(' ')
+                    .map(|(a, b)| (a.to_string(), b.to_string()))
+                    .ok_or_else(|| format!("merge {m:?} is not two pieces"))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let bpe = BPE::builder()
+            .vocab_and_merges(vocab, merges)
+            .build()
+            .map_err(|e| format!("BPE model: {e}"))?;
+        let mut tk = Tokenizer::new(bpe);
+        let split = Split::new(
+            SplitPattern::Regex(LLAMA3_SPLIT.into()),
+            SplitDelimiterBehavior::Isolated,
+            false,
+        )
+        .map_err(|e| format!("pre-tokenizer: {e}"))?;
+        tk.with_pre_tokenizer(Some(PreTokenizerWrapper::Sequence(
+            tokenizers::pre_tokenizers::sequence::Sequence::new(vec![
+                split.into(),
+                ByteLevel::new(false, true, false).into(),
+            ]),
+        )));
+        tk.with_decoder(Some(ByteLevel::default()));
+        let special: Vec<AddedToken> = tokens
+            .iter()
+            .zip(&types)
+            .filter(|(_, &ty)| ty == CONTROL)
+            .map(|(t, _)| AddedToken::from(t.clone(), true))
+            .collect();
+        tk.add_special_tokens(special).map_err(|e| e.to_string())?;
+        let id = |k: &str| ct.metadata.get(k).and_then(|v| v.to_u32().ok());
+        let by_name = |n: &str| tokens.iter().position(|t| t == n).map(|i| i as u32);
+        let bos = id("tokenizer.ggml.bos_token_id")
+            .or_else(|| by_name("<|begin_of_text|>"))
+            .unwrap_or(0);
+        let eos = id("tokenizer.ggml.eos_token_id")
+            .or_else(|| by_name("<|end_of_text|>"))
+            .unwrap_or(0);
+        let add_bos = ct
+            .metadata
+            .get("tokenizer.ggml.add_bos_token")
+            .and_then(|v| v.to_bool().ok())
+            .unwrap_or(true);
+        // A token's text is its bytes; one that is only part of a UTF-8 character (or a control
+        // token) is never free text.
+        let pieces = (0..tokens.len() as u32)
+            .zip(&types)
+            .map(|(i, &ty)| {
+                let text = tk.decode(&[i], false).unwrap_or_default();
+                if ty == CONTROL || text.contains('\u{FFFD}') {
+                    String::new()
+                } else {
+                    text
+                }
             })
             .collect();
         Ok(GgufTokenizer {

@@ -1,0 +1,314 @@
+//! Llama from GGUF on a tiny randomly initialised model that the test writes itself (no Llama
+//! weights exist on this machine): our forward pass gives the logits of candle's own
+//! `quantized_llama` on the same file, a cache cut back to a prefix resumes exactly, the byte-level
+//! (`gpt2`) GGUF tokenizer round-trips, and the local backend returns a constrained DCoN answer
+//! that parses with the Llama 3 chat template.
+
+use candle_core::quantized::{gguf_file, GgmlDType, QTensor};
+use candle_core::{Device, Tensor};
+use instructnav_models::local::model::LocalModel;
+use instructnav_models::local::tokenizer::GgufTokenizer;
+use instructnav_models::local::{LocalBackend, LocalConfig};
+use instructnav_models::{ChatMessage, ChatRequest, GenerateOptions, Role, TextBackend};
+use std::path::{Path, PathBuf};
+
+const HIDDEN: usize = 32;
+const HEADS: usize = 4;
+const KV_HEADS: usize = 2;
+const LAYERS: usize = 2;
+const FFN: usize = 48;
+const SPECIALS: [&str; 5] = [
+    "<|begin_of_text|>",
+    "<|end_of_text|>",
+    "<|start_header_id|>",
+    "<|end_header_id|>",
+    "<|eot_id|>",
+];
+
+/// The 256 byte symbols of byte-level BPE, then a few merges, then the Llama 3 control tokens.
+fn vocab() -> (Vec<String>, Vec<String>, Vec<i32>) {
+    let mut bytes: Vec<char> = tokenizers::pre_tokenizers::byte_level::ByteLevel::alphabet()
+        .into_iter()
+        .collect();
+    bytes.sort();
+    let mut tokens: Vec<String> = bytes.iter().map(|c| c.to_string()).collect();
+    let merges = ["Ġ t", "h e", "Ġt he", "Ġ a", "Ġ R", "e a", "o n"];
+    for m in merges {
+        tokens.push(m.replace(' ', ""));
+    }
+    let mut types = vec![1; tokens.len()];
+    for s in SPECIALS {
+        tokens.push(s.to_string());
+        types.push(3);
+    }
+    (
+        tokens,
+        merges.iter().map(|m| m.to_string()).collect(),
+        types,
+    )
+}
+
+fn write_tiny_llama(dir: &Path) -> PathBuf {
+    let dev = Device::Cpu;
+    let (tokens, merges, types) = vocab();
+    let n_vocab = tokens.len();
+    let mut tensors: Vec<(String, QTensor)> = Vec::new();
+    let mut seed = 0u64;
+    let mut add = |name: String, shape: &[usize], std: f32| {
+        seed += 1;
+        let n: usize = shape.iter().product();
+        // A fixed pseudo-random fill (candle's randn has no seed on CPU).
+        let mut x = 0x9e37_79b9_7f4a_7c15u64 ^ seed.wrapping_mul(0x2545_f491_4f6c_dd1d);
+        let v: Vec<f32> = (0..n)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                ((x >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 2.0 * std
+            })
+            .collect();
+        let t = Tensor::from_vec(v, shape, &dev).unwrap();
+        tensors.push((name, QTensor::quantize(&t, GgmlDType::F32).unwrap()));
+    };
+    let head_dim = HIDDEN / HEADS;
+    add("token_embd.weight".into(), &[n_vocab, HIDDEN], 0.5);
+    add("output_norm.weight".into(), &[HIDDEN], 1.0);
+    add("output.weight".into(), &[n_vocab, HIDDEN], 0.3);
+    for i in 0..LAYERS {
+        let p = format!("blk.{i}");
+        add(format!("{p}.attn_norm.weight"), &[HIDDEN], 1.0);
+        add(format!("{p}.ffn_norm.weight"), &[HIDDEN], 1.0);
+        add(format!("{p}.attn_q.weight"), &[HIDDEN, HIDDEN], 0.3);
+        add(
+            format!("{p}.attn_k.weight"),
+            &[KV_HEADS * head_dim, HIDDEN],
+            0.3,
+        );
+        add(
+            format!("{p}.attn_v.weight"),
+            &[KV_HEADS * head_dim, HIDDEN],
+            0.3,
+        );
+        add(format!("{p}.attn_output.weight"), &[HIDDEN, HIDDEN], 0.3);
+        add(format!("{p}.ffn_gate.weight"), &[FFN, HIDDEN], 0.3);
+        add(format!("{p}.ffn_up.weight"), &[FFN, HIDDEN], 0.3);
+        add(format!("{p}.ffn_down.weight"), &[HIDDEN, FFN], 0.3);
+    }
+    use gguf_file::Value as V;
+    let strs = |v: &[String]| V::Array(v.iter().map(|s| V::String(s.clone())).collect());
+    let md: Vec<(&str, V)> = vec![
+        ("general.architecture", V::String("llama".into())),
+        ("llama.block_count", V::U32(LAYERS as u32)),
+        ("llama.embedding_length", V::U32(HIDDEN as u32)),
+        ("llama.feed_forward_length", V::U32(FFN as u32)),
+        ("llama.attention.head_count", V::U32(HEADS as u32)),
+        ("llama.attention.head_count_kv", V::U32(KV_HEADS as u32)),
+        ("llama.rope.dimension_count", V::U32(head_dim as u32)),
+        ("llama.rope.freq_base", V::F32(500_000.0)),
+        ("llama.attention.layer_norm_rms_epsilon", V::F32(1e-5)),
+        ("llama.context_length", V::U32(4096)),
+        ("tokenizer.ggml.model", V::String("gpt2".into())),
+        ("tokenizer.ggml.tokens", strs(&tokens)),
+        ("tokenizer.ggml.merges", strs(&merges)),
+        (
+            "tokenizer.ggml.token_type",
+            V::Array(types.iter().map(|&t| V::I32(t)).collect()),
+        ),
+        ("tokenizer.ggml.bos_token_id", V::U32((n_vocab - 5) as u32)),
+        ("tokenizer.ggml.eos_token_id", V::U32((n_vocab - 4) as u32)),
+    ];
+    let path = dir.join("tiny-llama.gguf");
+    let mut f = std::fs::File::create(&path).unwrap();
+    let md_refs: Vec<(&str, &V)> = md.iter().map(|(k, v)| (*k, v)).collect();
+    let t_refs: Vec<(&str, &QTensor)> = tensors.iter().map(|(k, t)| (k.as_str(), t)).collect();
+    gguf_file::write(&mut f, &md_refs, &t_refs).unwrap();
+    path
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("instructnav-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
+    (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .max(0)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap()
+}
+
+#[test]
+fn forward_matches_candle_quantized_llama_and_the_cache_resumes() {
+    let dir = tmp("llama-fwd");
+    let path = write_tiny_llama(&dir);
+    let (ours, _) = LocalModel::load(&path, 256, false).unwrap();
+    assert_eq!(ours.arch(), "llama");
+    let mut f = std::fs::File::open(&path).unwrap();
+    let ct = gguf_file::Content::read(&mut f).unwrap();
+    let mut reference = candle_transformers::models::quantized_llama::ModelWeights::from_gguf(
+        ct,
+        &mut f,
+        &Device::Cpu,
+    )
+    .unwrap();
+    let ids: Vec<u32> = vec![260, 3, 77, 120, 9, 200, 31];
+    let mut cache = ours.new_cache();
+    let a = ours.forward(&ids, &mut cache).unwrap();
+    let b = reference
+        .forward(
+            &Tensor::new(ids.as_slice(), &Device::Cpu)
+                .unwrap()
+                .unsqueeze(0)
+                .unwrap(),
+            0,
+        )
+        .unwrap()
+        .squeeze(0)
+        .unwrap();
+    let spread = b.abs().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();
+    assert!(spread > 0.1, "logits carry signal: {spread}");
+    assert!(
+        max_diff(&a, &b) < 1e-4,
+        "prompt logits differ by {}",
+        max_diff(&a, &b)
+    );
+    // One more token, through both caches.
+    let a = ours.forward(&[42], &mut cache).unwrap();
+    let b = reference
+        .forward(&Tensor::new(&[[42u32]], &Device::Cpu).unwrap(), ids.len())
+        .unwrap()
+        .squeeze(0)
+        .unwrap();
+    assert!(
+        max_diff(&a, &b) < 1e-4,
+        "step logits differ by {}",
+        max_diff(&a, &b)
+    );
+    // Cut back to a shared prefix: resumes like a fresh run.
+    cache.truncate(4).unwrap();
+    let resumed = ours.forward(&ids[4..], &mut cache).unwrap();
+    let fresh = ours.forward(&ids, &mut ours.new_cache()).unwrap();
+    assert!(max_diff(&resumed, &fresh) < 1e-5);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn byte_level_gguf_tokenizer_round_trips() {
+    let dir = tmp("llama-tok");
+    let path = write_tiny_llama(&dir);
+    let mut f = std::fs::File::open(&path).unwrap();
+    let ct = gguf_file::Content::read(&mut f).unwrap();
+    let tk = GgufTokenizer::from_gguf(&ct).unwrap();
+    let (tokens, _, _) = vocab();
+    let id = |t: &str| tokens.iter().position(|x| x == t).unwrap() as u32;
+    // " the" is merged in two steps; the BOS token is prepended.
+    assert_eq!(
+        tk.encode(" the", true).unwrap(),
+        [id("<|begin_of_text|>"), id("Ġthe")]
+    );
+    assert_eq!(tk.encode("<|eot_id|>", false).unwrap(), [id("<|eot_id|>")]);
+    for s in [
+        "Go to the fridge.",
+        "émoji 🤖, tabs\tand  two spaces\n\nend",
+        "{\"Reason\": \"x\"}",
+    ] {
+        let ids = tk.encode(s, false).unwrap();
+        assert_eq!(tk.decode(&ids).unwrap(), s);
+    }
+    // Control tokens and partial UTF-8 bytes are never free JSON text.
+    assert_eq!(tk.pieces[id("<|eot_id|>") as usize], "");
+    assert_eq!(tk.pieces[id("Ġthe") as usize], " the");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn backend_gives_a_constrained_answer_with_the_llama3_template() {
+    let dir = tmp("llama-backend");
+    let path = write_tiny_llama(&dir);
+    let mut b = LocalBackend::load(
+        LocalConfig {
+            model: path,
+            template: "llama3".into(),
+            context: 512,
+            requantize: true,
+            prefix_cache: true,
+            reason_tokens: 8,
+        },
+        Path::new("tiny.toml"),
+    )
+    .unwrap();
+    let schema = serde_json::json!({
+        "type": "object",
+        "properties": {
+            "Reason": {"type": "string"},
+            "Action": {"type": "string", "enum": ["Explore", "Approach", "Exit"]},
+            "Landmark": {"type": "string", "enum": ["fridge", "doorway", ""]},
+            "Flag": {"type": "boolean"}
+        },
+        "required": ["Reason", "Action", "Landmark", "Flag"]
+    });
+    let req = ChatRequest {
+        messages: vec![
+            ChatMessage::text(Role::System, "You guide a robot."),
+            ChatMessage::text(Role::User, "Go to the fridge. Observed: doorway."),
+        ],
+        options: GenerateOptions {
+            json_schema: Some(schema),
+            ..GenerateOptions::default()
+        },
+    };
+    let prompt = b.render(&req);
+    assert!(
+        prompt.starts_with(
+            "<|start_header_id|>system<|end_header_id|>\n\nYou guide a robot.<|eot_id|>"
+        ) && prompt.ends_with("<|start_header_id|>assistant<|end_header_id|>\n\n"),
+        "{prompt:?}"
+    );
+    let c = b.generate(&req).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&c.text).unwrap_or_else(|e| panic!("not JSON ({e}): {}", c.text));
+    assert!(
+        ["Explore", "Approach", "Exit"].contains(&v["Action"].as_str().unwrap()),
+        "{v}"
+    );
+    assert!(
+        ["fridge", "doorway", ""].contains(&v["Landmark"].as_str().unwrap()),
+        "{v}"
+    );
+    assert!(v["Flag"].is_boolean() && v["Reason"].is_string(), "{v}");
+    // Again: the whole prompt but its last token comes from the prefix cache.
+    b.generate(&req).unwrap();
+    assert_eq!(
+        b.last.cached_tokens,
+        b.last.prompt_tokens - 1,
+        "{:?}",
+        b.last
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn an_unknown_architecture_is_named() {
+    let dir = tmp("llama-arch");
+    let path = dir.join("other.gguf");
+    let mut f = std::fs::File::create(&path).unwrap();
+    let arch = gguf_file::Value::String("mamba".into());
+    gguf_file::write(&mut f, &[("general.architecture", &arch)], &[]).unwrap();
+    drop(f);
+    let e = LocalModel::load(&path, 256, false)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("other.gguf") && e.contains("mamba") && e.contains("llama"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
