@@ -1,8 +1,8 @@
-//! Llama from GGUF on a tiny randomly initialised model that the test writes itself (no Llama
-//! weights exist on this machine): our forward pass gives the logits of candle's own
-//! `quantized_llama` on the same file, a cache cut back to a prefix resumes exactly, the byte-level
-//! (`gpt2`) GGUF tokenizer round-trips, and the local backend returns a constrained DCoN answer
-//! that parses with the Llama 3 chat template.
+//! Llama on tiny randomly initialised models that the test writes itself (no Llama weights exist on
+//! this machine), as GGUF and as a Hugging Face safetensors checkpoint: our forward pass gives the
+//! logits of candle's own `quantized_llama` and `llama` on the same weights, a cache cut back to a
+//! prefix resumes exactly, the byte-level (`gpt2`) GGUF tokenizer round-trips, and the local
+//! backend returns a constrained DCoN answer that parses with the Llama 3 chat template.
 
 use candle_core::quantized::{gguf_file, GgmlDType, QTensor};
 use candle_core::{Device, Tensor};
@@ -48,6 +48,91 @@ fn vocab() -> (Vec<String>, Vec<String>, Vec<i32>) {
     )
 }
 
+/// A fixed pseudo-random fill in `[-std, std)` (candle's `randn` takes no seed on the CPU).
+fn random(seed: u64, shape: &[usize], std: f32, dev: &Device) -> Tensor {
+    let n: usize = shape.iter().product();
+    let mut x = 0x9e37_79b9_7f4a_7c15u64 ^ seed.wrapping_mul(0x2545_f491_4f6c_dd1d);
+    let v: Vec<f32> = (0..n)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            ((x >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 2.0 * std
+        })
+        .collect();
+    Tensor::from_vec(v, shape, dev).unwrap()
+}
+
+/// The same kind of model as a Hugging Face checkpoint: `model.safetensors`, `config.json` (with
+/// Llama 3.1 rope scaling) and `tokenizer.json`.
+fn write_tiny_hf(dir: &Path, gguf: &Path) -> serde_json::Value {
+    let dev = Device::Cpu;
+    let (tokens, _, _) = vocab();
+    let n_vocab = tokens.len();
+    let head_dim = HIDDEN / HEADS;
+    let mut t = std::collections::HashMap::new();
+    let mut seed = 100u64;
+    let mut add = |name: String, shape: &[usize], std: f32| {
+        seed += 1;
+        t.insert(name, random(seed, shape, std, &dev));
+    };
+    add("model.embed_tokens.weight".into(), &[n_vocab, HIDDEN], 0.5);
+    add("model.norm.weight".into(), &[HIDDEN], 1.0);
+    add("lm_head.weight".into(), &[n_vocab, HIDDEN], 0.3);
+    for i in 0..LAYERS {
+        let p = format!("model.layers.{i}");
+        add(format!("{p}.input_layernorm.weight"), &[HIDDEN], 1.0);
+        add(
+            format!("{p}.post_attention_layernorm.weight"),
+            &[HIDDEN],
+            1.0,
+        );
+        add(
+            format!("{p}.self_attn.q_proj.weight"),
+            &[HIDDEN, HIDDEN],
+            0.3,
+        );
+        add(
+            format!("{p}.self_attn.k_proj.weight"),
+            &[KV_HEADS * head_dim, HIDDEN],
+            0.3,
+        );
+        add(
+            format!("{p}.self_attn.v_proj.weight"),
+            &[KV_HEADS * head_dim, HIDDEN],
+            0.3,
+        );
+        add(
+            format!("{p}.self_attn.o_proj.weight"),
+            &[HIDDEN, HIDDEN],
+            0.3,
+        );
+        add(format!("{p}.mlp.gate_proj.weight"), &[FFN, HIDDEN], 0.3);
+        add(format!("{p}.mlp.up_proj.weight"), &[FFN, HIDDEN], 0.3);
+        add(format!("{p}.mlp.down_proj.weight"), &[HIDDEN, FFN], 0.3);
+    }
+    candle_core::safetensors::save(&t, dir.join("model.safetensors")).unwrap();
+    let config = serde_json::json!({
+        "architectures": ["LlamaForCausalLM"],
+        "hidden_size": HIDDEN, "intermediate_size": FFN, "num_hidden_layers": LAYERS,
+        "num_attention_heads": HEADS, "num_key_value_heads": KV_HEADS, "rms_norm_eps": 1e-5,
+        "rope_theta": 500000.0, "vocab_size": n_vocab, "max_position_embeddings": 4096,
+        "tie_word_embeddings": false, "bos_token_id": n_vocab - 5,
+        "eos_token_id": [n_vocab - 4, n_vocab - 1],
+        "rope_scaling": {"rope_type": "llama3", "factor": 8.0, "low_freq_factor": 1.0,
+                          "high_freq_factor": 4.0, "original_max_position_embeddings": 16}
+    });
+    std::fs::write(dir.join("config.json"), config.to_string()).unwrap();
+    let mut f = std::fs::File::open(gguf).unwrap();
+    let ct = gguf_file::Content::read(&mut f).unwrap();
+    GgufTokenizer::from_gguf(&ct)
+        .unwrap()
+        .tokenizer
+        .save(dir.join("tokenizer.json"), false)
+        .unwrap();
+    config
+}
+
 fn write_tiny_llama(dir: &Path) -> PathBuf {
     let dev = Device::Cpu;
     let (tokens, merges, types) = vocab();
@@ -56,18 +141,7 @@ fn write_tiny_llama(dir: &Path) -> PathBuf {
     let mut seed = 0u64;
     let mut add = |name: String, shape: &[usize], std: f32| {
         seed += 1;
-        let n: usize = shape.iter().product();
-        // A fixed pseudo-random fill (candle's randn has no seed on CPU).
-        let mut x = 0x9e37_79b9_7f4a_7c15u64 ^ seed.wrapping_mul(0x2545_f491_4f6c_dd1d);
-        let v: Vec<f32> = (0..n)
-            .map(|_| {
-                x ^= x << 13;
-                x ^= x >> 7;
-                x ^= x << 17;
-                ((x >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 2.0 * std
-            })
-            .collect();
-        let t = Tensor::from_vec(v, shape, &dev).unwrap();
+        let t = random(seed, shape, std, &dev);
         tensors.push((name, QTensor::quantize(&t, GgmlDType::F32).unwrap()));
     };
     let head_dim = HIDDEN / HEADS;
@@ -196,6 +270,65 @@ fn forward_matches_candle_quantized_llama_and_the_cache_resumes() {
     let resumed = ours.forward(&ids[4..], &mut cache).unwrap();
     let fresh = ours.forward(&ids, &mut ours.new_cache()).unwrap();
     assert!(max_diff(&resumed, &fresh) < 1e-5);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn safetensors_checkpoint_matches_candle_llama() {
+    let dir = tmp("llama-hf");
+    let gguf = write_tiny_llama(&dir);
+    let hf = dir.join("hf");
+    std::fs::create_dir_all(&hf).unwrap();
+    let config = write_tiny_hf(&hf, &gguf);
+    let (ours, tok) = LocalModel::load(&hf, 256, false).unwrap();
+    assert_eq!(tok.bos, config["bos_token_id"].as_u64().unwrap() as u32);
+    assert_eq!(tok.encode("the", true).unwrap()[0], tok.bos);
+    use candle_transformers::models::llama as reference;
+    let cfg: reference::LlamaConfig = serde_json::from_value(config).unwrap();
+    let cfg = cfg.into_config(false);
+    let weights =
+        candle_core::safetensors::load(hf.join("model.safetensors"), &Device::Cpu).unwrap();
+    let vb = candle_nn::VarBuilder::from_tensors(weights, candle_core::DType::F32, &Device::Cpu);
+    let model = reference::Llama::load(vb, &cfg).unwrap();
+    let mut rcache =
+        reference::Cache::new(true, candle_core::DType::F32, &cfg, &Device::Cpu).unwrap();
+    // Positions beyond the scaling's original context, so the Llama 3.1 divisors matter.
+    let ids: Vec<u32> = (0..24).map(|k| (k * 37 % 260) as u32).collect();
+    let mut cache = ours.new_cache();
+    let a = ours.forward(&ids, &mut cache).unwrap();
+    let input = Tensor::new(ids.as_slice(), &Device::Cpu)
+        .unwrap()
+        .unsqueeze(0)
+        .unwrap();
+    let b = model
+        .forward(&input, 0, &mut rcache)
+        .unwrap()
+        .squeeze(0)
+        .unwrap();
+    assert!(
+        max_diff(&a, &b) < 1e-4,
+        "prompt logits differ by {}",
+        max_diff(&a, &b)
+    );
+    let a = ours.forward(&[7], &mut cache).unwrap();
+    let b = model
+        .forward(
+            &Tensor::new(&[[7u32]], &Device::Cpu).unwrap(),
+            ids.len(),
+            &mut rcache,
+        )
+        .unwrap()
+        .squeeze(0)
+        .unwrap();
+    assert!(
+        max_diff(&a, &b) < 1e-4,
+        "step logits differ by {}",
+        max_diff(&a, &b)
+    );
+    // A missing tensor is named with the file.
+    std::fs::remove_file(hf.join("tokenizer.json")).unwrap();
+    let e = LocalModel::load(&hf, 256, false).err().unwrap().to_string();
+    assert!(e.contains("tokenizer.json"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -28,7 +28,8 @@ use std::time::Instant;
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LocalConfig {
-    /// GGUF file, relative to the backend file.
+    /// GGUF file, or a Hugging Face Llama checkpoint (directory or `.safetensors` file with
+    /// `config.json` and `tokenizer.json`), relative to the backend file.
     pub model: PathBuf,
     /// `gemma3` or `llama3` (instruct models) or `plain` (base models).
     #[serde(default = "default_template")]
@@ -101,10 +102,8 @@ impl LocalBackend {
                 cfg.template
             )));
         }
-        let (model, ct) = LocalModel::load(&cfg.model, cfg.context, cfg.requantize)
+        let (model, tok) = LocalModel::load(&cfg.model, cfg.context, cfg.requantize)
             .map_err(|e| err(e.to_string()))?;
-        let tok = GgufTokenizer::from_gguf(&ct)
-            .map_err(|e| err(format!("{}: {e}", cfg.model.display())))?;
         let n = model.vocab().min(tok.vocab_size());
         let mut mask = vec![f32::NEG_INFINITY; model.vocab()];
         for (m, piece) in mask.iter_mut().zip(&tok.pieces).take(n) {

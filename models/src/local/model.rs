@@ -1,8 +1,11 @@
-//! The local decoder a GGUF file holds, chosen by its `general.architecture`.
+//! The local decoder at a path: a GGUF file (the model chosen by its `general.architecture`, the
+//! tokenizer from its metadata) or a Hugging Face Llama checkpoint (a directory or `.safetensors`
+//! file with `config.json` and `tokenizer.json` beside it).
 
 use super::common::{gguf_arch, KvCache, ModelError};
 use super::gemma3::Gemma3;
 use super::llama::Llama;
+use super::tokenizer::GgufTokenizer;
 use candle_core::quantized::gguf_file;
 use candle_core::Tensor;
 use std::path::Path;
@@ -14,16 +17,35 @@ pub enum LocalModel {
 
 impl LocalModel {
     /// Opens `path` and builds its model for at most `context` positions (`requantize`: Gemma 3's
-    /// Q5_0 tensors to Q8_0). Returns the GGUF content too, for the tokenizer.
+    /// Q5_0 tensors to Q8_0) and its tokenizer.
     pub fn load(
         path: &Path,
         context: usize,
         requantize: bool,
-    ) -> Result<(Self, gguf_file::Content), ModelError> {
+    ) -> Result<(Self, GgufTokenizer), ModelError> {
         let file_err = |m: String| ModelError::File {
             file: path.display().to_string(),
             message: m,
         };
+        if path.is_dir() || path.extension().is_some_and(|e| e == "safetensors") {
+            let (m, cfg) = Llama::from_safetensors(path, context)?;
+            let dir = if path.is_dir() {
+                path
+            } else {
+                path.parent().unwrap_or(Path::new("."))
+            };
+            let eos = cfg.eos_token_id.as_ref().and_then(|v| match v {
+                serde_json::Value::Array(a) => a.first().and_then(|x| x.as_u64()),
+                x => x.as_u64(),
+            });
+            let tok = GgufTokenizer::from_hf_file(
+                &dir.join("tokenizer.json"),
+                cfg.bos_token_id,
+                eos.map(|e| e as u32),
+            )
+            .map_err(file_err)?;
+            return Ok((LocalModel::Llama(m), tok));
+        }
         let mut f = std::fs::File::open(path).map_err(|e| {
             file_err(format!(
                 "{e} (install the small models with models/fetch-weights)"
@@ -41,7 +63,8 @@ impl LocalModel {
                 )))
             }
         };
-        Ok((model, ct))
+        let tok = GgufTokenizer::from_gguf(&ct).map_err(file_err)?;
+        Ok((model, tok))
     }
 
     pub fn arch(&self) -> &'static str {

@@ -282,6 +282,41 @@ impl GgufTokenizer {
         })
     }
 
+    /// A Hugging Face `tokenizer.json` (the safetensors checkpoints). BOS and EOS come from the
+    /// model's `config.json`; BOS is prepended by [`encode`](Self::encode), not by the file's
+    /// post-processor.
+    pub fn from_hf_file(
+        path: &std::path::Path,
+        bos: Option<u32>,
+        eos: Option<u32>,
+    ) -> Result<Self, String> {
+        let tk = Tokenizer::from_file(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let special: std::collections::HashSet<u32> = tk
+            .get_added_tokens_decoder()
+            .iter()
+            .filter(|(_, t)| t.special)
+            .map(|(&i, _)| i)
+            .collect();
+        let n = tk.get_vocab_size(true) as u32;
+        let pieces = (0..n)
+            .map(|i| {
+                let text = tk.decode(&[i], false).unwrap_or_default();
+                if special.contains(&i) || text.contains('\u{FFFD}') {
+                    String::new()
+                } else {
+                    text
+                }
+            })
+            .collect();
+        Ok(GgufTokenizer {
+            bos: bos.unwrap_or(0),
+            eos: eos.unwrap_or(0),
+            add_bos: bos.is_some(),
+            tokenizer: tk,
+            pieces,
+        })
+    }
+
     /// Token ids of `text` (special tokens in it are matched), BOS first when the model wants it.
     pub fn encode(&self, text: &str, bos: bool) -> Result<Vec<u32>, String> {
         let enc = self
