@@ -48,7 +48,7 @@ impl LocalModel {
         }
         let mut f = std::fs::File::open(path).map_err(|e| {
             file_err(format!(
-                "{e} (install the small models with models/fetch-weights)"
+                "{e} (models/fetch-weights installs Gemma 3 270M; other models are yours to supply)"
             ))
         })?;
         let ct = gguf_file::Content::read(&mut f).map_err(|e| file_err(e.to_string()))?;
