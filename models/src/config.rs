@@ -23,6 +23,17 @@ pub enum Kind {
     Remote,
     Cassette,
     Local,
+    /// LLaVA on candle (`[local_vision] model = "DIR"`): text + images in, text out.
+    LocalVision,
+}
+
+/// `[local_vision]` in a backend file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LocalVisionConfig {
+    /// LLaVA checkpoint directory (`config.json`, `tokenizer.json`, `*.safetensors`), relative to
+    /// the backend file.
+    pub model: PathBuf,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -39,6 +50,8 @@ pub struct BackendConfig {
     pub remote: Option<RemoteConfig>,
     #[serde(default)]
     pub local: Option<crate::local::LocalConfig>,
+    #[serde(default)]
+    pub local_vision: Option<LocalVisionConfig>,
 }
 
 impl BackendConfig {
@@ -90,6 +103,18 @@ pub fn build_backend(file: &Path) -> Result<Box<dyn TextBackend>, BackendError> 
                 .ok_or_else(|| err("kind = \"local\" needs a [local] table"))?;
             local.model = dir.join(&local.model);
             let b = crate::local::LocalBackend::load(local, file)?;
+            match &cfg.record {
+                Some(r) => Ok(Box::new(Recorder::new(b, &dir.join(r))?)),
+                None => Ok(Box::new(b)),
+            }
+        }
+        Kind::LocalVision => {
+            let v = cfg
+                .local_vision
+                .as_ref()
+                .ok_or_else(|| err("kind = \"local-vision\" needs a [local_vision] table"))?;
+            let b = crate::local::llava::LlavaBackend::load(&dir.join(&v.model))
+                .map_err(|e| err(&e.to_string()))?;
             match &cfg.record {
                 Some(r) => Ok(Box::new(Recorder::new(b, &dir.join(r))?)),
                 None => Ok(Box::new(b)),

@@ -445,3 +445,137 @@ fn an_unknown_architecture_is_named() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A tiny random LLaVA-NeXT checkpoint (original layout, `anyres`, `spatial_unpad`, a 2-layer CLIP
+/// tower on 32 x 32 crops): loads from disk, preprocesses a PNG into `1 + tiles` normalised crops,
+/// and answers text + image requests through the backend, deterministically.
+#[test]
+fn tiny_llava_checkpoint_loads_preprocesses_and_answers() {
+    use candle_transformers::models::clip::{
+        text_model::Activation, vision_model::ClipVisionConfig,
+    };
+    use candle_transformers::models::llava::{config::LLaVAConfig, LLaVA};
+    use instructnav_models::local::llava::{Llava, LlavaBackend};
+    let dir = tmp("llava");
+    let gguf = write_tiny_llama(&dir);
+    let ck = dir.join("llava");
+    std::fs::create_dir_all(&ck).unwrap();
+    let (tokens, _, _) = vocab();
+    let n_vocab = tokens.len();
+    let config = serde_json::json!({
+        "architectures": ["LlavaLlamaForCausalLM"], "model_type": "llava_llama",
+        "bos_token_id": n_vocab - 5, "eos_token_id": n_vocab - 4, "pad_token_id": 0,
+        "hidden_size": HIDDEN, "intermediate_size": FFN, "num_hidden_layers": LAYERS,
+        "num_attention_heads": HEADS, "num_key_value_heads": KV_HEADS, "rms_norm_eps": 1e-5,
+        "rope_theta": 10000.0, "vocab_size": n_vocab, "max_position_embeddings": 512,
+        "image_aspect_ratio": "anyres", "image_crop_resolution": 32, "image_split_resolution": 32,
+        "image_grid_pinpoints": [[32, 32], [64, 32], [32, 64], [64, 64]],
+        "mm_hidden_size": 16, "mm_patch_merge_type": "spatial_unpad", "mm_projector_type": "mlp2x_gelu",
+        "mm_use_im_start_end": false, "mm_vision_select_feature": "patch", "mm_vision_select_layer": -2,
+        "mm_vision_tower": "tiny-clip", "tokenizer_model_max_length": null, "torch_dtype": "float32",
+        "use_cache": true, "tie_word_embeddings": false,
+        "vision_config": {"hidden_size": 16, "intermediate_size": 32, "num_hidden_layers": 2,
+                          "num_attention_heads": 2, "image_size": 32, "patch_size": 8, "projection_dim": 16}
+    });
+    std::fs::write(ck.join("config.json"), config.to_string()).unwrap();
+    // Random weights: build the model once on a VarMap (each tensor initialised as candle's layers
+    // do) and save it.
+    let clip = ClipVisionConfig {
+        embed_dim: 16,
+        activation: Activation::QuickGelu,
+        intermediate_size: 32,
+        num_hidden_layers: 2,
+        num_attention_heads: 2,
+        projection_dim: 16,
+        num_channels: 3,
+        image_size: 32,
+        patch_size: 8,
+    };
+    let varmap = candle_nn::VarMap::new();
+    let vb = candle_nn::VarBuilder::from_varmap(&varmap, candle_core::DType::F32, &Device::Cpu);
+    let cfg: LLaVAConfig = serde_json::from_value(config).unwrap();
+    LLaVA::load(vb, &cfg, Some(clip)).unwrap();
+    varmap.save(ck.join("model.safetensors")).unwrap();
+    let mut f = std::fs::File::open(&gguf).unwrap();
+    let ct = gguf_file::Content::read(&mut f).unwrap();
+    GgufTokenizer::from_gguf(&ct)
+        .unwrap()
+        .tokenizer
+        .save(ck.join("tokenizer.json"), false)
+        .unwrap();
+
+    // A 50 x 30 PNG: the grid that keeps most of it is 64 x 64 (64 x 38 of image), four tiles, plus
+    // the whole image.
+    let img = image::RgbImage::from_fn(50, 30, |x, y| {
+        image::Rgb([(x * 5) as u8, (y * 8) as u8, 128])
+    });
+    let mut png = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .unwrap();
+    let llava = Llava::load(&ck).unwrap();
+    let (crops, size) = llava.preprocess(&png).unwrap();
+    assert_eq!(size, (50, 30));
+    assert_eq!(crops.dims(), [5, 3, 32, 32]);
+    let v = crops.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    assert!(
+        v.iter().all(|x| x.is_finite() && x.abs() < 3.0),
+        "normalised pixels"
+    );
+    drop(llava);
+
+    use base64::Engine;
+    let b64 = base64::engine::general_purpose::STANDARD.encode(&png);
+    let req = ChatRequest {
+        messages: vec![ChatMessage {
+            role: Role::User,
+            parts: vec![
+                instructnav_models::Part::ImagePng { base64: b64 },
+                instructnav_models::Part::Text {
+                    text: "Which direction? Answer Judgement: Direction k".into(),
+                },
+            ],
+        }],
+        options: GenerateOptions {
+            max_tokens: 6,
+            ..GenerateOptions::default()
+        },
+    };
+    let mut backend = LlavaBackend::load(&ck).unwrap();
+    let a = backend.generate(&req).unwrap();
+    // The image becomes dozens of positions (16 for the whole image, the tiles' features with a
+    // newline per row), far more than its one placeholder token.
+    let text_only = ChatRequest {
+        messages: vec![ChatMessage::text(
+            Role::User,
+            "Which direction? Answer Judgement: Direction k",
+        )],
+        options: req.options.clone(),
+    };
+    let t = backend.generate(&text_only).unwrap();
+    assert!(
+        a.prompt_tokens.unwrap() >= t.prompt_tokens.unwrap() + 16,
+        "{a:?} vs {t:?}"
+    );
+    assert!(a.completion_tokens.unwrap() <= 6);
+    assert_eq!(
+        backend.generate(&req).unwrap(),
+        a,
+        "greedy is deterministic"
+    );
+    // The same through a backend file, as the agent builds it.
+    let toml = dir.join("llava.toml");
+    std::fs::write(
+        &toml,
+        "kind = \"local-vision\"\n[local_vision]\nmodel = \"llava\"\n",
+    )
+    .unwrap();
+    let mut built = instructnav_models::build_backend(&toml).unwrap();
+    assert_eq!(built.generate(&req).unwrap(), a);
+    // A missing checkpoint is named.
+    let e = LlavaBackend::load(&dir.join("nope"))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("nope"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}

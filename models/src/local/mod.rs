@@ -7,6 +7,7 @@ pub mod common;
 pub mod gemma3;
 pub mod grammar;
 pub mod llama;
+pub mod llava;
 pub mod model;
 pub mod tokenizer;
 
