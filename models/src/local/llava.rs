@@ -213,8 +213,7 @@ impl Llava {
         let prompt_len = embeds.dims()[1];
         let mut logits = self.model.forward(&embeds, 0, &mut cache)?;
         let mut out = Vec::new();
-        let mut pos = prompt_len;
-        for _ in 0..req.options.max_tokens {
+        for pos in (prompt_len..).take(req.options.max_tokens as usize) {
             let t = logits.squeeze(0)?.argmax(D::Minus1)?.to_scalar::<u32>()?;
             if t == self.tok.eos || pos + 1 >= self.config.max_position_embeddings {
                 break;
@@ -225,7 +224,6 @@ impl Llava {
                 .llama
                 .embed(&Tensor::new(&[t], &self.device)?.unsqueeze(0)?)?;
             logits = self.model.forward(&emb, pos, &mut cache)?;
-            pos += 1;
         }
         let text = self.tok.decode(&out).map_err(|m| self.file_err(m))?;
         Ok((text, prompt_len, out.len()))
