@@ -142,3 +142,33 @@ pub fn gguf_arch(ct: &gguf_file::Content) -> String {
         .and_then(|v| v.to_string().ok().cloned())
         .unwrap_or_default()
 }
+
+/// Grouped-query attention of one layer for `l` new positions: appends `k`, `v`
+/// (`(1, n_kv, l, head_dim)`) to the layer's cache `kv`, then `softmax(q kᵀ / sqrt(head_dim) + mask) v`
+/// with every key/value head shared by `n_head / n_kv` query heads. Returns `(1, l, n_head·head_dim)`.
+pub fn attend(
+    q: &Tensor,
+    k: Tensor,
+    v: Tensor,
+    kv: &mut Option<(Tensor, Tensor)>,
+    mask: Option<&Tensor>,
+) -> candle_core::Result<Tensor> {
+    let (_, n_head, l, head_dim) = q.dims4()?;
+    let n_kv = k.dims()[1];
+    let (k, v) = match kv.take() {
+        Some((pk, pv)) => (Tensor::cat(&[&pk, &k], 2)?, Tensor::cat(&[&pv, &v], 2)?),
+        None => (k, v),
+    };
+    *kv = Some((k.clone(), v.clone()));
+    let rep = n_head / n_kv;
+    let k = candle_transformers::utils::repeat_kv(k, rep)?.contiguous()?;
+    let v = candle_transformers::utils::repeat_kv(v, rep)?.contiguous()?;
+    let mut att = (q.matmul(&k.t()?)? / (head_dim as f64).sqrt())?;
+    if let Some(m) = mask {
+        att = att.broadcast_add(m)?;
+    }
+    let att = candle_nn::ops::softmax_last_dim(&att)?;
+    att.matmul(&v)?
+        .transpose(1, 2)?
+        .reshape((1, l, n_head * head_dim))
+}

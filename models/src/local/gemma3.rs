@@ -12,7 +12,7 @@
 //! Q5_0 tensors (this GGUF stores q/k/v and gate/up so, as 640 is not a multiple of 256) run on
 //! candle's scalar Q5_0 kernel; with `requantize` they are converted to Q8_0 at load.
 
-use super::common::{causal_mask, gguf_arch, rope_tables};
+use super::common::{attend, causal_mask, gguf_arch, rope_tables};
 pub use super::common::{KvCache, ModelError};
 use candle_core::quantized::{gguf_file, GgmlDType, QMatMul, QTensor};
 use candle_core::{DType, Device, IndexOp, Module, Tensor, D};
@@ -244,24 +244,10 @@ impl Gemma3 {
                 candle_nn::rotary_emb::rope(&layer.q_norm.forward(&q)?.contiguous()?, &cos, &sin)?;
             let k =
                 candle_nn::rotary_emb::rope(&layer.k_norm.forward(&k)?.contiguous()?, &cos, &sin)?;
-            let (k, v) = match kv.take() {
-                Some((pk, pv)) => (Tensor::cat(&[&pk, &k], 2)?, Tensor::cat(&[&pv, &v], 2)?),
-                None => (k, v),
-            };
-            *kv = Some((k.clone(), v.clone()));
-            let rep = self.n_head / self.n_kv;
-            let k = candle_transformers::utils::repeat_kv(k, rep)?.contiguous()?;
-            let v = candle_transformers::utils::repeat_kv(v, rep)?.contiguous()?;
-            let mut att = (q.matmul(&k.t()?)? / (self.head_dim as f64).sqrt())?;
-            if let Some((ms, mg)) = &masks {
-                let m = if layer.sliding { ms } else { mg };
-                att = att.broadcast_add(m)?;
-            }
-            let att = candle_nn::ops::softmax_last_dim(&att)?;
-            let o =
-                att.matmul(&v)?
-                    .transpose(1, 2)?
-                    .reshape((1, l, self.n_head * self.head_dim))?;
+            let mask = masks
+                .as_ref()
+                .map(|(ms, mg)| if layer.sliding { ms } else { mg });
+            let o = attend(&q, k, v, kv, mask)?;
             let o = layer.post_attn_norm.forward(&layer.wo.forward(&o)?)?;
             let h = (o + &x)?;
             let f = layer.ffn_norm.forward(&h)?;

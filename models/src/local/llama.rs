@@ -11,7 +11,7 @@
 //! `config.json`), scale `1/sqrt(head_dim)`, causal mask. The output projection is its own matrix
 //! or the tied embedding.
 
-use super::common::{causal_mask, gguf_usize, rope_tables, KvCache, ModelError};
+use super::common::{attend, causal_mask, gguf_usize, rope_tables, KvCache, ModelError};
 use candle_core::quantized::{gguf_file, QMatMul};
 use candle_core::{DType, Device, IndexOp, Module, Tensor};
 use serde::Deserialize;
@@ -378,23 +378,7 @@ impl Llama {
                 candle_nn::rotary_emb::rope
             };
             let (q, k) = (rope(&q, &cos, &sin)?, rope(&k, &cos, &sin)?);
-            let (k, v) = match kv.take() {
-                Some((pk, pv)) => (Tensor::cat(&[&pk, &k], 2)?, Tensor::cat(&[&pv, &v], 2)?),
-                None => (k, v),
-            };
-            *kv = Some((k.clone(), v.clone()));
-            let rep = self.n_head / self.n_kv;
-            let k = candle_transformers::utils::repeat_kv(k, rep)?.contiguous()?;
-            let v = candle_transformers::utils::repeat_kv(v, rep)?.contiguous()?;
-            let mut att = (q.matmul(&k.t()?)? / (self.head_dim as f64).sqrt())?;
-            if let Some(m) = &mask {
-                att = att.broadcast_add(m)?;
-            }
-            let att = candle_nn::ops::softmax_last_dim(&att)?;
-            let o =
-                att.matmul(&v)?
-                    .transpose(1, 2)?
-                    .reshape((1, l, self.n_head * self.head_dim))?;
+            let o = attend(&q, k, v, kv, mask.as_ref())?;
             let h = (layer.wo.forward(&o)? + &x)?;
             let f = layer.ffn_norm.forward(&h)?;
             let g = candle_nn::ops::silu(&layer.gate.forward(&f)?)?;

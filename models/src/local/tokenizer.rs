@@ -161,13 +161,7 @@ impl GgufTokenizer {
         ]))));
         // Control pieces are special (skipped when decoding); user-defined pieces (runs of
         // newlines and spaces, markup) are matched whole in the raw text, as llama.cpp does.
-        let special: Vec<AddedToken> = tokens
-            .iter()
-            .zip(&types)
-            .filter(|(_, &ty)| ty == CONTROL)
-            .map(|(t, _)| AddedToken::from(t.clone(), true))
-            .collect();
-        tk.add_special_tokens(special).map_err(|e| e.to_string())?;
+        add_control_tokens(&mut tk, &tokens, &types)?;
         let user: Vec<AddedToken> = tokens
             .iter()
             .zip(&types)
@@ -240,13 +234,7 @@ impl GgufTokenizer {
             ]),
         )));
         tk.with_decoder(Some(ByteLevel::default()));
-        let special: Vec<AddedToken> = tokens
-            .iter()
-            .zip(&types)
-            .filter(|(_, &ty)| ty == CONTROL)
-            .map(|(t, _)| AddedToken::from(t.clone(), true))
-            .collect();
-        tk.add_special_tokens(special).map_err(|e| e.to_string())?;
+        add_control_tokens(&mut tk, &tokens, &types)?;
         let id = |k: &str| ct.metadata.get(k).and_then(|v| v.to_u32().ok());
         let by_name = |n: &str| tokens.iter().position(|t| t == n).map(|i| i as u32);
         let bos = id("tokenizer.ggml.bos_token_id")
@@ -344,6 +332,19 @@ impl GgufTokenizer {
     pub fn vocab_size(&self) -> usize {
         self.pieces.len()
     }
+}
+
+/// Registers the GGUF's control tokens (`<bos>`, `<|eot_id|>`, ...) as special: matched whole in
+/// the text, skipped when decoding.
+fn add_control_tokens(tk: &mut Tokenizer, tokens: &[String], types: &[i32]) -> Result<(), String> {
+    let special: Vec<AddedToken> = tokens
+        .iter()
+        .zip(types)
+        .filter(|(_, &ty)| ty == CONTROL)
+        .map(|(t, _)| AddedToken::from(t.clone(), true))
+        .collect();
+    tk.add_special_tokens(special).map_err(|e| e.to_string())?;
+    Ok(())
 }
 
 /// `<0xAB>` → 0xAB.
