@@ -4,8 +4,8 @@
 //! stop strings, a token budget and a deadline. Implementations here: [`remote::RemoteBackend`]
 //! (OpenAI-compatible `/v1/chat/completions` or Azure OpenAI deployments) and the cassette
 //! ([`cassette::Recorder`] records every request and response to JSONL, [`cassette::Replay`] answers
-//! from it by request hash), and [`local::LocalBackend`] (a GGUF Gemma 3 on candle, CPU, with
-//! grammar-constrained answers).
+//! from it by request hash), [`local::LocalBackend`] (Gemma 3 or Llama on candle, CPU, with
+//! grammar-constrained answers) and [`local::llava::LlavaBackend`] (LLaVA for text + images).
 
 pub mod cassette;
 pub mod chat;
