@@ -24,5 +24,6 @@ pub mod values;
 
 pub use agent::{Agent, AgentError, Decision, MemoryReport, PlanOutcome};
 pub mod inspect;
+pub mod intuition;
 pub mod io;
 pub mod viz;

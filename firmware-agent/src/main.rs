@@ -150,9 +150,17 @@ enum SimCmd {
         /// (e.g. models/weights/all-minilm-l6-v2, installed by models/fetch-weights).
         #[arg(long)]
         embedder: Option<PathBuf>,
-        /// The agent's intuition source: none or oracle (privileged).
+        /// The agent's intuition source: none, oracle (privileged), or local / remote / cassette
+        /// (a multimodal model from --intuition-backend picks one of the look-around's views).
         #[arg(long, default_value = "none")]
         intuition: String,
+        /// Backend config for --intuition local / remote / cassette (e.g. a `local-vision` LLaVA
+        /// file or an OpenAI-compatible endpoint that takes images).
+        #[arg(long)]
+        intuition_backend: Option<PathBuf>,
+        /// How many of the 12 look-around views the model sees: 4, 6 or 12.
+        #[arg(long, default_value_t = 6)]
+        intuition_views: usize,
         /// Ablations (paper Table 4): dcon, semantic, action, trajectory, intuition; comma-separated.
         #[arg(long, value_delimiter = ',')]
         without: Vec<String>,
@@ -337,6 +345,8 @@ fn run() -> Result<()> {
                     backend,
                     embedder,
                     intuition,
+                    intuition_backend,
+                    intuition_views,
                     without,
                     maps,
                     robot,
@@ -374,6 +384,8 @@ fn run() -> Result<()> {
                                     backend.as_deref(),
                                     embedder.as_deref(),
                                     intuition,
+                                    intuition_backend.as_deref(),
+                                    *intuition_views,
                                     without,
                                     maps,
                                     out,

@@ -323,7 +323,7 @@ impl RecordOptions {
     }
 }
 
-/// The agent as a policy: `--dcon heuristic|oracle`, `--intuition none|oracle`, `--without ...`.
+/// The agent as a policy: `--dcon ...`, `--intuition none|oracle|local|remote|cassette`, `--without ...`.
 #[allow(clippy::too_many_arguments)]
 pub fn agent_policy(
     base: &AgentConfig,
@@ -332,18 +332,28 @@ pub fn agent_policy(
     backend: Option<&Path>,
     embedder: Option<&Path>,
     intuition: &str,
+    intuition_backend: Option<&Path>,
+    intuition_views: usize,
     without: &[String],
     maps: &str,
     out: &Path,
 ) -> Result<Box<dyn RunnablePolicy>> {
     let (planner, embedder) = build_planner(dcon, backend, embedder)?;
-    let intuition = match intuition {
-        "none" => IntuitionSource::None,
-        "oracle" => IntuitionSource::Oracle,
-        "local" | "remote" => anyhow::bail!(
-            "--intuition {intuition}: the vision backends are not built yet; use none or oracle"
+    let (intuition, vlm) = match intuition {
+        "none" => (IntuitionSource::None, None),
+        "oracle" => (IntuitionSource::Oracle, None),
+        "local" | "remote" | "cassette" => {
+            let file = intuition_backend.with_context(|| {
+                format!("--intuition {intuition} needs --intuition-backend FILE.toml")
+            })?;
+            let b = instructnav_models::build_backend(file)?;
+            let v = instructnav_agent::intuition::VlmIntuition::new(b, intuition_views)
+                .map_err(|e| anyhow::anyhow!(e))?;
+            (IntuitionSource::Vlm, Some(v))
+        }
+        other => anyhow::bail!(
+            "unknown --intuition `{other}` (expected none, oracle, local, remote or cassette)"
         ),
-        other => anyhow::bail!("unknown --intuition `{other}` (expected none or oracle)"),
     };
     let mut ablation = Ablation::default();
     for w in without {
@@ -372,5 +382,9 @@ pub fn agent_policy(
         Some(out.join("maps")),
     )?
     .with_embedder(embedder);
+    let policy = match vlm {
+        Some(v) => policy.with_vlm(v),
+        None => policy,
+    };
     Ok(Box::new(policy))
 }

@@ -32,6 +32,9 @@ pub enum IntuitionSource {
     None,
     /// Privileged: the view (of 12, 30° apart) closest to the shortest path's direction.
     Oracle,
+    /// A multimodal model picks one of the look-around's views ([`crate::intuition`]); a decision
+    /// away from the last look-around first turns in place again (discrete robot).
+    Vlm,
 }
 
 /// Sources removed for the paper's Table 4 ablations.
@@ -63,6 +66,11 @@ pub struct AgentPolicy {
     look_ticks: usize,
     last_ref_v: f32,
     pub waypoints: Vec<[f32; 2]>,
+    vlm: Option<crate::intuition::VlmIntuition>,
+    /// A decision waiting for the look-around it needs.
+    pending: Option<&'static str>,
+    /// Every intuition query of the run, in order.
+    pub intuition_log: Vec<crate::intuition::IntuitionOutcome>,
 }
 
 impl AgentPolicy {
@@ -109,7 +117,64 @@ impl AgentPolicy {
             look_ticks: 0,
             last_ref_v: 0.0,
             waypoints: Vec::new(),
+            vlm: None,
+            pending: None,
+            intuition_log: Vec::new(),
         })
+    }
+
+    /// The multimodal model behind `IntuitionSource::Vlm`.
+    pub fn with_vlm(mut self, v: crate::intuition::VlmIntuition) -> Self {
+        self.vlm = Some(v);
+        self
+    }
+
+    /// The model's pick among the look-around's views.
+    fn vlm_yaw(&mut self) -> Option<f32> {
+        let v = self.vlm.as_mut()?;
+        let agent = &self.nav.agent;
+        let pose = agent.pose();
+        let cam = &agent.config().camera;
+        let (hfov, range) = (cam.hfov(), cam.depth_max_m);
+        let map = &agent.map;
+        let out = v.ask(
+            &self.nav.templates.intuition,
+            self.nav.instruction(),
+            |yaw| {
+                crate::values::intuition::any_navigable(
+                    map,
+                    pose,
+                    crate::values::IntuitionCone { yaw, hfov, range },
+                )
+            },
+        );
+        if let Some(e) = &out.error {
+            tracing::info!(
+                "{}: intuition: {e} (answers {:?})",
+                self.nav.episode,
+                out.answers
+            );
+        }
+        let yaw = out.yaw;
+        self.intuition_log.push(out);
+        yaw
+    }
+
+    /// One step of the in-place look-around, keeping the view for the intuition model.
+    fn look_step(&mut self, ctx: &StepContext) -> Command {
+        let s = ctx.state;
+        if let (Some(v), Some(f)) = (self.vlm.as_mut(), ctx.frame) {
+            let view = crate::intuition::View {
+                yaw: s.yaw,
+                width: f.width,
+                height: f.height,
+                rgb: f.rgb.clone(),
+            };
+            v.capture(crate::intuition::VIEWS - self.look_left, [s.x, s.y], view);
+        }
+        self.look_left -= 1;
+        self.last_was_forward = false;
+        Command::Discrete(DiscreteAction::TurnLeft)
     }
 
     /// Landmark alignment uses this embedding model's similarity.
@@ -152,6 +217,7 @@ impl AgentPolicy {
     fn decide(&mut self, trigger: &'static str, ctx: &StepContext) {
         let intuition_yaw = match self.intuition {
             IntuitionSource::Oracle if !self.ablation.intuition => self.oracle_yaw(ctx),
+            IntuitionSource::Vlm if !self.ablation.intuition => self.vlm_yaw(),
             _ => None,
         };
         let rec = self.nav.decide(
@@ -301,6 +367,7 @@ impl Policy for AgentPolicy {
         let i = match self.intuition {
             IntuitionSource::None => "none",
             IntuitionSource::Oracle => "oracle",
+            IntuitionSource::Vlm => "vlm",
         };
         format!("instructnav(dcon={}, intuition={i})", self.planner.name())
     }
@@ -325,6 +392,10 @@ impl Policy for AgentPolicy {
         };
         self.nav.reset(&ep.id, &ep.instruction, start);
         self.look_left = 12;
+        self.pending = None;
+        if let Some(v) = self.vlm.as_mut() {
+            v.clear();
+        }
         self.last_pos = [start.x, start.y];
         self.last_was_forward = false;
         self.stalled_ticks = 0;
@@ -354,14 +425,24 @@ impl Policy for AgentPolicy {
         }
         self.last_pos = [s.x, s.y];
         if self.look_left > 0 {
-            self.look_left -= 1;
-            self.last_was_forward = false;
-            return Command::Discrete(DiscreteAction::TurnLeft);
+            return self.look_step(ctx);
         }
         if self.nav.flag && self.nav.target_reached() {
             return Command::Discrete(DiscreteAction::Stop);
         }
-        if let Some(t) = self.nav.trigger() {
+        if let Some(t) = self.pending.take().or_else(|| self.nav.trigger()) {
+            // The model needs views from here: turn in place first, decide after.
+            let stale = self.intuition == IntuitionSource::Vlm
+                && !self.ablation.intuition
+                && self.vlm.as_ref().is_some_and(|v| !v.fresh_at([s.x, s.y]));
+            if stale {
+                self.pending = Some(t);
+                if let Some(v) = self.vlm.as_mut() {
+                    v.clear();
+                }
+                self.look_left = crate::intuition::VIEWS;
+                return self.look_step(ctx);
+            }
             self.decide(t, ctx);
             if self.nav.flag && self.nav.target_reached() {
                 return Command::Discrete(DiscreteAction::Stop);

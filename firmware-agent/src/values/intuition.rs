@@ -53,6 +53,30 @@ pub fn compute(
     });
 }
 
+/// Whether the cone of `cone` around `robot` holds a navigable cell of `map` (the test the
+/// intuition query makes before it accepts a direction).
+pub fn any_navigable(map: &crate::map::WorldMap, robot: Pose2, cone: IntuitionCone) -> bool {
+    let spec = map.spec;
+    let view = Cone::new(cone.yaw, cone.hfov * 0.5);
+    let r2 = cone.range * cone.range;
+    let win = map.bounds();
+    for r in win.r0..win.r1 {
+        for c in win.c0..win.c1 {
+            let [x, y] = spec.center(r, c);
+            let (dx, dy) = (x - robot.x, y - robot.y);
+            let d2 = dx * dx + dy * dy;
+            if d2 >= 1e-12
+                && d2 <= r2
+                && view.contains(dx, dy)
+                && map.is_navigable(spec.index(r, c))
+            {
+                return true;
+            }
+        }
+    }
+    false
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
