@@ -49,7 +49,21 @@ pub struct Layers<'a> {
     pub visited: &'a [bool],
 }
 
-#[derive(Debug, Clone)]
+/// A copy of `v` with `v`'s capacity: the arenas' capacities are their limits (the trajectory ring
+/// is full at capacity), which `Vec::clone` would shrink to the length.
+fn same_capacity<T: Clone>(v: &Vec<T>) -> Vec<T> {
+    let mut out = Vec::with_capacity(v.capacity());
+    out.extend_from_slice(v);
+    out
+}
+
+/// A fresh map epoch.
+fn next_epoch() -> u64 {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+    NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+}
+
+#[derive(Debug)]
 pub struct WorldMap {
     pub spec: GridSpec,
     evidence: Vec<i8>,
@@ -60,7 +74,9 @@ pub struct WorldMap {
     /// Cells in the order they were first visited (each at most once, so the capacity of one entry
     /// per cell is never exceeded): lets a consumer fold in only what is new.
     visited_log: Vec<u32>,
-    /// Bumped by [`clear`](Self::clear): a consumer's cache of an older epoch is void.
+    /// Unique to this map's contents since its creation or last [`clear`](Self::clear) (drawn
+    /// from a process-wide counter, so two maps never share one): a consumer's cache keyed on
+    /// another epoch is void.
     epoch: u64,
     objects: Vec<ObjectInstance>,
     max_objects: usize,
@@ -70,6 +86,29 @@ pub struct WorldMap {
     /// Bounding box of every cell that was ever seen or visited.
     bounds: Window,
     pub overflow: MapOverflow,
+}
+
+impl Clone for WorldMap {
+    /// A copy gets an epoch of its own: it may diverge from the original, so a cache built on one
+    /// must not be reused for the other.
+    fn clone(&self) -> Self {
+        Self {
+            spec: self.spec,
+            evidence: self.evidence.clone(),
+            seen: self.seen.clone(),
+            object: self.object.clone(),
+            visited: self.visited.clone(),
+            visited_log: same_capacity(&self.visited_log),
+            epoch: next_epoch(),
+            objects: same_capacity(&self.objects),
+            max_objects: self.max_objects,
+            labels: self.labels.clone(),
+            trajectory: same_capacity(&self.trajectory),
+            traj_head: self.traj_head,
+            bounds: self.bounds,
+            overflow: self.overflow,
+        }
+    }
 }
 
 impl WorldMap {
@@ -87,7 +126,7 @@ impl WorldMap {
             object: vec![0; n],
             visited: vec![false; n],
             visited_log: Vec::with_capacity(n),
-            epoch: 0,
+            epoch: next_epoch(),
             objects: Vec::with_capacity(max_objects),
             max_objects,
             labels: LabelTable::new(max_labels),
@@ -129,7 +168,7 @@ impl WorldMap {
         self.object.fill(0);
         self.visited.fill(false);
         self.visited_log.clear();
-        self.epoch += 1;
+        self.epoch = next_epoch();
         self.objects.clear();
         self.labels.clear();
         self.trajectory.clear();
@@ -369,6 +408,20 @@ mod tests {
         }
         assert_eq!(m.class(i), CellClass::Navigable);
         assert_eq!(m.bounds(), Window::around((3, 3)));
+    }
+
+    #[test]
+    fn a_copy_keeps_the_arena_limits_and_gets_its_own_epoch() {
+        let mut m = WorldMap::new(spec(), 4, 4, 8);
+        m.push_pose(0.05, 0.05, 0.0);
+        let c = m.clone();
+        assert_ne!(c.epoch(), m.epoch());
+        assert_eq!(c.trajectory.capacity(), m.trajectory.capacity());
+        assert_eq!(c.visited_log.capacity(), m.visited_log.capacity());
+        assert_eq!(c.objects.capacity(), 4);
+        let e = m.epoch();
+        m.clear();
+        assert_ne!(m.epoch(), e);
     }
 
     #[test]
