@@ -43,6 +43,9 @@ pub struct DecisionRecord {
     /// Wall-clock time the planner took (not deterministic; left out of replay outputs).
     pub latency_ms: f64,
     pub intuition_yaw: Option<f32>,
+    /// The multimodal model's answers behind `intuition_yaw` (the VLM intuition source only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub intuition: Option<crate::intuition::IntuitionOutcome>,
     pub waypoint: Option<[f32; 2]>,
     pub path_cells: usize,
     pub plan_error: Option<String>,
@@ -301,6 +304,7 @@ impl Navigator {
             fallback,
             latency_ms,
             intuition_yaw,
+            intuition: None,
             waypoint: out.waypoint.map(|w| [w.x, w.y]),
             path_cells: out.path_cells,
             plan_error: out.error.map(|e| e.to_string()),

@@ -110,6 +110,8 @@ fn a_remote_vision_model_picks_the_view_for_the_intuition_map() {
         })
         .count();
     assert!(with_yaw > 0, "{decisions}");
+    // Every decision keeps the model's answers behind its intuition yaw.
+    assert!(decisions.contains("Judgement: Direction 1"), "{decisions}");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["intuition"], "remote");

@@ -69,8 +69,6 @@ pub struct AgentPolicy {
     vlm: Option<crate::intuition::VlmIntuition>,
     /// A decision waiting for the look-around it needs.
     pending: Option<&'static str>,
-    /// Every intuition query of the run, in order.
-    pub intuition_log: Vec<crate::intuition::IntuitionOutcome>,
 }
 
 impl AgentPolicy {
@@ -119,7 +117,6 @@ impl AgentPolicy {
             waypoints: Vec::new(),
             vlm: None,
             pending: None,
-            intuition_log: Vec::new(),
         })
     }
 
@@ -129,8 +126,8 @@ impl AgentPolicy {
         self
     }
 
-    /// The model's pick among the look-around's views.
-    fn vlm_yaw(&mut self) -> Option<f32> {
+    /// The model's pick among the look-around's views, and how it came about.
+    fn vlm_yaw(&mut self) -> Option<crate::intuition::IntuitionOutcome> {
         let v = self.vlm.as_mut()?;
         let agent = &self.nav.agent;
         let pose = agent.pose();
@@ -155,9 +152,7 @@ impl AgentPolicy {
                 out.answers
             );
         }
-        let yaw = out.yaw;
-        self.intuition_log.push(out);
-        yaw
+        Some(out)
     }
 
     /// One step of the in-place look-around, keeping the view for the intuition model.
@@ -215,18 +210,23 @@ impl AgentPolicy {
     }
 
     fn decide(&mut self, trigger: &'static str, ctx: &StepContext) {
-        let intuition_yaw = match self.intuition {
-            IntuitionSource::Oracle if !self.ablation.intuition => self.oracle_yaw(ctx),
+        let vlm = match self.intuition {
             IntuitionSource::Vlm if !self.ablation.intuition => self.vlm_yaw(),
             _ => None,
         };
-        let rec = self.nav.decide(
+        let intuition_yaw = match self.intuition {
+            IntuitionSource::Oracle if !self.ablation.intuition => self.oracle_yaw(ctx),
+            _ => vlm.as_ref().and_then(|o| o.yaw),
+        };
+        self.nav.decide(
             self.planner.as_mut(),
             trigger,
             ctx.step,
             ctx.time,
             intuition_yaw,
         );
+        let rec = self.nav.records.last_mut().expect("decide records");
+        rec.intuition = vlm;
         if let Some(w) = rec.waypoint {
             self.waypoints.push(w);
         }
