@@ -2,6 +2,8 @@
 //! tokenizer, re-quantization that keeps greedy output, the prefix cache, constrained answers, and
 //! clear errors for bad files.
 
+mod support;
+
 use instructnav_models::local::gemma3::{argmax, Gemma3};
 use instructnav_models::local::tokenizer::GgufTokenizer;
 use instructnav_models::local::{LocalBackend, LocalConfig};
@@ -106,16 +108,7 @@ fn backend(prefix_cache: bool) -> LocalBackend {
 #[test]
 fn constrained_answers_parse_and_use_allowed_values() {
     let mut b = backend(true);
-    let schema = serde_json::json!({
-        "type": "object",
-        "properties": {
-            "Reason": {"type": "string"},
-            "Action": {"type": "string", "enum": ["Explore", "Approach", "Exit"]},
-            "Landmark": {"type": "string", "enum": ["fridge", "doorway", ""]},
-            "Flag": {"type": "boolean"}
-        },
-        "required": ["Reason", "Action", "Landmark", "Flag"]
-    });
+    let schema = support::dcon_schema();
     let prompt = |obs: &str| {
         ChatRequest {
         messages: vec![ChatMessage::text(
@@ -130,17 +123,7 @@ fn constrained_answers_parse_and_use_allowed_values() {
     };
     for obs in ["doorway", "fridge, doorway"] {
         let c = b.generate(&prompt(obs)).unwrap();
-        let v: serde_json::Value =
-            serde_json::from_str(&c.text).unwrap_or_else(|e| panic!("not JSON ({e}): {}", c.text));
-        assert!(
-            ["Explore", "Approach", "Exit"].contains(&v["Action"].as_str().unwrap()),
-            "{v}"
-        );
-        assert!(
-            ["fridge", "doorway", ""].contains(&v["Landmark"].as_str().unwrap()),
-            "{v}"
-        );
-        assert!(v["Flag"].is_boolean() && v["Reason"].is_string(), "{v}");
+        support::assert_dcon_answer(&c.text);
     }
     // The second prompt shared its beginning with the first: that part came from the cache.
     assert!(b.last.cached_tokens > 10, "{:?}", b.last);

@@ -4,6 +4,8 @@
 //! prefix resumes exactly, the byte-level (`gpt2`) GGUF tokenizer round-trips, and the local
 //! backend returns a constrained DCoN answer that parses with the Llama 3 chat template.
 
+mod support;
+
 use candle_core::quantized::{gguf_file, GgmlDType, QTensor};
 use candle_core::{Device, Tensor};
 use instructnav_models::local::model::LocalModel;
@@ -377,16 +379,7 @@ fn backend_gives_a_constrained_answer_with_the_llama3_template() {
         Path::new("tiny.toml"),
     )
     .unwrap();
-    let schema = serde_json::json!({
-        "type": "object",
-        "properties": {
-            "Reason": {"type": "string"},
-            "Action": {"type": "string", "enum": ["Explore", "Approach", "Exit"]},
-            "Landmark": {"type": "string", "enum": ["fridge", "doorway", ""]},
-            "Flag": {"type": "boolean"}
-        },
-        "required": ["Reason", "Action", "Landmark", "Flag"]
-    });
+    let schema = support::dcon_schema();
     let req = ChatRequest {
         messages: vec![
             ChatMessage::text(Role::System, "You guide a robot."),
@@ -405,17 +398,7 @@ fn backend_gives_a_constrained_answer_with_the_llama3_template() {
         "{prompt:?}"
     );
     let c = b.generate(&req).unwrap();
-    let v: serde_json::Value =
-        serde_json::from_str(&c.text).unwrap_or_else(|e| panic!("not JSON ({e}): {}", c.text));
-    assert!(
-        ["Explore", "Approach", "Exit"].contains(&v["Action"].as_str().unwrap()),
-        "{v}"
-    );
-    assert!(
-        ["fridge", "doorway", ""].contains(&v["Landmark"].as_str().unwrap()),
-        "{v}"
-    );
-    assert!(v["Flag"].is_boolean() && v["Reason"].is_string(), "{v}");
+    support::assert_dcon_answer(&c.text);
     // Again: the whole prompt but its last token comes from the prefix cache.
     b.generate(&req).unwrap();
     assert_eq!(

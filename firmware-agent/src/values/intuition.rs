@@ -32,34 +32,39 @@ pub fn compute(
     let view = Cone::new(cone.yaw, cone.hfov * 0.5);
     // Only cells within the range can be 1: test the square around the robot, zero the rest.
     fill_window(out, spec, win, 0.0);
-    let reach = (cone.range / spec.resolution).ceil() as usize + 1;
-    let Some((rr, rc)) = spec
-        .cell_of(robot.x, robot.y)
-        .or_else(|| clamp_cell(spec, robot))
-    else {
+    let Some(square) = range_square(spec, win, robot, cone.range) else {
         return;
     };
+    mark_bearing(spec, square, robot, nav, out, |dx, dy, d2| {
+        (d2 <= r2) & view.contains(dx, dy)
+    });
+}
+
+/// The cells of `win` in the square that holds every cell within `range` metres of the robot
+/// (`None` when it is empty or the pose is not finite).
+fn range_square(spec: &GridSpec, win: Window, robot: Pose2, range: f32) -> Option<Window> {
+    let reach = (range / spec.resolution).ceil() as usize + 1;
+    let (rr, rc) = spec
+        .cell_of(robot.x, robot.y)
+        .or_else(|| clamp_cell(spec, robot))?;
     let square = Window {
         r0: rr.saturating_sub(reach).max(win.r0),
         c0: rc.saturating_sub(reach).max(win.c0),
         r1: (rr + reach + 1).min(win.r1),
         c1: (rc + reach + 1).min(win.c1),
     };
-    if square.is_empty() {
-        return;
-    }
-    mark_bearing(spec, square, robot, nav, out, |dx, dy, d2| {
-        (d2 <= r2) & view.contains(dx, dy)
-    });
+    (!square.is_empty()).then_some(square)
 }
 
 /// Whether the cone of `cone` around `robot` holds a navigable cell of `map` (the test the
-/// intuition query makes before it accepts a direction).
+/// intuition query makes before it accepts a direction), over the range square only.
 pub fn any_navigable(map: &crate::map::WorldMap, robot: Pose2, cone: IntuitionCone) -> bool {
     let spec = map.spec;
     let view = Cone::new(cone.yaw, cone.hfov * 0.5);
     let r2 = cone.range * cone.range;
-    let win = map.bounds();
+    let Some(win) = range_square(&spec, map.bounds(), robot, cone.range) else {
+        return false;
+    };
     for r in win.r0..win.r1 {
         for c in win.c0..win.c1 {
             let [x, y] = spec.center(r, c);
@@ -125,5 +130,55 @@ mod tests {
             }
         }
         assert!(out.contains(&0.5), "cells outside the window untouched");
+    }
+
+    /// `any_navigable` over the range square equals a scan of every cell, for robots on and off the
+    /// map and every heading.
+    #[test]
+    fn any_navigable_equals_a_full_scan() {
+        use crate::map::{CellClass, WorldMap};
+        let spec = GridSpec {
+            rows: 50,
+            cols: 60,
+            resolution: 0.1,
+            origin: [0.0, 0.0],
+        };
+        let mut map = WorldMap::new(spec, 4, 4, 8);
+        for r in 10..40 {
+            for c in 5..55 {
+                if (r * 7 + c * 13) % 11 == 0 {
+                    map.set_class((r, c), CellClass::Navigable);
+                } else if (r + c) % 3 == 0 {
+                    map.set_class((r, c), CellClass::Obstacle);
+                }
+            }
+        }
+        let mut seen = [false; 2];
+        for (x, y) in [(3.0, 2.5), (0.2, 0.2), (-1.0, 2.0), (7.0, 6.0)] {
+            for k in 0..12 {
+                let yaw = k as f32 * std::f32::consts::TAU / 12.0;
+                let cone = IntuitionCone {
+                    yaw,
+                    hfov: 1.0,
+                    range: 1.5,
+                };
+                let robot = Pose2 { x, y, yaw: 0.0 };
+                let view = Cone::new(yaw, 0.5);
+                let brute = (0..spec.len()).any(|i| {
+                    let (r, c) = spec.cell_of_index(i);
+                    let [cx, cy] = spec.center(r, c);
+                    let (dx, dy) = (cx - x, cy - y);
+                    let d2 = dx * dx + dy * dy;
+                    map.is_navigable(i) && (1e-12..=2.25).contains(&d2) && view.contains(dx, dy)
+                });
+                assert_eq!(
+                    any_navigable(&map, robot, cone),
+                    brute,
+                    "({x}, {y}) yaw {yaw}"
+                );
+                seen[brute as usize] = true;
+            }
+        }
+        assert_eq!(seen, [true, true], "both outcomes occur");
     }
 }

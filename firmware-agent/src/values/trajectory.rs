@@ -76,11 +76,13 @@ impl TrajectoryField {
             folded: log.len(),
             last: log.last().copied(),
         };
+        // A field with nothing folded in was never filled (no visited cell then): recompute.
         let incremental = self.key.filter(|k| {
             k.epoch == key.epoch
                 && k.window == win
+                && k.folded > 0
                 && k.folded <= log.len()
-                && (k.folded == 0 || log.get(k.folded - 1).copied() == k.last)
+                && log.get(k.folded - 1).copied() == k.last
         });
         self.last_incremental = incremental.is_some();
         self.key = Some(key);
@@ -91,11 +93,6 @@ impl TrajectoryField {
             };
             return squared_edt(spec, win, edt, &mut self.d2, seeds, nav);
         };
-        if old.folded == 0 {
-            // No visited cell then; any now are all new, and the field was never filled.
-            self.key = None;
-            return self.update(map, spec, win, flags, nav, edt, scratch_d2);
-        }
         let cols = spec.cols;
         let new = &log[old.folded..];
         for &i in new {
