@@ -3,7 +3,7 @@
 
 use crate::config::AgentConfig;
 use crate::control::qp::QpBuildError;
-use crate::control::{ControlOutput, Controller};
+use crate::control::{ControlOutput, Controller, Twist};
 use crate::dcon::NavAction;
 use crate::frame::{Frame, FrameError, Semantics};
 use crate::map::{Cell, CellClass, GridSpec, LabelId, WorldMap};
@@ -499,6 +499,19 @@ impl Agent {
             self.last_frame_stamp,
             self.last_stamp,
             &self.map,
+        )
+    }
+
+    /// One control tick toward a fixed `reference` instead of the path (the look-around's turn in
+    /// place, braking before it): smoother, safety and watchdog as in [`Agent::control`].
+    pub fn control_toward(&mut self, now: f64, reference: Twist) -> ControlOutput {
+        self.controller.tick_with(
+            now,
+            self.pose,
+            self.last_frame_stamp,
+            self.last_stamp,
+            &self.map,
+            Some(reference),
         )
     }
 

@@ -177,6 +177,10 @@ pub struct ControlConfig {
     pub watchdog_timeout_s: f32,
     pub overrun_factor: f32,
     pub safety_margin_m: f32,
+    /// Forward motion held by the safety layer this long starts a recovery (backing up).
+    pub recovery_after_s: f32,
+    /// How far the recovery backs up, metres; 0 disables it.
+    pub recovery_backup_m: f32,
 }
 
 /// The mobile base: footprint and limits.
@@ -562,6 +566,20 @@ impl AgentConfig {
         )?;
         check(af, "control.overrun_factor", k.overrun_factor, 1.0, 100.0)?;
         check(af, "control.safety_margin_m", k.safety_margin_m, 0.0, 1.0)?;
+        check(
+            af,
+            "control.recovery_after_s",
+            k.recovery_after_s,
+            0.05,
+            60.0,
+        )?;
+        check(
+            af,
+            "control.recovery_backup_m",
+            k.recovery_backup_m,
+            0.0,
+            2.0,
+        )?;
         let r = &self.robot;
         check(rf, "robot.radius_m", r.radius_m, 0.01, 5.0)?;
         check(rf, "robot.max_linear_mps", r.max_linear_mps, 0.01, 10.0)?;

@@ -371,9 +371,6 @@ fn run() -> Result<()> {
                         ),
                         (None, d) => {
                             let d = d.as_deref().unwrap_or("heuristic");
-                            if mode == instructnav_sim::policy::RobotMode::Continuous {
-                                eprintln!("warning: the agent on the continuous robot is experimental: it plans and drives through the QP smoother and safety layer, but stalls near walls (SR 0.00 on objnav-mini, docs/benchmarks.md)");
-                            }
                             let agent_cfg = load_config(&cli, None)?;
                             let extra = serde_json::json!({"dcon": d, "intuition": intuition, "without": without, "embedder": embedder});
                             (

@@ -151,6 +151,11 @@ impl Navigator {
 
     /// Why a decision is due now, if one is: the first one, no path, the waypoint reached, 3 m
     /// since the last plan, stuck, the path ahead blocked, or the caller's `replan` reason.
+    ///
+    /// The 3 m re-plan is skipped while the plan approaches its final target (Flag set, landmark
+    /// observed): it would only swap one instance of the target for another (the trajectory map
+    /// keeps lowering the cells on the way), and with several instances in sight the robot went
+    /// from one to the next without reaching any.
     pub fn trigger(&self) -> Option<&'static str> {
         let p = self.agent.pose();
         let Some(out) = self.agent.last_outcome() else {
@@ -168,7 +173,8 @@ impl Navigator {
         {
             return Some("waypoint_reached");
         }
-        if (p.x - self.last_plan_pos[0]).hypot(p.y - self.last_plan_pos[1]) >= 3.0 {
+        let committed = self.flag && out.landmark_found;
+        if !committed && (p.x - self.last_plan_pos[0]).hypot(p.y - self.last_plan_pos[1]) >= 3.0 {
             return Some("moved_3m");
         }
         if self.stuck >= 2 {
@@ -310,5 +316,59 @@ impl Navigator {
             plan_error: out.error.map(|e| e.to_string()),
         });
         self.records.last().expect("just pushed")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::AgentConfig;
+    use crate::map::CellClass;
+
+    /// A free corridor along x from the robot at the origin, with a sofa 9.5 m ahead.
+    fn corridor() -> Navigator {
+        let cfg = AgentConfig::embedded();
+        let mut nav = Navigator::new(Agent::new(&cfg).unwrap());
+        nav.reset("corridor", "Find the sofa.", Pose2::default());
+        let m = &mut nav.agent.map;
+        let spec = m.spec;
+        let sofa = m.labels.intern("sofa").unwrap();
+        let id = m.new_object(sofa, 0).unwrap();
+        // By cell index: stepping world coordinates in 0.05 m could skip a column to rounding.
+        let (r, c) = spec.cell_of(0.0, 0.0).unwrap();
+        for row in r - 10..=r + 10 {
+            for col in c - 10..=c + 190 {
+                if col == c + 190 {
+                    m.set_class((row, col), CellClass::Obstacle);
+                    m.assign_object((row, col), id, 0);
+                } else {
+                    m.set_class((row, col), CellClass::Navigable);
+                }
+            }
+        }
+        nav
+    }
+
+    /// After 3 m of driving, a plan approaching its final target (Flag) keeps going; any other plan
+    /// is re-made.
+    #[test]
+    fn the_3m_replan_skips_an_approach_to_the_final_target() {
+        for (flag, expect) in [(true, None), (false, Some("moved_3m"))] {
+            let mut nav = corridor();
+            let p = nav.request("start", 0, 0.0);
+            let answer = format!(
+                r#"{{"Reason": "", "Action": "Approach", "Landmark": "sofa", "Flag": {flag}}}"#
+            );
+            let rec = nav.complete(p, Ok(answer), 0.0, ("test".into(), false), None);
+            assert_eq!(rec.aligned_landmark.as_deref(), Some("sofa"));
+            assert!(rec.path_cells > 100, "{rec:?}");
+            let moved = Pose2 {
+                x: 3.1,
+                y: 0.0,
+                yaw: 0.0,
+            };
+            nav.agent.update_pose(moved, 1.0);
+            assert_eq!(nav.trigger(), expect, "flag {flag}");
+        }
     }
 }

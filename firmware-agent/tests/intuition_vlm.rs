@@ -1,9 +1,10 @@
 //! The intuition map from a multimodal model over the wire: a real HTTP server on 127.0.0.1 speaks
 //! the OpenAI chat-completions format, receives the tiled look-around as a PNG data URL with the
 //! intuition prompt, and answers "Judgement: Direction 1". The agent runs objnav-mini episodes
-//! with the heuristic planner and that intuition source.
+//! with the heuristic planner and that intuition source, on the discrete and the continuous robot.
 
 use base64::Engine;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::{Arc, Mutex};
 
@@ -14,14 +15,18 @@ fn png_size(png: &[u8]) -> (u32, u32) {
     (be(16), be(20))
 }
 
-#[test]
-fn a_remote_vision_model_picks_the_view_for_the_intuition_map() {
+/// What the vision server saw per request: the tile's PNG size and the prompt.
+type Seen = Arc<Mutex<Vec<(u32, u32, String)>>>;
+
+/// A real OpenAI-style endpoint on 127.0.0.1 that always answers "Judgement: Direction 1", and a
+/// backend file in `dir` pointing at it.
+fn vision_server(dir: &Path) -> (PathBuf, Seen) {
     let server = tiny_http::Server::http("127.0.0.1:0").unwrap();
     let port = server.server_addr().to_ip().unwrap().port();
-    let seen: Arc<Mutex<Vec<(u32, u32, String)>>> = Arc::default();
+    let seen: Seen = Arc::default();
     let log = seen.clone();
-    let handle = std::thread::spawn(move || {
-        while let Ok(Some(mut rq)) = server.recv_timeout(std::time::Duration::from_secs(20)) {
+    std::thread::spawn(move || {
+        while let Ok(Some(mut rq)) = server.recv_timeout(std::time::Duration::from_secs(60)) {
             let mut body = String::new();
             rq.as_reader().read_to_string(&mut body).unwrap();
             let v: serde_json::Value = serde_json::from_str(&body).unwrap();
@@ -54,53 +59,54 @@ fn a_remote_vision_model_picks_the_view_for_the_intuition_map() {
                 .unwrap();
         }
     });
-    let dir = std::env::temp_dir().join(format!("instructnav-vlm-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::create_dir_all(dir).unwrap();
     let backend = dir.join("vision.toml");
     std::fs::write(
         &backend,
         format!("kind = \"remote\"\n[remote]\nflavour = \"openai\"\nbase_url = \"http://127.0.0.1:{port}/v1\"\nmodel = \"vision-behind-http\"\ntimeout_s = 10.0\n"),
     )
     .unwrap();
+    (backend, seen)
+}
+
+/// `instructnav sim run` on the small camera with the heuristic planner and 6 views from the
+/// vision model behind `backend`; `episodes` is `--suite NAME` or `--episodes FILE`.
+fn run_with_vision(episodes: [&std::ffi::OsStr; 2], robot: &str, backend: &Path, out: &Path) {
     let small = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/sim/small.toml");
-    let out = dir.join("run");
     let o = Command::new(env!("CARGO_BIN_EXE_instructnav"))
+        .args(["sim", "run"])
+        .args(episodes)
+        .args(["--maps", "none", "--sim-config", small, "--robot", robot])
         .args([
-            "sim",
-            "run",
-            "--suite",
-            "objnav-mini",
-            "--maps",
-            "none",
-            "--sim-config",
-            small,
             "--dcon",
             "heuristic",
             "--intuition",
             "remote",
             "--intuition-views",
             "6",
-            "--intuition-backend",
         ])
-        .arg(&backend)
+        .arg("--intuition-backend")
+        .arg(backend)
         .arg("--out")
-        .arg(&out)
+        .arg(out)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    drop(handle);
+}
+
+/// Every request showed six 160 x 120 views tiled 3 x 2 with the 6-view prompt, and decisions carry
+/// the intuition yaw and the model's answers behind it.
+fn assert_vision_used(seen: &Seen, out: &Path) {
     let seen = seen.lock().unwrap();
     assert!(!seen.is_empty(), "the vision model was asked");
     for (w, h, text) in seen.iter() {
-        // Six 160 x 120 views tiled 3 x 2.
         assert_eq!((*w, *h), (480, 240));
         assert!(
             text.contains("6 pictures") && text.contains("1 and 2 to the left"),
             "{text}"
         );
     }
-    // Direction 1 of 6 is view 2 of 12: 60° left of the heading the look-around started from, so
-    // decisions carry an intuition yaw.
+    // Direction 1 of 6 is view 2 of 12: 60° left of the heading the look-around started from.
     let decisions = std::fs::read_to_string(out.join("decisions.jsonl")).unwrap();
     let with_yaw = decisions
         .lines()
@@ -110,10 +116,63 @@ fn a_remote_vision_model_picks_the_view_for_the_intuition_map() {
         })
         .count();
     assert!(with_yaw > 0, "{decisions}");
-    // Every decision keeps the model's answers behind its intuition yaw.
     assert!(decisions.contains("Judgement: Direction 1"), "{decisions}");
+    // Every decision was taken with the views of a complete look-around from where it was taken.
+    assert!(
+        !decisions.contains("no complete look-around"),
+        "{decisions}"
+    );
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["intuition"], "remote");
+}
+
+#[test]
+fn a_remote_vision_model_picks_the_view_for_the_intuition_map() {
+    let dir = std::env::temp_dir().join(format!("instructnav-vlm-{}", std::process::id()));
+    let (backend, seen) = vision_server(&dir);
+    let out = dir.join("run");
+    run_with_vision(
+        ["--suite".as_ref(), "objnav-mini".as_ref()],
+        "discrete",
+        &backend,
+        &out,
+    );
+    assert_vision_used(&seen, &out);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The continuous robot turns in place through the smoother, keeps a picture per 30° of turn, and
+/// turns again before a decision away from its last look-around.
+#[test]
+fn the_continuous_robot_captures_its_views_while_turning() {
+    let dir = std::env::temp_dir().join(format!("instructnav-vlm-cont-{}", std::process::id()));
+    let (backend, seen) = vision_server(&dir);
+    // One episode of objnav-mini.
+    let suite = dir.join("suite.json");
+    let o = Command::new(env!("CARGO_BIN_EXE_instructnav"))
+        .args(["sim", "episodes", "--suite", "objnav-mini", "--out"])
+        .arg(&suite)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&suite).unwrap()).unwrap();
+    v["episodes"]
+        .as_array_mut()
+        .unwrap()
+        .retain(|e| e["id"] == "objnav-mini-002");
+    std::fs::write(&suite, v.to_string()).unwrap();
+    let out = dir.join("run");
+    run_with_vision(
+        ["--episodes".as_ref(), suite.as_os_str()],
+        "continuous",
+        &backend,
+        &out,
+    );
+    assert_vision_used(&seen, &out);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["robot"], "continuous");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -1,15 +1,20 @@
 //! The safety layer: it trusts neither the planner nor the LLM, only the occupancy grid.
 //!
-//! The footprint (a parry2d ball of radius `radius + margin`) is swept along two predicted
-//! trajectories from the current pose: the smoother's plan, and the command about to be sent held
-//! constant for its stopping time `|v|/a_max` plus two ticks (so a wrong plan cannot hide a wall).
-//! Every pose is tested against the obstacle cells under it (parry2d cuboids). With `s` the distance
-//! travelled before the first contact, the forward speed is limited to `√(2·a_max·(s − ε))`, i.e. the
-//! robot can always brake before contact; `s < ε` stops it. Turning in place never moves a round
-//! footprint into anything and is kept. If the bare footprint already touches an obstacle, only motion
-//! away from it is allowed; if only the margin does (the robot is close to a wall, not on it), the
-//! sweep uses the bare footprint, so the robot can still drive along or away from the wall. Unknown
-//! cells count as free: the robot must be able to enter unexplored space.
+//! The footprint (a parry2d ball of radius `radius`) and the footprint with its margin (`radius +
+//! margin`) are swept along two predicted trajectories from the current pose: the smoother's plan,
+//! and the command about to be sent held constant for its stopping time `|v|/a_max` plus two ticks
+//! (so a wrong plan cannot hide a wall). Every pose is tested against the obstacle cells under it
+//! (parry2d cuboids). Two limits follow, with `s` the distance travelled before the bare footprint's
+//! first contact and `s_m` the same for the footprint with its margin:
+//! - hard: `v ≤ √(2·a_max·(s − ε))`, i.e. the robot can always brake before contact; `s < ε` stops it;
+//! - soft: `v ≤ max(v_creep, √(2·a_max·s_m), |v_last| − a_max·dt)`: the margin slows the robot to a
+//!   creep near walls, never harder than the acceleration limit (`v_last` the command sent last
+//!   tick), and never holds it, so a robot that drifted next to a wall can still drive along or
+//!   away from it (a hard margin would freeze it wherever the plan grazes the margin).
+//!
+//! Turning in place never moves a round footprint into anything and is kept. If the bare footprint
+//! already touches an obstacle, only motion away from it is allowed. Unknown cells count as free:
+//! the robot must be able to enter unexplored space.
 
 use super::{Limits, Twist};
 use crate::map::{CellClass, WorldMap};
@@ -20,6 +25,10 @@ use parry2d::shape::{Ball, Cuboid};
 
 /// Clearance below which the robot stops outright, metres.
 const STOP_CLEARANCE_M: f32 = 0.01;
+
+/// The speed the margin slows the robot to, m/s: slow enough that the hard limit, swept every
+/// tick, always has room to brake (0.05 m/s stops within 1.4 mm at 0.9 m/s²).
+const CREEP_SPEED_MPS: f32 = 0.05;
 
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
 pub struct SafetyVerdict {
@@ -69,14 +78,10 @@ impl SafetyLayer {
                     continue;
                 }
                 let [cx, cy] = spec.center(row, col);
-                let hit = intersection_test(
-                    &me,
-                    &self.footprint,
-                    &Pose::new(Vec2::new(cx, cy), 0.0),
-                    &self.cell,
-                )
-                .map(|h| h.intersecting)
-                .unwrap_or(true);
+                let hit =
+                    intersection_test(&me, ball, &Pose::new(Vec2::new(cx, cy), 0.0), &self.cell)
+                        .map(|h| h.intersecting)
+                        .unwrap_or(true);
                 if hit {
                     sum[0] += cx - p.x;
                     sum[1] += cy - p.y;
@@ -87,16 +92,17 @@ impl SafetyLayer {
         (n > 0).then_some([sum[0] / n as f32, sum[1] / n as f32])
     }
 
-    /// Distance travelled along `steps` (commands of `dt` each) from `p` before the first contact.
-    fn clearance(
+    /// Distances travelled along `steps` (commands of `dt` each) from `p` before the first contact
+    /// of the footprint with its margin and of the bare footprint (infinite if none).
+    fn clearances(
         &self,
         map: &WorldMap,
         mut p: Pose2,
-        ball: &Ball,
         steps: impl Iterator<Item = Twist>,
-    ) -> f32 {
+    ) -> Clear {
         let dt = self.limits.dt;
         let mut s = 0.0;
+        let mut margin = f32::INFINITY;
         for t in steps {
             // Sub-steps keep the footprint from jumping over a cell.
             let sub = ((t.v.abs() * dt) / (self.cell.half_extents.x))
@@ -109,23 +115,32 @@ impl SafetyLayer {
                     y: p.y + t.v * p.yaw.sin() * h,
                     yaw: p.yaw + t.w * h,
                 };
-                if self.contact(map, next, ball).is_some() {
-                    return s;
+                // The margin ball holds the bare one: until it touches, neither does the bare.
+                if margin.is_infinite() && self.contact(map, next, &self.footprint).is_some() {
+                    margin = s;
+                }
+                if margin.is_finite() && self.contact(map, next, &self.bare).is_some() {
+                    return Clear { margin, bare: s };
                 }
                 s += t.v.abs() * h;
                 p = next;
             }
         }
-        f32::INFINITY
+        Clear {
+            margin,
+            bare: f32::INFINITY,
+        }
     }
 
-    /// Limits `cmd` so that the robot can stop before any contact along the predicted motion.
+    /// Limits `cmd` so that the robot can stop before any contact along the predicted motion;
+    /// `last` is the command sent the tick before.
     pub fn check(
         &self,
         map: &WorldMap,
         pose: Pose2,
         plan: &[Twist],
         cmd: Twist,
+        last: Twist,
     ) -> (Twist, SafetyVerdict) {
         let l = &self.limits;
         let cmd = l.sanitize(cmd);
@@ -147,25 +162,24 @@ impl SafetyLayer {
             );
         }
         let stop_ticks = ((cmd.v.abs() / l.a_max) / l.dt).ceil() as usize + 2;
-        // Inside the margin already (near a wall, not on it): sweep the bare footprint.
-        let ball = if self.contact(map, pose, &self.footprint).is_some() {
-            &self.bare
-        } else {
-            &self.footprint
-        };
-        let along_plan = self.clearance(
+        let along_plan = self.clearances(
             map,
             pose,
-            ball,
             std::iter::once(cmd).chain(plan.iter().skip(1).copied()),
         );
-        let held = self.clearance(map, pose, ball, std::iter::repeat_n(cmd, stop_ticks));
-        let clear = along_plan.min(held);
-        let v_allowed = if clear < STOP_CLEARANCE_M {
+        let held = self.clearances(map, pose, std::iter::repeat_n(cmd, stop_ticks));
+        let clear = along_plan.bare.min(held.bare);
+        let margin = along_plan.margin.min(held.margin);
+        let hard = if clear < STOP_CLEARANCE_M {
             0.0
         } else {
             (2.0 * l.a_max * (clear - STOP_CLEARANCE_M)).sqrt()
         };
+        let soft = (2.0 * l.a_max * margin)
+            .sqrt()
+            .max(CREEP_SPEED_MPS)
+            .max(l.sanitize(last).v.abs() - l.dv());
+        let v_allowed = hard.min(soft);
         if cmd.v.abs() <= v_allowed {
             return (
                 cmd,
@@ -186,6 +200,13 @@ impl SafetyLayer {
             },
         )
     }
+}
+
+/// First-contact distances of one sweep, metres.
+#[derive(Debug, Clone, Copy)]
+struct Clear {
+    margin: f32,
+    bare: f32,
 }
 
 fn clamp_cell(spec: &crate::map::GridSpec, x: f32, y: f32) -> (usize, usize) {
@@ -239,7 +260,7 @@ mod tests {
             y: 1.0,
             yaw: 0.0,
         };
-        let (t, v) = s.check(&m, far, &[fwd; 10], fwd);
+        let (t, v) = s.check(&m, far, &[fwd; 10], fwd, fwd);
         assert_eq!(t, fwd);
         assert!(!v.limited && v.clear_m.is_infinite());
         let near = Pose2 {
@@ -247,24 +268,66 @@ mod tests {
             y: 1.0,
             yaw: 0.0,
         };
-        let (t, v) = s.check(&m, near, &[fwd; 10], fwd);
+        let (t, v) = s.check(&m, near, &[fwd; 10], fwd, fwd);
         assert!(v.limited && t.v < 0.31, "{t:?} {v:?}");
         assert!(
             t.v * t.v / (2.0 * 0.9) <= v.clear_m + 1e-4,
             "can brake within the clearance"
         );
         let touching = Pose2 {
-            x: 2.31,
+            x: 2.34,
             y: 1.0,
             yaw: 0.0,
         };
-        let (t, v) = s.check(&m, touching, &[fwd; 10], Twist { v: 0.2, w: 0.5 });
+        let (t, v) = s.check(&m, touching, &[fwd; 10], Twist { v: 0.2, w: 0.5 }, fwd);
         assert!(v.stopped && t.v == 0.0 && t.w == 0.5, "{t:?}");
-        let (t, _) = s.check(&m, touching, &[], Twist { v: -0.1, w: 0.0 });
+        let (t, _) = s.check(&m, touching, &[], Twist { v: -0.1, w: 0.0 }, Twist::ZERO);
         assert_eq!(t.v, -0.1, "backing away is allowed");
         // A plan that claims to turn away does not hide the wall in front of a fast robot.
         let swerve = [Twist { v: 0.31, w: 1.9 }; 10];
-        let (t, v) = s.check(&m, near, &swerve, fwd);
+        let (t, v) = s.check(&m, near, &swerve, fwd, fwd);
         assert!(v.limited && t.v < 0.31);
+    }
+
+    /// The margin slows but never holds: a robot whose margin is about to graze the wall while its
+    /// bare footprint has room creeps on (it used to stop for good, with no way out but a replan),
+    /// one aimed at the wall with no room left stops, and driving along the wall is not slowed.
+    #[test]
+    fn the_margin_slows_to_a_creep_and_the_bare_footprint_stops() {
+        let m = wall_map(); // wall from x = 2.5
+        let s = SafetyLayer::new(0.17, 0.03, 0.05, limits());
+        // Margin ball edge 5 mm from the wall, bare footprint 35 mm.
+        let grazing = Pose2 {
+            x: 2.295,
+            y: 1.0,
+            yaw: 0.3,
+        };
+        let fwd = Twist { v: 0.31, w: 0.0 };
+        let creep = Twist {
+            v: CREEP_SPEED_MPS,
+            w: 0.0,
+        };
+        let (t, v) = s.check(&m, grazing, &[fwd; 10], fwd, creep);
+        assert!(v.limited && !v.stopped, "{t:?} {v:?}");
+        assert!((t.v - CREEP_SPEED_MPS).abs() < 1e-6, "{t:?}");
+        assert!(t.v * t.v / (2.0 * 0.9) <= v.clear_m - STOP_CLEARANCE_M);
+        // Coming in at full speed the margin does not cut to a creep at once; only the bare
+        // footprint's braking distance binds.
+        let (t, v) = s.check(&m, grazing, &[fwd; 10], fwd, fwd);
+        let hard = (2.0 * 0.9 * (v.clear_m - STOP_CLEARANCE_M)).sqrt();
+        assert!((t.v - hard).abs() < 1e-6 && t.v > 0.15, "{t:?} {v:?}");
+        let along = Pose2 {
+            yaw: std::f32::consts::FRAC_PI_2,
+            ..grazing
+        };
+        let (t, v) = s.check(&m, along, &[fwd; 10], fwd, fwd);
+        assert_eq!(t, fwd, "{v:?}");
+        let no_room = Pose2 {
+            x: 2.325,
+            y: 1.0,
+            yaw: 0.0,
+        };
+        let (t, v) = s.check(&m, no_room, &[fwd; 10], fwd, fwd);
+        assert!(v.stopped && t.v == 0.0, "{t:?} {v:?}");
     }
 }

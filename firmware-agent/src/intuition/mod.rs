@@ -293,6 +293,98 @@ fn draw_label(rgb: &mut [u8], w: usize, x0: usize, y0: usize, id: usize) {
 mod tests {
     use super::*;
 
+    /// A real OpenAI-style endpoint on 127.0.0.1 that answers each prompt with `answer(prompt)`.
+    fn serve(
+        answer: fn(&str) -> &'static str,
+    ) -> (std::path::PathBuf, std::thread::JoinHandle<()>) {
+        let server = tiny_http::Server::http("127.0.0.1:0").unwrap();
+        let port = server.server_addr().to_ip().unwrap().port();
+        let handle = std::thread::spawn(move || {
+            while let Ok(Some(mut rq)) = server.recv_timeout(std::time::Duration::from_secs(5)) {
+                let mut body = String::new();
+                rq.as_reader().read_to_string(&mut body).unwrap();
+                let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+                let prompt = v["messages"][0]["content"]
+                    .as_array()
+                    .and_then(|ps| ps.iter().find_map(|p| p["text"].as_str()))
+                    .unwrap_or("")
+                    .to_string();
+                let resp = serde_json::json!({"choices": [{"index": 0, "message": {"role": "assistant", "content": answer(&prompt)}}]});
+                let json =
+                    tiny_http::Header::from_bytes("content-type", "application/json").unwrap();
+                rq.respond(tiny_http::Response::from_string(resp.to_string()).with_header(json))
+                    .unwrap();
+            }
+        });
+        let dir =
+            std::env::temp_dir().join(format!("instructnav-reask-{}-{port}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("vision.toml");
+        std::fs::write(
+            &file,
+            format!("kind = \"remote\"\n[remote]\nflavour = \"openai\"\nbase_url = \"http://127.0.0.1:{port}/v1\"\nmodel = \"vision\"\ntimeout_s = 5.0\n"),
+        )
+        .unwrap();
+        (file, handle)
+    }
+
+    /// Twelve small views, view `k` looking at `k · 30°`.
+    fn looked_around(file: &std::path::Path) -> VlmIntuition {
+        let backend = instructnav_models::build_backend(file).unwrap();
+        let mut v = VlmIntuition::new(backend, 6).unwrap();
+        for k in 0..VIEWS {
+            let view = View {
+                yaw: (k as f32 * 30.0).to_radians(),
+                width: 16,
+                height: 12,
+                rgb: vec![(k * 20) as u8; 16 * 12 * 3],
+            };
+            v.capture(k, [0.0, 0.0], view);
+        }
+        v
+    }
+
+    /// Over HTTP: a direction whose view holds no navigable cell is reported and the model asked
+    /// again; so is an answer that names no direction; a usable pick ends the query.
+    #[test]
+    fn an_unusable_or_unparsable_pick_is_reported_and_asked_again() {
+        let template = crate::dcon::prompt::Templates::default().intuition;
+        let (file, server) = serve(|prompt| {
+            if prompt.contains("Note: direction 2 shows no floor") {
+                "Then the other way.\nJudgement: Direction 3"
+            } else {
+                "Judgement: Direction 2"
+            }
+        });
+        let mut v = looked_around(&file);
+        // Direction 2 of 6 is view 4 (120°): a wall there.
+        let wall = 120f32.to_radians();
+        let out = v.ask(&template, "Find the sofa.", |yaw| (yaw - wall).abs() > 1e-3);
+        assert_eq!(out.answers.len(), 2, "{out:?}");
+        assert_eq!(out.yaw, Some(180f32.to_radians()), "direction 3 = view 6");
+        assert_eq!(out.error, None);
+        // Never usable: bounded by max_asks, the map stays empty and the reason is kept.
+        let out = v.ask(&template, "Find the sofa.", |_| false);
+        assert_eq!(out.answers.len(), v.max_asks);
+        assert_eq!(out.yaw, None);
+        assert!(out.error.unwrap().contains("no navigable cell"));
+        drop(server);
+
+        let (file, server) = serve(|prompt| {
+            if prompt.contains("Note: answer with one line") {
+                "Judgement: Direction 5"
+            } else {
+                "The kitchen is probably to the left."
+            }
+        });
+        let mut v = looked_around(&file);
+        let out = v.ask(&template, "Find the sofa.", |_| true);
+        assert_eq!(out.answers.len(), 2, "{out:?}");
+        assert_eq!(out.yaw, Some(300f32.to_radians()), "direction 5 = view 10");
+        drop(server);
+        std::fs::remove_dir_all(file.parent().unwrap()).ok();
+    }
+
     #[test]
     fn prompt_names_the_ids_of_each_quarter() {
         let t = "{n_views}|{step_deg}|{ahead}|{left}|{behind}|{right}|{instruction}|{retry_note}";

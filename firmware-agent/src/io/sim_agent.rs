@@ -63,7 +63,10 @@ pub struct AgentPolicy {
     last_pos: [f32; 2],
     last_was_forward: bool,
     stalled_ticks: usize,
-    look_ticks: usize,
+    /// Continuous look-around: rotation so far (rad), last yaw, next view to keep.
+    look_turned: f32,
+    look_prev_yaw: f32,
+    look_next: usize,
     last_ref_v: f32,
     pub waypoints: Vec<[f32; 2]>,
     vlm: Option<crate::intuition::VlmIntuition>,
@@ -112,7 +115,9 @@ impl AgentPolicy {
             last_pos: [0.0; 2],
             last_was_forward: false,
             stalled_ticks: 0,
-            look_ticks: 0,
+            look_turned: 0.0,
+            look_prev_yaw: 0.0,
+            look_next: 0,
             last_ref_v: 0.0,
             waypoints: Vec::new(),
             vlm: None,
@@ -155,8 +160,8 @@ impl AgentPolicy {
         Some(out)
     }
 
-    /// One step of the in-place look-around, keeping the view for the intuition model.
-    fn look_step(&mut self, ctx: &StepContext) -> Command {
+    /// Keeps the current frame as view `k` of the look-around for the intuition model.
+    fn keep_view(&mut self, k: usize, ctx: &StepContext) {
         let s = ctx.state;
         if let (Some(v), Some(f)) = (self.vlm.as_mut(), ctx.frame) {
             let view = crate::intuition::View {
@@ -165,11 +170,41 @@ impl AgentPolicy {
                 height: f.height,
                 rgb: f.rgb.clone(),
             };
-            v.capture(crate::intuition::VIEWS - self.look_left, [s.x, s.y], view);
+            v.capture(k, [s.x, s.y], view);
         }
+    }
+
+    /// One step of the discrete robot's in-place look-around (one 30° turn per view).
+    fn look_step(&mut self, ctx: &StepContext) -> Command {
+        self.keep_view(crate::intuition::VIEWS - self.look_left, ctx);
         self.look_left -= 1;
         self.last_was_forward = false;
         Command::Discrete(DiscreteAction::TurnLeft)
+    }
+
+    /// A new look-around (12 views, one full turn) from heading `yaw`.
+    fn start_look_around(&mut self, yaw: f32) {
+        self.look_left = crate::intuition::VIEWS;
+        self.look_turned = 0.0;
+        self.look_prev_yaw = yaw;
+        self.look_next = 0;
+    }
+
+    /// Whether the multimodal model would be asked for views it does not have from here: the
+    /// decision then waits for a fresh look-around.
+    fn needs_views(&self, at: [f32; 2]) -> bool {
+        self.intuition == IntuitionSource::Vlm
+            && !self.ablation.intuition
+            && self.vlm.as_ref().is_some_and(|v| !v.fresh_at(at))
+    }
+
+    /// Defers decision `trigger` until a fresh look-around from here has captured the views.
+    fn look_before(&mut self, trigger: &'static str, yaw: f32) {
+        self.pending = Some(trigger);
+        if let Some(v) = self.vlm.as_mut() {
+            v.clear();
+        }
+        self.start_look_around(yaw);
     }
 
     /// Landmark alignment uses this embedding model's similarity.
@@ -312,23 +347,16 @@ impl AgentPolicy {
             self.stalled_ticks = 0;
         }
         if self.look_left > 0 {
-            // 12 "turns" of the discrete look-around = one full turn, at 1 rad/s.
-            let total = (std::f32::consts::TAU / 1.0 / limits.dt).ceil() as usize;
-            if self.look_ticks == 0 {
-                self.look_ticks = total;
-            }
-            self.look_ticks -= 1;
-            if self.look_ticks == 0 {
-                self.look_left = 0;
-            }
-            let w = (last.w + limits.dw()).min(1.0);
-            self.nav.agent.update_pose(pose_of(s), t);
-            return Command::Velocity { v: 0.0, w };
+            return self.look_continuous(ctx);
         }
         if self.nav.flag && self.nav.target_reached() && last.v.abs() < 0.05 {
             return Command::Stop;
         }
-        if let Some(tr) = self.nav.trigger() {
+        if let Some(tr) = self.pending.take().or_else(|| self.nav.trigger()) {
+            if self.needs_views([s.x, s.y]) {
+                self.look_before(tr, s.yaw);
+                return self.look_continuous(ctx);
+            }
             self.decide(tr, ctx);
         }
         let out = self.nav.agent.control(t);
@@ -362,6 +390,48 @@ impl AgentPolicy {
     }
 }
 
+impl AgentPolicy {
+    /// The continuous robot's look-around: brake to a stop, then one full turn in place at
+    /// [`LOOK_TURN_RPS`] through the smoother and the safety layer, keeping the first frame at or
+    /// past each 30° of turn as a view for the intuition model.
+    fn look_continuous(&mut self, ctx: &StepContext) -> Command {
+        let s = ctx.state;
+        let t = ctx.time as f64;
+        self.nav.agent.update_pose(pose_of(s), t);
+        let turned = crate::values::wrap_angle(s.yaw - self.look_prev_yaw);
+        self.look_prev_yaw = s.yaw;
+        let braking = self.nav.agent.controller.last_command().v.abs() > 1e-3;
+        let step = std::f32::consts::TAU / crate::intuition::VIEWS as f32;
+        if !braking {
+            self.look_turned += turned;
+            if ctx.frame.is_some() {
+                while self.look_next < crate::intuition::VIEWS
+                    && self.look_turned + 1e-3 >= self.look_next as f32 * step
+                {
+                    self.keep_view(self.look_next, ctx);
+                    self.look_next += 1;
+                }
+            }
+            if self.look_turned >= std::f32::consts::TAU - 1e-3 {
+                self.look_left = 0;
+            }
+        }
+        let w = if braking { 0.0 } else { LOOK_TURN_RPS };
+        let out = self
+            .nav
+            .agent
+            .control_toward(t, crate::control::Twist { v: 0.0, w });
+        self.last_ref_v = 0.0;
+        Command::Velocity {
+            v: out.twist.v,
+            w: out.twist.w,
+        }
+    }
+}
+
+/// Turn rate of the continuous robot's look-around, rad/s.
+const LOOK_TURN_RPS: f32 = 1.0;
+
 impl Policy for AgentPolicy {
     fn name(&self) -> String {
         let i = match self.intuition {
@@ -391,7 +461,6 @@ impl Policy for AgentPolicy {
             yaw: ep.start[2],
         };
         self.nav.reset(&ep.id, &ep.instruction, start);
-        self.look_left = 12;
         self.pending = None;
         if let Some(v) = self.vlm.as_mut() {
             v.clear();
@@ -399,7 +468,7 @@ impl Policy for AgentPolicy {
         self.last_pos = [start.x, start.y];
         self.last_was_forward = false;
         self.stalled_ticks = 0;
-        self.look_ticks = 0;
+        self.start_look_around(start.yaw);
         self.last_ref_v = 0.0;
         self.waypoints.clear();
     }
@@ -432,15 +501,8 @@ impl Policy for AgentPolicy {
         }
         if let Some(t) = self.pending.take().or_else(|| self.nav.trigger()) {
             // The model needs views from here: turn in place first, decide after.
-            let stale = self.intuition == IntuitionSource::Vlm
-                && !self.ablation.intuition
-                && self.vlm.as_ref().is_some_and(|v| !v.fresh_at([s.x, s.y]));
-            if stale {
-                self.pending = Some(t);
-                if let Some(v) = self.vlm.as_mut() {
-                    v.clear();
-                }
-                self.look_left = crate::intuition::VIEWS;
+            if self.needs_views([s.x, s.y]) {
+                self.look_before(t, s.yaw);
                 return self.look_step(ctx);
             }
             self.decide(t, ctx);
