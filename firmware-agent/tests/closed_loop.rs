@@ -107,3 +107,21 @@ fn heuristic_agent_closes_the_loop_deterministically_on_the_mini_suites() {
     );
     std::fs::remove_dir_all(&base).ok();
 }
+
+/// The agent on the continuous robot (20 Hz, tracker → QP → safety, back-up recovery) reaches the
+/// ObjNav and DDN goals of the mini suites. It used to freeze where a path grazed the safety
+/// margin (SR 0.00 on objnav-mini).
+#[test]
+fn the_agent_drives_the_continuous_robot_to_the_goals() {
+    let base = std::env::temp_dir().join(format!("instructnav-continuous-{}", std::process::id()));
+    for suite in ["objnav-mini", "ddn-mini"] {
+        let s = run(
+            &base.join(suite),
+            suite,
+            &["--maps", "none", "--robot", "continuous"],
+        );
+        assert_eq!(s["robot"], "continuous");
+        assert!(s["sr"].as_f64().unwrap() >= 0.66, "{suite}: {s}");
+    }
+    std::fs::remove_dir_all(&base).ok();
+}

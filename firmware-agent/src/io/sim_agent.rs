@@ -361,7 +361,7 @@ impl AgentPolicy {
         }
         let out = self.nav.agent.control(t);
         tracing::debug!(
-            "{} t {t:.2} pose ({:.2},{:.2},{:.2}) ref {:?} cmd {:?} safety {:?} watchdog {:?} goal {} path {}",
+            "{} t {t:.2} pose ({:.2},{:.2},{:.2}) ref {:?} cmd {:?} safety {:?} watchdog {:?} goal {} recovering {} path {}",
             self.nav.episode,
             s.x,
             s.y,
@@ -371,6 +371,7 @@ impl AgentPolicy {
             out.safety,
             out.watchdog,
             out.goal_reached,
+            out.recovering,
             self.nav.agent.path().len()
         );
         self.last_ref_v = out.reference.v;
