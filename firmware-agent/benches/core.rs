@@ -107,22 +107,49 @@ fn main() {
             println!("with a lawnmower trajectory over the arena:");
         }
         let w = agent.map.bounds();
-        let mut dec = Vec::new();
         let spec = agent.map.spec;
-        for k in 0..30 {
-            // The robot moved since the last decision: a few newly visited cells each time.
-            for j in 0..3 {
-                let [x, y] = spec.center(spec.rows / 2 + 10 + k, spec.cols / 2 + 3 * k + j);
-                agent.map.push_pose(x, y, 0.0);
+        // Baseline first (the clearance transform over the whole window at every decision, as
+        // before it was kept), then the kept field; the same kind of changes between decisions.
+        for (what, recompute) in [("clearance recomputed", true), ("clearance kept", false)] {
+            let mut dec = Vec::new();
+            let mut rows = 0;
+            for k in 0..30 {
+                // The robot moved since the last decision: a few newly visited cells each time,
+                // and the frames since changed a few obstacle cells within 3 m ahead (60 rows).
+                for j in 0..3 {
+                    let [x, y] = spec.center(spec.rows / 2 + 10 + k, spec.cols / 2 + 3 * k + j);
+                    agent.map.push_pose(x, y, 0.0);
+                }
+                for j in 0..12 {
+                    let cell = (
+                        spec.rows / 2 - 50 + (k * 7 + j * 5) % 60,
+                        spec.cols / 2 + (k * 13 + j * 29) % 100,
+                    );
+                    let class = if (k + j + recompute as usize).is_multiple_of(2) {
+                        CellClass::Obstacle
+                    } else {
+                        CellClass::Navigable
+                    };
+                    agent.map.set_class(cell, class);
+                }
+                if recompute {
+                    agent.values.clearance_field.invalidate();
+                }
+                let (out, t) = time(|| agent.apply(&decisions[k % 2]));
+                assert!(out.waypoint.is_some());
+                rows += agent.values.clearance_field.last_rows;
+                dec.push(t);
             }
-            let (out, t) = time(|| agent.apply(&decisions[k % 2]));
-            assert!(out.waypoint.is_some());
-            dec.push(t);
+            stats(
+                &format!(
+                    "decision, fully known {}x{} cells, {what} ({} rows per decision)",
+                    w.rows(),
+                    w.cols(),
+                    rows / 30
+                ),
+                dec,
+            );
         }
-        stats(
-            &format!("decision, fully known {}x{} cells", w.rows(), w.cols()),
-            dec,
-        );
         split(&agent, &cfg, NavAction::Approach);
         split(&agent, &cfg, NavAction::Explore);
     }
@@ -147,14 +174,15 @@ fn split(agent: &Agent, cfg: &AgentConfig, action: NavAction) {
     };
     let mut values = agent.values.clone();
     let mut wp = None;
-    // Full: as after the window grew (the trajectory field is recomputed). Kept: the usual case
-    // between decisions, the field kept and the (here: no) newly visited cells folded in.
-    for (what, full) in [("full", true), ("trajectory field kept", false)] {
+    // Full: as after the window grew (the trajectory and clearance fields are recomputed). Kept:
+    // the usual case between decisions, both fields kept and the (here: no) changes folded in.
+    for (what, full) in [("full", true), ("fields kept", false)] {
         let mut vm = Vec::new();
         let mut stages = Vec::new();
         for _ in 0..20 {
             if full {
                 values.trajectory_field.invalidate();
+                values.clearance_field.invalidate();
             }
             let (w, t) = time(|| values.compute(&agent.map, &q));
             wp = w;

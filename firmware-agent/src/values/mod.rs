@@ -8,6 +8,7 @@
 
 pub mod action;
 pub mod cells;
+pub mod clearance;
 pub mod edt;
 pub mod fusion;
 pub mod intuition;
@@ -165,6 +166,8 @@ pub struct ValueMaps {
     cells: cells::CellFlags,
     /// The distance field behind the trajectory map, kept across decisions.
     pub trajectory_field: trajectory::TrajectoryField,
+    /// The obstacle clearance behind `obstacle_dist`, kept across decisions.
+    pub clearance_field: clearance::ClearanceField,
     dist: Vec<f32>,
     edt: EdtScratch,
     /// Per row of the grid: the largest fused value over its reachable cells (last compute).
@@ -198,6 +201,7 @@ impl ValueMaps {
             reach: reach::ReachScratch::new(&spec),
             cells: cells::CellFlags::new(&spec),
             trajectory_field: trajectory::TrajectoryField::new(&spec),
+            clearance_field: clearance::ClearanceField::new(&spec, cap),
             dist: vec![0.0; n],
             edt: EdtScratch::new(&spec, cap),
             row_max: vec![f32::NEG_INFINITY; spec.rows],
@@ -230,7 +234,8 @@ impl ValueMaps {
                 self.edt.bytes()
                     + self.reach.bytes()
                     + self.cells.bytes()
-                    + self.trajectory_field.bytes(),
+                    + self.trajectory_field.bytes()
+                    + self.clearance_field.bytes(),
             ),
         ]
     }
@@ -277,7 +282,7 @@ impl ValueMaps {
         t.classify_us = lap.next();
         let flags = &self.cells.flags;
         // Obstacle clearance (used by the reference profile and by the planner's inflation).
-        edt::bounded_distance(
+        self.clearance_field.update(
             &spec,
             win,
             self.clearance_cap_cells,
@@ -397,6 +402,7 @@ impl ValueMaps {
     fn zero(&mut self, w: Window) {
         let spec = self.spec;
         self.trajectory_field.invalidate();
+        self.clearance_field.invalidate();
         for_window(w, &spec, |i| {
             self.semantic[i] = 0.0;
             self.action[i] = 0.0;
