@@ -1,9 +1,12 @@
 //! The intuition map from a multimodal model over the wire: a real HTTP server on 127.0.0.1 speaks
 //! the OpenAI chat-completions format, receives the tiled look-around as a PNG data URL with the
 //! intuition prompt, and answers "Judgement: Direction 1". The agent runs objnav-mini episodes
-//! with the heuristic planner and that intuition source, on the discrete and the continuous robot.
+//! with the heuristic planner and that intuition source, on the discrete and the continuous robot;
+//! and the re-ask loop is driven over the same kind of endpoint.
 
 use base64::Engine;
+use instructnav_agent::dcon::prompt::Templates;
+use instructnav_agent::intuition::{View, VlmIntuition, VIEWS};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::{Arc, Mutex};
@@ -18,9 +21,9 @@ fn png_size(png: &[u8]) -> (u32, u32) {
 /// What the vision server saw per request: the tile's PNG size and the prompt.
 type Seen = Arc<Mutex<Vec<(u32, u32, String)>>>;
 
-/// A real OpenAI-style endpoint on 127.0.0.1 that always answers "Judgement: Direction 1", and a
+/// A real OpenAI-style endpoint on 127.0.0.1 that answers each prompt with `answer(prompt)`, and a
 /// backend file in `dir` pointing at it.
-fn vision_server(dir: &Path) -> (PathBuf, Seen) {
+fn vision_server(dir: &Path, answer: fn(&str) -> &'static str) -> (PathBuf, Seen) {
     let server = tiny_http::Server::http("127.0.0.1:0").unwrap();
     let port = server.server_addr().to_ip().unwrap().port();
     let seen: Seen = Arc::default();
@@ -52,8 +55,8 @@ fn vision_server(dir: &Path) -> (PathBuf, Seen) {
             } else {
                 (0, 0)
             };
+            let resp = serde_json::json!({"choices": [{"index": 0, "message": {"role": "assistant", "content": answer(&text)}}]});
             log.lock().unwrap().push((w, h, text));
-            let resp = serde_json::json!({"choices": [{"index": 0, "message": {"role": "assistant", "content": "The hallway is there.\nJudgement: Direction 1"}}]});
             let json = tiny_http::Header::from_bytes("content-type", "application/json").unwrap();
             rq.respond(tiny_http::Response::from_string(resp.to_string()).with_header(json))
                 .unwrap();
@@ -127,10 +130,14 @@ fn assert_vision_used(seen: &Seen, out: &Path) {
     assert_eq!(summary["intuition"], "remote");
 }
 
+fn direction_1(_: &str) -> &'static str {
+    "The hallway is there.\nJudgement: Direction 1"
+}
+
 #[test]
 fn a_remote_vision_model_picks_the_view_for_the_intuition_map() {
     let dir = std::env::temp_dir().join(format!("instructnav-vlm-{}", std::process::id()));
-    let (backend, seen) = vision_server(&dir);
+    let (backend, seen) = vision_server(&dir, direction_1);
     let out = dir.join("run");
     run_with_vision(
         ["--suite".as_ref(), "objnav-mini".as_ref()],
@@ -147,7 +154,7 @@ fn a_remote_vision_model_picks_the_view_for_the_intuition_map() {
 #[test]
 fn the_continuous_robot_captures_its_views_while_turning() {
     let dir = std::env::temp_dir().join(format!("instructnav-vlm-cont-{}", std::process::id()));
-    let (backend, seen) = vision_server(&dir);
+    let (backend, seen) = vision_server(&dir, direction_1);
     // One episode of objnav-mini.
     let suite = dir.join("suite.json");
     let o = Command::new(env!("CARGO_BIN_EXE_instructnav"))
@@ -174,5 +181,63 @@ fn the_continuous_robot_captures_its_views_while_turning() {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["robot"], "continuous");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Twelve small views of a look-around, view `k` looking at `k · 30°`, for the model behind
+/// `backend`, 6 of them shown.
+fn looked_around(backend: &Path) -> VlmIntuition {
+    let b = instructnav_models::build_backend(backend).unwrap();
+    let mut v = VlmIntuition::new(b, 6).unwrap();
+    for k in 0..VIEWS {
+        let view = View {
+            yaw: (k as f32 * 30.0).to_radians(),
+            width: 16,
+            height: 12,
+            rgb: vec![(k * 20) as u8; 16 * 12 * 3],
+        };
+        v.capture(k, [0.0, 0.0], view);
+    }
+    v
+}
+
+/// A direction whose view holds no navigable cell is reported to the model and it is asked again;
+/// so is an answer that names no direction; a usable pick ends the query; asks are bounded.
+#[test]
+fn an_unusable_or_unparsable_pick_is_reported_and_asked_again() {
+    let template = Templates::default().intuition;
+    let dir = std::env::temp_dir().join(format!("instructnav-reask-{}", std::process::id()));
+    let (backend, seen) = vision_server(&dir.join("a"), |prompt| {
+        if prompt.contains("Note: direction 2 shows no floor") {
+            "Then the other way.\nJudgement: Direction 3"
+        } else {
+            "Judgement: Direction 2"
+        }
+    });
+    let mut v = looked_around(&backend);
+    // Direction 2 of 6 is view 4 (120°): a wall there.
+    let wall = 120f32.to_radians();
+    let out = v.ask(&template, "Find the sofa.", |yaw| (yaw - wall).abs() > 1e-3);
+    assert_eq!(out.answers.len(), 2, "{out:?}");
+    assert_eq!(out.yaw, Some(180f32.to_radians()), "direction 3 = view 6");
+    assert_eq!(out.error, None);
+    assert_eq!(seen.lock().unwrap().len(), 2);
+    // Never usable: bounded by max_asks, no direction, and the reason is kept.
+    let out = v.ask(&template, "Find the sofa.", |_| false);
+    assert_eq!(out.answers.len(), v.max_asks);
+    assert_eq!(out.yaw, None);
+    assert!(out.error.unwrap().contains("no navigable cell"));
+
+    let (backend, _) = vision_server(&dir.join("b"), |prompt| {
+        if prompt.contains("Note: answer with one line") {
+            "Judgement: Direction 5"
+        } else {
+            "The kitchen is probably to the left."
+        }
+    });
+    let mut v = looked_around(&backend);
+    let out = v.ask(&template, "Find the sofa.", |_| true);
+    assert_eq!(out.answers.len(), 2, "{out:?}");
+    assert_eq!(out.yaw, Some(300f32.to_radians()), "direction 5 = view 10");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -228,29 +228,7 @@ impl Controller {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::map::{CellClass, GridSpec};
-
-    /// Free space with a wall from x = 2.5 m.
-    fn wall_map() -> WorldMap {
-        let spec = GridSpec {
-            rows: 40,
-            cols: 60,
-            resolution: 0.05,
-            origin: [0.0, 0.0],
-        };
-        let mut m = WorldMap::new(spec, 1, 1, 1);
-        for r in 0..40 {
-            for c in 0..60 {
-                let class = if c >= 50 {
-                    CellClass::Obstacle
-                } else {
-                    CellClass::Navigable
-                };
-                m.set_class((r, c), class);
-            }
-        }
-        m
-    }
+    use crate::control::wall_map;
 
     /// Drives `ticks` control ticks with ideal unicycle kinematics toward a path through the wall;
     /// returns the outputs and the poses.

@@ -16,6 +16,30 @@ pub mod safety;
 pub mod tracker;
 pub mod watchdog;
 
+/// A 3 m x 2 m free map with a wall from x = 2.5 m (cells 50.. of 60), for the control tests.
+#[cfg(test)]
+pub(crate) fn wall_map() -> crate::map::WorldMap {
+    use crate::map::{CellClass, GridSpec, WorldMap};
+    let spec = GridSpec {
+        rows: 40,
+        cols: 60,
+        resolution: 0.05,
+        origin: [0.0, 0.0],
+    };
+    let mut m = WorldMap::new(spec, 1, 1, 1);
+    for r in 0..40 {
+        for c in 0..60 {
+            let class = if c >= 50 {
+                CellClass::Obstacle
+            } else {
+                CellClass::Navigable
+            };
+            m.set_class((r, c), class);
+        }
+    }
+    m
+}
+
 pub use controller::{ControlOutput, Controller};
 
 use crate::config::RobotConfig;

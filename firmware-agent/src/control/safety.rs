@@ -222,28 +222,7 @@ fn clamp_cell(spec: &crate::map::GridSpec, x: f32, y: f32) -> (usize, usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::map::GridSpec;
-
-    fn wall_map() -> WorldMap {
-        let spec = GridSpec {
-            rows: 40,
-            cols: 60,
-            resolution: 0.05,
-            origin: [0.0, 0.0],
-        };
-        let mut m = WorldMap::new(spec, 1, 1, 1);
-        for r in 0..40 {
-            for c in 0..60 {
-                let class = if c >= 50 {
-                    CellClass::Obstacle
-                } else {
-                    CellClass::Navigable
-                };
-                m.set_class((r, c), class);
-            }
-        }
-        m
-    }
+    use crate::control::wall_map;
 
     /// The shipped TurtleBot 4 limits (0.31 m/s, 1.9 rad/s, 0.9 m/s², 3.2 rad/s², 20 Hz).
     fn limits() -> Limits {

@@ -205,58 +205,16 @@ mod tests {
         let mut field = ClearanceField::new(&spec, 4);
         let mut edt = EdtScratch::new(&spec, 4);
         let mut out = vec![f32::INFINITY; spec.len()];
-        let seeds = |f: &[u8]| -> Vec<u8> { f.to_vec() };
-        let f0 = seeds(&flags);
-        field.update(
-            &spec,
-            win,
-            4,
-            &mut edt,
-            &mut out,
-            Seeds {
-                flags: &f0,
-                mask: 1,
-            },
-        );
-        assert_eq!(field.last_rows, 40);
-        field.update(
-            &spec,
-            win,
-            4,
-            &mut edt,
-            &mut out,
-            Seeds {
-                flags: &f0,
-                mask: 1,
-            },
-        );
-        assert_eq!(field.last_rows, 0);
+        // Rows the update recomputed.
+        let mut update = |flags: &[u8], win: Window| {
+            let seeds = Seeds { flags, mask: 1 };
+            field.update(&spec, win, 4, &mut edt, &mut out, seeds);
+            field.last_rows
+        };
+        assert_eq!(update(&flags, win), 40);
+        assert_eq!(update(&flags, win), 0);
         flags[10 * 40 + 5] = 1;
-        let f1 = seeds(&flags);
-        field.update(
-            &spec,
-            win,
-            4,
-            &mut edt,
-            &mut out,
-            Seeds {
-                flags: &f1,
-                mask: 1,
-            },
-        );
-        assert_eq!(field.last_rows, 11, "rows 5..=15");
-        let smaller = Window { r1: 39, ..win };
-        field.update(
-            &spec,
-            smaller,
-            4,
-            &mut edt,
-            &mut out,
-            Seeds {
-                flags: &f1,
-                mask: 1,
-            },
-        );
-        assert_eq!(field.last_rows, 39);
+        assert_eq!(update(&flags, win), 11, "rows 5..=15");
+        assert_eq!(update(&flags, Window { r1: 39, ..win }), 39);
     }
 }
