@@ -335,10 +335,14 @@ impl AgentPolicy {
         if self.last_ref_v.abs() > 0.05 && moved < 0.002 {
             self.stalled_ticks += 1;
             if self.stalled_ticks as f32 * limits.dt >= 0.5 {
-                // Commanded forward and did not move: a real bump. Held by the safety layer: only
-                // the plan has to change.
+                // Commanded to move and did not: a real bump, ahead or (backing up) behind. Held by
+                // the safety layer: only the plan has to change.
                 if last.v.abs() > 0.05 {
-                    self.nav.agent.observe_bump(pose_of(s));
+                    let mut p = pose_of(s);
+                    if last.v < 0.0 {
+                        p.yaw += std::f32::consts::PI;
+                    }
+                    self.nav.agent.observe_bump(p);
                 }
                 self.nav.stuck = 2;
                 self.stalled_ticks = 0;
