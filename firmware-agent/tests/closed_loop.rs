@@ -5,26 +5,11 @@
 use std::path::Path;
 use std::process::Command;
 
+mod support;
+
 fn run(out: &Path, suite: &str, extra: &[&str]) -> serde_json::Value {
-    let small = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/sim/small.toml");
-    let o = Command::new(env!("CARGO_BIN_EXE_instructnav"))
-        .args([
-            "sim",
-            "run",
-            "--suite",
-            suite,
-            "--dcon",
-            "heuristic",
-            "--sim-config",
-            small,
-            "--out",
-        ])
-        .arg(out)
-        .args(extra)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+    let args = ["--suite", suite, "--dcon", "heuristic"];
+    support::sim_run_small(args.iter().chain(extra), out)
 }
 
 #[test]

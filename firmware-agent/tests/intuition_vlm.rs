@@ -11,6 +11,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::{Arc, Mutex};
 
+mod support;
+
 /// `(width, height)` of a PNG from its IHDR chunk.
 fn png_size(png: &[u8]) -> (u32, u32) {
     assert_eq!(&png[1..4], b"PNG", "not a PNG");
@@ -75,26 +77,23 @@ fn vision_server(dir: &Path, answer: fn(&str) -> &'static str) -> (PathBuf, Seen
 /// `instructnav sim run` on the small camera with the heuristic planner and 6 views from the
 /// vision model behind `backend`; `episodes` is `--suite NAME` or `--episodes FILE`.
 fn run_with_vision(episodes: [&std::ffi::OsStr; 2], robot: &str, backend: &Path, out: &Path) {
-    let small = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/sim/small.toml");
-    let o = Command::new(env!("CARGO_BIN_EXE_instructnav"))
-        .args(["sim", "run"])
-        .args(episodes)
-        .args(["--maps", "none", "--sim-config", small, "--robot", robot])
-        .args([
-            "--dcon",
-            "heuristic",
-            "--intuition",
-            "remote",
-            "--intuition-views",
-            "6",
-        ])
-        .arg("--intuition-backend")
-        .arg(backend)
-        .arg("--out")
-        .arg(out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rest = [
+        "--maps",
+        "none",
+        "--robot",
+        robot,
+        "--dcon",
+        "heuristic",
+        "--intuition",
+        "remote",
+        "--intuition-views",
+        "6",
+    ];
+    let args = episodes
+        .into_iter()
+        .chain(rest.iter().map(|a| a.as_ref()))
+        .chain(["--intuition-backend".as_ref(), backend.as_os_str()]);
+    support::sim_run_small(args, out);
 }
 
 /// Every request showed six 160 x 120 views tiled 3 x 2 with the 6-view prompt, and decisions carry

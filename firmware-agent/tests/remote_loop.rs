@@ -6,35 +6,26 @@
 
 use instructnav_hil_tests::HeuristicLlmServer;
 use std::path::Path;
-use std::process::Command;
+
+mod support;
 
 fn run(out: &Path, backend: &Path) -> String {
-    let small = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/sim/small.toml");
     let dcon = if backend.to_string_lossy().contains("cassette") {
         "cassette"
     } else {
         "remote"
     };
-    let o = Command::new(env!("CARGO_BIN_EXE_instructnav"))
-        .args([
-            "sim",
-            "run",
-            "--suite",
-            "objnav-mini",
-            "--maps",
-            "none",
-            "--sim-config",
-            small,
-            "--dcon",
-            dcon,
-            "--backend",
-        ])
-        .arg(backend)
-        .arg("--out")
-        .arg(out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let args: [&std::ffi::OsStr; 8] = [
+        "--suite".as_ref(),
+        "objnav-mini".as_ref(),
+        "--maps".as_ref(),
+        "none".as_ref(),
+        "--dcon".as_ref(),
+        dcon.as_ref(),
+        "--backend".as_ref(),
+        backend.as_os_str(),
+    ];
+    support::sim_run_small(args, out);
     let text = std::fs::read_to_string(out.join("decisions.jsonl")).unwrap();
     text.lines()
         .map(|l| {

@@ -58,3 +58,21 @@ pub fn frame<'a>(
         },
     }
 }
+
+/// Runs `instructnav sim run --sim-config config/sim/small.toml ARGS --out OUT`, asserts it
+/// succeeded (printing its stderr otherwise) and returns `OUT/summary.json`.
+pub fn sim_run_small<S: AsRef<std::ffi::OsStr>>(
+    args: impl IntoIterator<Item = S>,
+    out: &std::path::Path,
+) -> serde_json::Value {
+    let small = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/sim/small.toml");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_instructnav"))
+        .args(["sim", "run", "--sim-config", small])
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
