@@ -171,6 +171,7 @@ fn split(agent: &Agent, cfg: &AgentConfig, action: NavAction) {
         }),
         profile: cfg.values.profile,
         weights: Weights::ONES,
+        footprint: agent.footprint(),
     };
     let mut values = agent.values.clone();
     let mut wp = None;

@@ -10,10 +10,15 @@ use crate::map::{Cell, CellClass, GridSpec, LabelId, WorldMap};
 use crate::perception::objects::ObjectScratch;
 use crate::perception::{for_line, ObserveStats, Projector};
 use crate::plan::{AStar, PlanError, PlanParams};
-use crate::values::{IntuitionCone, Pose2, ValueMaps, ValueQuery, Waypoint, Weights};
+use crate::values::{Footprint, IntuitionCone, Pose2, ValueMaps, ValueQuery, Waypoint, Weights};
 
 /// Step-cost multiplier for cells inside the robot radius of an obstacle (see `plan::astar`).
 pub const LETHAL_COST: f32 = 50.0;
+
+/// Around the robot, cells its bare footprint would touch stay open to the planner so that it can
+/// leave a tight spot (see [`Footprint`]): a little more than the footprint's radius, so the way out
+/// reaches a cell it fits on.
+pub const ESCAPE_M: f32 = 0.3;
 
 /// What the LLM / VLM decided, borrowed from the backend's answer.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -473,6 +478,7 @@ impl Agent {
             }),
             profile: self.cfg.values.profile,
             weights: self.weights,
+            footprint: self.footprint(),
         };
         let params = self.plan_params();
         let outcome = plan_decision(&mut self.values, &mut self.planner, &self.map, &q, &params);
@@ -553,6 +559,15 @@ impl Agent {
             inflation_cost: self.cfg.plan.inflation_cost,
             value_cost: self.cfg.plan.value_cost,
             lethal_cost: LETHAL_COST,
+        }
+    }
+
+    /// The bare footprint (the safety layer's hard limit) on the grid: a robot centred on a cell
+    /// touches an obstacle cell's square when their centres are closer than radius + half a cell.
+    pub fn footprint(&self) -> Footprint {
+        Footprint {
+            contact_m: self.cfg.robot.radius_m + self.cfg.map.resolution_m * 0.5,
+            escape_m: ESCAPE_M,
         }
     }
 }

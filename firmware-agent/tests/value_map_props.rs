@@ -4,7 +4,7 @@
 use instructnav_agent::config::ValueProfile;
 use instructnav_agent::dcon::NavAction;
 use instructnav_agent::map::{CellClass, GridSpec, WorldMap};
-use instructnav_agent::values::{IntuitionCone, Pose2, ValueMaps, ValueQuery, Weights};
+use instructnav_agent::values::{Footprint, IntuitionCone, Pose2, ValueMaps, ValueQuery, Weights};
 use proptest::prelude::*;
 
 type Case = (
@@ -63,6 +63,8 @@ proptest! {
             intuition: iyaw.map(|yaw| IntuitionCone { yaw, hfov: 1.4, range: 3.0 }),
             profile: if reference { ValueProfile::ReferenceCode } else { ValueProfile::Paper },
             weights: Weights::ONES,
+            // Closes the cells next to obstacles, except within two cells of the robot.
+            footprint: Footprint { contact_m: 0.3, escape_m: 0.5 },
         };
         let mut v = ValueMaps::new(spec, 0.5);
         let wp = v.compute(&map, &q);

@@ -31,9 +31,9 @@ pub struct Embedder {
 }
 
 impl Embedder {
-    /// The default location `models/fetch-weights` installs to.
+    /// The default location `models/fetch-weights` installs to ([`crate::weights_dir`]).
     pub fn default_dir() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("weights/all-minilm-l6-v2")
+        crate::weights_dir().join("all-minilm-l6-v2")
     }
 
     pub fn load(dir: &Path) -> Result<Self, EmbedError> {

@@ -17,6 +17,22 @@ pub mod remote;
 pub use chat::{ChatMessage, ChatRequest, Completion, GenerateOptions, Part, Role, TextBackend};
 pub use config::{build_backend, BackendConfig};
 
+/// Where `models/fetch-weights` installs the weights: the `models/weights` of the checkout the
+/// process runs in, found from the working directory upwards (tests run in their package's
+/// directory, the CLI usually from the repository root), else this crate's directory at build time.
+///
+/// Not the build-time path alone: a build directory shared by two checkouts (a persistent
+/// `CARGO_TARGET_DIR`) keeps an unchanged crate compiled with the other checkout's path, whose
+/// weights may be missing.
+pub fn weights_dir() -> std::path::PathBuf {
+    let found = std::env::current_dir().ok().and_then(|cwd| {
+        cwd.ancestors()
+            .map(|d| d.join("models/weights"))
+            .find(|d| d.is_dir())
+    });
+    found.unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("weights"))
+}
+
 /// Backend errors, each naming the file, URL or key involved.
 #[derive(Debug, thiserror::Error)]
 pub enum BackendError {

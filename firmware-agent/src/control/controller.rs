@@ -176,7 +176,9 @@ impl Controller {
             self.backing = 0;
             self.refs.fill(Twist::ZERO);
         } else {
-            self.tracker.references(pose, &self.limits, &mut self.refs);
+            let fits = self.safety.fits_near(map, pose);
+            self.tracker
+                .references(pose, &self.limits, &mut self.refs, fits);
         }
         let (cmd, status, solve_us, plan): (Twist, SmoothStatus, f32, &[Twist]) =
             match &mut self.smoother {

@@ -92,6 +92,18 @@ impl SafetyLayer {
         (n > 0).then_some([sum[0] / n as f32, sum[1] / n as f32])
     }
 
+    /// A test of whether the footprint fits at a point, for the tracker's look-ahead: the footprint
+    /// with its margin, or the bare footprint when the robot at `pose` already touches with its
+    /// margin (every motion would fail the margin test there, including the way out).
+    pub fn fits_near<'a>(&'a self, map: &'a WorldMap, pose: Pose2) -> impl Fn(Pose2) -> bool + 'a {
+        let ball = if self.contact(map, pose, &self.footprint).is_some() {
+            &self.bare
+        } else {
+            &self.footprint
+        };
+        move |p| self.contact(map, p, ball).is_none()
+    }
+
     /// Distances travelled along `steps` (commands of `dt` each) from `p` before the first contact
     /// of the footprint with its margin and of the bare footprint (infinite if none).
     fn clearances(

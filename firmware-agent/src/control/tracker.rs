@@ -1,7 +1,11 @@
 //! Path tracking: the A* path becomes references `(v_ref, ω_ref)` over the smoother's horizon.
 //!
 //! Both modes aim at a look-ahead point: the first path point at least `lookahead` from the robot,
-//! past the closest point reached so far (progress never goes back), else the path's end.
+//! past the closest point reached so far (progress never goes back), else the path's end. The
+//! look-ahead shrinks to the farthest of the path points up to there that the robot can drive to
+//! without its footprint touching an obstacle — along the pure-pursuit arc, or the straight line
+//! after a turn in place — so the robot does not cut a corner into the furniture the path goes
+//! around (the path keeps its clearance; the arc to a point past the corner need not).
 //! - **Pure pursuit**: curvature `κ = 2·y_l / L²` for the look-ahead point at `(x_l, y_l)` in the robot
 //!   frame, `L` its distance; `v = v_max / (1 + c_turn·|κ|)`, `ω = κ·v`, and `v` is reduced so `|ω| ≤ ω_max`.
 //!   A point behind the robot (`x_l < 0`) is turned to in place.
@@ -89,13 +93,22 @@ impl Tracker {
     }
 
     /// Fills `out` with references for the next `out.len()` ticks, advancing progress for `pose`.
-    pub fn references(&mut self, pose: Pose2, l: &Limits, out: &mut [Twist]) {
+    /// `fits` says whether the footprint fits at a pose (the map's test); the look-ahead found for
+    /// `pose` with it serves the whole horizon.
+    pub fn references(
+        &mut self,
+        pose: Pose2,
+        l: &Limits,
+        out: &mut [Twist],
+        fits: impl Fn(Pose2) -> bool,
+    ) {
         self.progress = self.advance(pose, self.progress);
+        let lookahead = self.clear_lookahead(pose, self.progress, &fits);
         let mut p = pose;
         let mut progress = self.progress;
         for r in out.iter_mut() {
             progress = self.advance(p, progress);
-            *r = self.command(p, progress, l);
+            *r = self.command(p, progress, l, lookahead);
             p = Pose2 {
                 x: p.x + r.v * p.yaw.cos() * l.dt,
                 y: p.y + r.v * p.yaw.sin() * l.dt,
@@ -112,7 +125,80 @@ impl Tracker {
         i
     }
 
-    fn command(&self, p: Pose2, progress: usize, l: &Limits) -> Twist {
+    /// Index of the look-ahead point for `lookahead` from `p`: the first path point past `progress`
+    /// at least that far, else the path's end.
+    fn target_index(&self, p: Pose2, progress: usize, lookahead: f32) -> usize {
+        self.path[progress..]
+            .iter()
+            .position(|q| (q[0] - p.x).hypot(q[1] - p.y) >= lookahead)
+            .map_or(self.path.len() - 1, |k| progress + k)
+    }
+
+    /// The look-ahead distance for `p`: the configured one if the robot can drive to its point,
+    /// else the distance to the farthest path point before it that it can drive to (the next
+    /// point if none: it is a cell away, and the safety layer guards the rest).
+    fn clear_lookahead(&self, p: Pose2, progress: usize, fits: &impl Fn(Pose2) -> bool) -> f32 {
+        let lookahead = self.params.lookahead_m;
+        if self.path.is_empty() {
+            return lookahead;
+        }
+        let far = self.target_index(p, progress, lookahead);
+        let near = (progress + 1).min(far);
+        let dist = |k: usize| (self.path[k][0] - p.x).hypot(self.path[k][1] - p.y);
+        for k in (near..=far).rev() {
+            if self.drivable(p, self.path[k], fits) {
+                return if k == far { lookahead } else { dist(k) };
+            }
+        }
+        dist(near).min(lookahead)
+    }
+
+    /// Whether the footprint fits all along the motion toward `target`: the pure-pursuit arc
+    /// (tangent to the heading, through the target), or after a turn in place the straight line
+    /// (target behind the robot, or the rotate-then-forward mode). Sampled every 2.5 cm.
+    fn drivable(&self, p: Pose2, target: [f32; 2], fits: &impl Fn(Pose2) -> bool) -> bool {
+        const STEP_M: f32 = 0.025;
+        let (dx, dy) = (target[0] - p.x, target[1] - p.y);
+        let (c, s) = (p.yaw.cos(), p.yaw.sin());
+        let (xl, yl) = (c * dx + s * dy, -s * dx + c * dy);
+        let l2 = dx * dx + dy * dy;
+        let arc = self.params.mode == TrackerMode::PurePursuit && xl > 0.0;
+        let kappa = 2.0 * yl / l2.max(1e-9);
+        // Arc length to the target: the arc turns through twice the angle between heading and chord.
+        let length = if arc && kappa.abs() > 1e-4 {
+            2.0 * yl.atan2(xl) / kappa
+        } else {
+            l2.sqrt()
+        };
+        let n = (length / STEP_M).ceil().max(1.0) as usize;
+        (1..=n).all(|i| {
+            let t = length * i as f32 / n as f32;
+            let q = if !arc {
+                Pose2 {
+                    x: p.x + dx * t / length.max(1e-9),
+                    y: p.y + dy * t / length.max(1e-9),
+                    yaw: dy.atan2(dx),
+                }
+            } else if kappa.abs() > 1e-4 {
+                let phi = kappa * t;
+                let (fx, fy) = (phi.sin() / kappa, (1.0 - phi.cos()) / kappa);
+                Pose2 {
+                    x: p.x + c * fx - s * fy,
+                    y: p.y + s * fx + c * fy,
+                    yaw: p.yaw + phi,
+                }
+            } else {
+                Pose2 {
+                    x: p.x + c * t,
+                    y: p.y + s * t,
+                    yaw: p.yaw,
+                }
+            };
+            fits(q)
+        })
+    }
+
+    fn command(&self, p: Pose2, progress: usize, l: &Limits, lookahead: f32) -> Twist {
         let pp = &self.params;
         let Some(goal) = self.path.last() else {
             return Twist::ZERO;
@@ -121,10 +207,7 @@ impl Tracker {
         if d_goal < pp.goal_tolerance_m {
             return Twist::ZERO;
         }
-        let target = self.path[progress..]
-            .iter()
-            .find(|q| (q[0] - p.x).hypot(q[1] - p.y) >= pp.lookahead_m)
-            .unwrap_or(goal);
+        let target = &self.path[self.target_index(p, progress, lookahead)];
         let (dx, dy) = (target[0] - p.x, target[1] - p.y);
         let (c, s) = (p.yaw.cos(), p.yaw.sin());
         let (xl, yl) = (c * dx + s * dy, -s * dx + c * dy);
@@ -197,7 +280,7 @@ mod tests {
             let mut refs = [Twist::ZERO; 10];
             let mut ticks = 0;
             while !t.goal_reached(p) && ticks < 2000 {
-                t.references(p, &l, &mut refs);
+                t.references(p, &l, &mut refs, |_| true);
                 let r = refs[0];
                 assert!(r.v.abs() <= l.v_max + 1e-6 && r.w.abs() <= l.w_max + 1e-6);
                 p = Pose2 {
@@ -221,13 +304,76 @@ mod tests {
         let mut t = Tracker::new(params(TrackerMode::PurePursuit), 16);
         t.set_path([[0.0, 0.0], [0.3, 0.0]]);
         let mut refs = [Twist::ZERO; 1];
-        t.references(Pose2::default(), &l, &mut refs);
+        t.references(Pose2::default(), &l, &mut refs, |_| true);
         assert!(refs[0].v < l.v_max * 0.3 / 0.6 + 1e-6, "{:?}", refs[0]);
         t.set_path([[0.0, 0.0], [-1.0, 0.0]]);
-        t.references(Pose2::default(), &l, &mut refs);
+        t.references(Pose2::default(), &l, &mut refs, |_| true);
         assert_eq!(refs[0].v, 0.0);
         assert!(refs[0].w.abs() > 0.5);
         let mut t = Tracker::new(params(TrackerMode::PurePursuit), 2);
         assert!(!t.set_path([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]));
+    }
+
+    /// A path that keeps 0.225 m from a box while turning round its corner: pure pursuit with the
+    /// full look-ahead cuts the corner into the footprint's margin; with the map's fit test the
+    /// look-ahead shrinks there and the footprint keeps clear, and the robot still gets round.
+    #[test]
+    fn the_look_ahead_does_not_cut_a_corner_into_an_obstacle() {
+        use crate::control::safety::SafetyLayer;
+        use crate::map::{CellClass, GridSpec, WorldMap};
+        let l = limits();
+        let spec = GridSpec {
+            rows: 40,
+            cols: 60,
+            resolution: 0.05,
+            origin: [0.0, 0.0],
+        };
+        // The box: x < 1 m, y > 1 m.
+        let mut map = WorldMap::new(spec, 1, 1, 1);
+        for r in 0..40 {
+            for c in 0..60 {
+                let class = if r < 20 && c < 20 {
+                    CellClass::Obstacle
+                } else {
+                    CellClass::Navigable
+                };
+                map.set_class((r, c), class);
+            }
+        }
+        let (radius, margin) = (0.17, 0.03);
+        let safety = SafetyLayer::new(radius, margin, spec.resolution, l);
+        let to_box = |p: Pose2| (p.x - 1.0).max(0.0).hypot((1.0 - p.y).max(0.0));
+        let run = |with_map: bool| {
+            let mut t = Tracker::new(params(TrackerMode::PurePursuit), 256);
+            let south = (0..=22).map(|k| [1.225, 1.875 - k as f32 * 0.05]);
+            let west = (1..=22).map(|k| [1.225 - k as f32 * 0.05, 0.775]);
+            assert!(t.set_path(south.chain(west)));
+            let mut p = Pose2 {
+                x: 1.225,
+                y: 1.875,
+                yaw: -std::f32::consts::FRAC_PI_2,
+            };
+            let mut refs = [Twist::ZERO; 10];
+            let (mut closest, mut ticks) = (f32::INFINITY, 0);
+            while !t.goal_reached(p) && ticks < 2000 {
+                let fits = safety.fits_near(&map, p);
+                t.references(p, &l, &mut refs, |q| !with_map || fits(q));
+                let r = refs[0];
+                p = Pose2 {
+                    x: p.x + r.v * p.yaw.cos() * l.dt,
+                    y: p.y + r.v * p.yaw.sin() * l.dt,
+                    yaw: p.yaw + r.w * l.dt,
+                };
+                closest = closest.min(to_box(p));
+                ticks += 1;
+            }
+            (t.goal_reached(p), closest)
+        };
+        let (reached, closest) = run(false);
+        assert!(reached && closest < radius + margin, "{closest}");
+        let (reached, closest) = run(true);
+        assert!(reached, "stuck with the fit test");
+        // Cell squares are tested, so the footprint keeps at least the margin from the box's edge.
+        assert!(closest >= radius + margin - 1e-3, "{closest}");
     }
 }

@@ -8,12 +8,12 @@
 //! obstacle, ` ` unknown, a legend letter is an object cell (an obstacle with that label).
 //! A landmark that is not in the legend is not an error: its semantic map is all zero.
 
-use crate::agent::{plan_decision, PlanOutcome, LETHAL_COST};
+use crate::agent::{plan_decision, PlanOutcome, ESCAPE_M, LETHAL_COST};
 use crate::config::ValueProfile;
 use crate::dcon::NavAction;
 use crate::map::{Cell, CellClass, GridSpec, WorldMap};
 use crate::plan::{AStar, PlanParams};
-use crate::values::{IntuitionCone, Pose2, ValueMaps, ValueQuery, Weights};
+use crate::values::{Footprint, IntuitionCone, Pose2, ValueMaps, ValueQuery, Weights};
 use crate::viz::{render_grid, write_npy_f32, write_rgb_png, GridPicture};
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -221,6 +221,10 @@ impl Scenario {
             }),
             profile: file.profile,
             weights: Weights::ONES,
+            footprint: Footprint {
+                contact_m: file.robot_radius_m,
+                escape_m: ESCAPE_M,
+            },
         };
         let params = PlanParams {
             radius_m: file.robot_radius_m,

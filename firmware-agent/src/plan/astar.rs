@@ -1,14 +1,14 @@
 //! A* over the decision map, 8-connected, in preallocated arenas.
 //!
-//! Traversable cells: navigable cells, plus the start cell (the robot stands there even if the map
-//! has not confirmed it). Moving into cell `j` over step length `ℓ` (res or √2·res) costs
+//! Traversable cells: navigable cells the robot fits on ([`Footprint`]), plus the start cell (the
+//! robot stands there even if the map has not confirmed it). Moving into cell `j` over step length `ℓ` (res or √2·res) costs
 //!
 //! `ℓ · (1 + value_cost · (1 - m_j / max m) + inflation(d_j))`
 //!
 //! where `m` is the fused map and `d_j` the distance to the nearest obstacle: `inflation(d)` is
-//! `lethal_cost` for `d < radius` (the footprint would touch; allowed only so that a robot or a
-//! waypoint hugging a wall is not stranded), `inflation_cost · (1 - (d - radius) / margin)` within
-//! the margin, else 0. The heuristic is the octile distance, admissible since every multiplier is ≥ 1,
+//! `lethal_cost` for `d < radius` (the footprint with its safety margin would touch: allowed, so that
+//! a robot near a wall is not stranded, but avoided), `inflation_cost · (1 - (d - radius) / margin)`
+//! within the margin, else 0. The heuristic is the octile distance, admissible since every multiplier is ≥ 1,
 //! so the path is optimal for this cost. Diagonal steps may not cut an obstacle corner.
 //! The open set is a binary heap with a fixed capacity; running out of it, or a path longer than the
 //! path arena, is an error, never a reallocation.
@@ -18,8 +18,9 @@ use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
 /// What the planner reads, all indexed like the grid: the navigable mask, the fused value map and its
-/// maximum over the navigable cells (the `max m` of the step cost), obstacle distances in metres, and
-/// the window holding every navigable cell.
+/// maximum over the navigable cells (the `max m` of the step cost), obstacle distances in metres, the
+/// window holding every navigable cell, and the footprint the waypoint's reachability was computed
+/// with (so every reachable waypoint has a path).
 #[derive(Debug, Clone, Copy)]
 pub struct PlanGrid<'a> {
     pub navigable: &'a [bool],
@@ -27,6 +28,63 @@ pub struct PlanGrid<'a> {
     pub fused_max: f32,
     pub obstacle_dist: &'a [f32],
     pub window: Window,
+    pub footprint: Footprint,
+}
+
+/// Where the robot fits. A navigable cell closer than `contact_m` to an obstacle is one where the
+/// robot's bare footprint, centred on it, would touch: no waypoint and no path may use it, except
+/// within `escape_m` of the robot's own cell. The robot may stand in such a cell (the map learnt of
+/// an obstacle late, or it slid along a wall) and must still be able to plan its way out; in there
+/// the planner's `lethal_cost` keeps the way out short.
+///
+/// Without this rule a path may thread a gap narrower than the robot at `lethal_cost`; the safety
+/// layer then holds the robot at the gap, it backs up, and re-planning finds the same path.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Footprint {
+    pub contact_m: f32,
+    pub escape_m: f32,
+}
+
+impl Footprint {
+    /// No footprint: every navigable cell is open.
+    pub const NONE: Footprint = Footprint {
+        contact_m: 0.0,
+        escape_m: 0.0,
+    };
+
+    /// The open test around robot cell `start` on grid `spec`.
+    pub fn around(&self, start: Cell, spec: &GridSpec) -> OpenTest {
+        // A hair over, so an escape radius of whole cells keeps its rim.
+        let e = self.escape_m / spec.resolution + 1e-3;
+        OpenTest {
+            contact_m: self.contact_m,
+            start: (start.0 as isize, start.1 as isize),
+            escape_cells2: (e * e) as isize,
+            cols: spec.cols,
+        }
+    }
+}
+
+/// [`Footprint`] evaluated for one robot cell.
+#[derive(Debug, Clone, Copy)]
+pub struct OpenTest {
+    contact_m: f32,
+    start: (isize, isize),
+    escape_cells2: isize,
+    cols: usize,
+}
+
+impl OpenTest {
+    /// Whether the robot fits on navigable cell `i` (a grid index), whose obstacle distance is `d`.
+    #[inline]
+    pub fn fits(&self, i: usize, d: f32) -> bool {
+        if d >= self.contact_m {
+            return true;
+        }
+        let (r, c) = ((i / self.cols) as isize, (i % self.cols) as isize);
+        let (dr, dc) = (r - self.start.0, c - self.start.1);
+        dr * dr + dc * dc <= self.escape_cells2
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -144,6 +202,7 @@ impl AStar {
             fused_max: vmax,
             obstacle_dist,
             window: _,
+            footprint,
         } = grid;
         let spec = self.spec;
         self.path.clear();
@@ -157,7 +216,9 @@ impl AStar {
             return Err(PlanError::GoalNotNavigable);
         }
         let gi = spec.index(goal.0, goal.1);
-        if !(navigable[gi] || gi == si) {
+        let fits = footprint.around(start, &spec);
+        let traversable = |i: usize| i == si || (navigable[i] && fits.fits(i, obstacle_dist[i]));
+        if !traversable(gi) {
             return Err(PlanError::GoalNotNavigable);
         }
         self.generation += 1;
@@ -175,7 +236,6 @@ impl AStar {
             let dc = (c as f32 - goal.1 as f32).abs();
             res * (dr.max(dc) + (std::f32::consts::SQRT_2 - 1.0) * dr.min(dc))
         };
-        let traversable = |i: usize| i == si || navigable[i];
         // Neighbour k as an index offset, with the two orthogonal cells a diagonal step passes.
         let cols = spec.cols as isize;
         let step: [(isize, isize, isize); 8] =
@@ -287,6 +347,7 @@ mod tests {
             fused_max: f.iter().cloned().fold(0.0, f32::max),
             obstacle_dist: d,
             window: m.spec.full_window(),
+            footprint: Footprint::NONE,
         }
     }
 
@@ -424,6 +485,11 @@ mod tests {
             value_cost: 1.5,
             lethal_cost: 20.0,
         };
+        // Closer than 0.08 m only within 2 cells of the start.
+        let footprint = Footprint {
+            contact_m: 0.08,
+            escape_m: 0.1,
+        };
         let mut solved = 0;
         for _ in 0..200 {
             let n = spec.len();
@@ -434,12 +500,17 @@ mod tests {
             if !nav[g] {
                 continue;
             }
+            let contact_goal = {
+                let ((gr, gc), (sr, sc)) = (spec.cell_of_index(g), spec.cell_of_index(s));
+                clear[g] < 0.08 && gr.abs_diff(sr).pow(2) + gc.abs_diff(sc).pow(2) > 4 && g != s
+            };
             let grid = PlanGrid {
                 navigable: &nav,
                 fused: &fused,
                 fused_max: fused.iter().cloned().fold(0.0, f32::max),
                 obstacle_dist: &clear,
                 window: spec.full_window(),
+                footprint,
             };
             let mut a = AStar::new(spec, 4 * n, n);
             let got = a
@@ -460,7 +531,12 @@ mod tests {
                 let v = p.value_cost * (1.0 - (fused[j] / vmax).clamp(0.0, 1.0));
                 len * (1.0 + v as f64 + infl as f64)
             };
-            let open = |j: usize| j == s || nav[j];
+            let (sr, sc) = spec.cell_of_index(s);
+            let open = |j: usize| {
+                let (r, c) = spec.cell_of_index(j);
+                let near = r.abs_diff(sr).pow(2) + c.abs_diff(sc).pow(2) <= 4;
+                j == s || (nav[j] && (clear[j] >= 0.08 || near))
+            };
             let mut dist = vec![f64::INFINITY; n];
             let mut heap = BinaryHeap::new();
             dist[s] = 0.0;
@@ -499,6 +575,7 @@ mod tests {
                         dist[g]
                     );
                 }
+                Err(PlanError::GoalNotNavigable) => assert!(contact_goal),
                 Err(e) => {
                     assert_eq!(e, PlanError::NoPath);
                     assert!(dist[g].is_infinite());

@@ -20,6 +20,7 @@ pub mod trajectory;
 use crate::config::ValueProfile;
 use crate::dcon::NavAction;
 use crate::map::{GridSpec, LabelId, Window, WorldMap};
+pub use crate::plan::Footprint;
 use edt::EdtScratch;
 
 /// A planar pose in the map frame (REP-103: x forward/east, y left/north, yaw counter-clockwise).
@@ -78,6 +79,8 @@ pub struct ValueQuery {
     pub profile: ValueProfile,
     /// Used by the `paper` profile; `reference-code` always averages.
     pub weights: Weights,
+    /// Where the robot fits: waypoint candidates are the cells it can reach on them.
+    pub footprint: Footprint,
 }
 
 /// The chosen waypoint: the argmax of the fused map.
@@ -159,8 +162,9 @@ pub struct ValueMaps {
     clearance_cap_cells: usize,
     /// 1 on navigable cells, 0 elsewhere, for the current window.
     pub navigable: Vec<bool>,
-    /// Navigable cells connected to the robot's cell (8-connected, no corner cutting): the only
-    /// waypoint candidates, since a waypoint the robot cannot reach is no plan.
+    /// Navigable cells the robot fits on ([`Footprint`]) connected to the robot's cell (8-connected,
+    /// no corner cutting): the only waypoint candidates, since a waypoint the robot cannot reach is
+    /// no plan.
     pub reachable: Vec<bool>,
     reach: reach::ReachScratch,
     cells: cells::CellFlags,
@@ -175,6 +179,8 @@ pub struct ValueMaps {
     /// The largest fused value over navigable cells (0 when there is none), for the planner.
     fused_max: f32,
     window: Window,
+    /// The footprint of the last compute, handed to the planner with the maps.
+    footprint: Footprint,
     /// Stage timings of the last [`compute`](Self::compute).
     pub times: StageTimes,
 }
@@ -206,6 +212,7 @@ impl ValueMaps {
             edt: EdtScratch::new(&spec, cap),
             row_max: vec![f32::NEG_INFINITY; spec.rows],
             fused_max: 0.0,
+            footprint: Footprint::NONE,
             times: StageTimes::default(),
             window: Window {
                 r0: 0,
@@ -248,6 +255,7 @@ impl ValueMaps {
             fused_max: self.fused_max,
             obstacle_dist: &self.obstacle_dist,
             window: self.window,
+            footprint: self.footprint,
         }
     }
 
@@ -340,6 +348,7 @@ impl ValueMaps {
             &mut self.intuition,
         );
         t.intuition_us = lap.next();
+        self.footprint = q.footprint;
         self.flood_reachable(win, q.robot);
         t.reachable_us = lap.next();
         let weights = if reference {
@@ -374,6 +383,8 @@ impl ValueMaps {
                 &spec,
                 win,
                 &self.navigable,
+                &self.obstacle_dist,
+                self.footprint,
                 start,
                 &mut self.reach,
                 &mut self.reachable,

@@ -14,6 +14,7 @@
 //! rounds; a map that winds up and down `k` times needs about `k` rounds.
 
 use crate::map::{GridSpec, Window};
+use crate::plan::Footprint;
 
 /// Bit rows for the open mask and the reached set, sized once for the whole grid.
 #[derive(Debug, Clone)]
@@ -42,12 +43,17 @@ impl ReachScratch {
 }
 
 /// Fills `reachable` over `win` (indexed like the grid) with the navigable cells 4-connected to
-/// `start` through open cells, where a cell is open when `navigable` or it is `start`. Cells of `win`
-/// not reached are set to `false`; cells outside `win` are not touched. `start` must lie in `win`.
+/// `start` through open cells, where a cell is open when it is `navigable` and the robot fits on it
+/// (`footprint`, with `obstacle_dist` in metres), or it is `start`: the planner's traversable set.
+/// Cells of `win` not reached are set to `false`; cells outside `win` are not touched. `start` must
+/// lie in `win`.
+#[allow(clippy::too_many_arguments)]
 pub fn fill_reachable(
     spec: &GridSpec,
     win: Window,
     navigable: &[bool],
+    obstacle_dist: &[f32],
+    footprint: Footprint,
     start: (usize, usize),
     scratch: &mut ReachScratch,
     reachable: &mut [bool],
@@ -63,13 +69,16 @@ pub fn fill_reachable(
         ..
     } = scratch;
     let row = |r: usize| r * stride..r * stride + words;
+    let fits = footprint.around(start, spec);
     for r in win.r0..win.r1 {
-        let cells = &navigable[r * cols + win.c0..r * cols + win.c1];
+        let base = r * cols + win.c0;
+        let cells = &navigable[base..r * cols + win.c1];
         let bits = &mut open[row(r)];
-        for (word, chunk) in bits.iter_mut().zip(cells.chunks(64)) {
+        for (k, (word, chunk)) in bits.iter_mut().zip(cells.chunks(64)).enumerate() {
             let mut w = 0u64;
             for (j, &b) in chunk.iter().enumerate() {
-                w |= (b as u64) << j;
+                let i = base + k * 64 + j;
+                w |= ((b && fits.fits(i, obstacle_dist[i])) as u64) << j;
             }
             *word = w;
         }
@@ -224,6 +233,8 @@ mod tests {
             &spec,
             spec.full_window(),
             &nav,
+            &vec![f32::INFINITY; spec.len()],
+            Footprint::NONE,
             (0, 1),
             &mut scratch,
             &mut reach,
@@ -232,5 +243,82 @@ mod tests {
             assert_eq!(reach[i], n && i != spec.index(0, 6), "cell {i}");
         }
         assert_eq!(scratch.rounds, 3);
+    }
+
+    /// The reachable set is the planner's: every reachable cell has a path, every other cell none,
+    /// on random grids with random clearances and a footprint that closes some cells.
+    #[test]
+    fn reachable_cells_are_exactly_those_the_planner_finds_a_path_to() {
+        use crate::plan::{AStar, PlanError, PlanGrid, PlanParams};
+        let spec = GridSpec {
+            rows: 13,
+            cols: 70,
+            resolution: 0.05,
+            origin: [0.0, 0.0],
+        };
+        let n = spec.len();
+        let footprint = Footprint {
+            contact_m: 0.1,
+            escape_m: 0.15,
+        };
+        let params = PlanParams {
+            radius_m: 0.12,
+            margin_m: 0.1,
+            inflation_cost: 2.0,
+            value_cost: 1.0,
+            lethal_cost: 50.0,
+        };
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rnd = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let mut scratch = ReachScratch::new(&spec);
+        let mut astar = AStar::new(spec, 8 * n, n);
+        let mut reach = vec![false; n];
+        let (mut reached, mut closed) = (0, 0);
+        for _ in 0..40 {
+            let nav: Vec<bool> = (0..n).map(|_| rnd() % 100 >= 20).collect();
+            let clear: Vec<f32> = (0..n).map(|_| (rnd() % 300) as f32 / 1000.0).collect();
+            let start = spec.cell_of_index(rnd() as usize % n);
+            fill_reachable(
+                &spec,
+                spec.full_window(),
+                &nav,
+                &clear,
+                footprint,
+                start,
+                &mut scratch,
+                &mut reach,
+            );
+            let fused = vec![0.5; n];
+            let grid = PlanGrid {
+                navigable: &nav,
+                fused: &fused,
+                fused_max: 0.5,
+                obstacle_dist: &clear,
+                window: spec.full_window(),
+                footprint,
+            };
+            for g in (0..n).step_by(7) {
+                let planned = astar.plan(grid, start, spec.cell_of_index(g), &params);
+                if reach[g] {
+                    reached += 1;
+                    assert!(planned.is_ok(), "cell {g}: {planned:?}");
+                } else if nav[g] && g != spec.index(start.0, start.1) {
+                    assert!(
+                        matches!(
+                            planned,
+                            Err(PlanError::NoPath | PlanError::GoalNotNavigable)
+                        ),
+                        "cell {g}: {planned:?}"
+                    );
+                    closed += usize::from(clear[g] < footprint.contact_m);
+                }
+            }
+        }
+        assert!(reached > 100 && closed > 100, "{reached} {closed}");
     }
 }

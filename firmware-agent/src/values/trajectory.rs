@@ -158,7 +158,7 @@ pub fn compute(
 
 #[cfg(test)]
 mod tests {
-    use super::super::{Pose2, ValueMaps, ValueQuery, Weights};
+    use super::super::{Footprint, Pose2, ValueMaps, ValueQuery, Weights};
     use crate::config::ValueProfile;
     use crate::dcon::NavAction;
     use crate::map::{CellClass, GridSpec, WorldMap};
@@ -198,6 +198,7 @@ mod tests {
             intuition: None,
             profile: ValueProfile::Paper,
             weights: Weights::ONES,
+            footprint: Footprint::NONE,
         };
         let mut kept = ValueMaps::new(spec, 0.3);
         let (mut px, mut py) = (4.0f32, 2.0f32);
