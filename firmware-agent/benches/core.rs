@@ -132,13 +132,8 @@ fn main() {
                     };
                     agent.map.set_class(cell, class);
                 }
-                if recompute {
-                    agent.values.clearance_field.invalidate();
-                }
-                let (out, t) = time(|| agent.apply(&decisions[k % 2]));
-                assert!(out.waypoint.is_some());
+                dec.push(decide(&mut agent, &decisions[k % 2], recompute));
                 rows += agent.values.clearance_field.last_rows;
-                dec.push(t);
             }
             stats(
                 &format!(
@@ -152,6 +147,65 @@ fn main() {
         }
         split(&agent, &cfg, NavAction::Approach);
         split(&agent, &cfg, NavAction::Explore);
+        if n == 320 {
+            growing(&mut agent, &decisions);
+        }
+    }
+}
+
+/// One timed decision (µs); `recompute`: the clearance field is forgotten first (the baseline).
+fn decide(agent: &mut Agent, d: &Decision, recompute: bool) -> f64 {
+    if recompute {
+        agent.values.clearance_field.invalidate();
+    }
+    let (out, t) = time(|| agent.apply(d));
+    assert!(out.waypoint.is_some());
+    t
+}
+
+/// Exploration: every decision sees a new strip of the house (3 columns on the right, 3 rows on
+/// top, 20 % obstacles), so the window grows each time. Baseline: the clearance transform over the
+/// whole window (as before growth was folded in), then bands along the new cells only. The
+/// trajectory field is recomputed in both (a grown window changes its domain).
+fn growing(agent: &mut Agent, decisions: &[Decision]) {
+    let mut seed = 0x2545_F491u32;
+    let mut rnd = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 17;
+        seed ^= seed << 5;
+        seed
+    };
+    for (what, recompute) in [("clearance recomputed", true), ("clearance kept", false)] {
+        let mut dec = Vec::new();
+        let (mut rows, mut cols) = (0, 0);
+        for k in 0..16 {
+            let w = agent.map.bounds();
+            let new_cols = (w.r0..w.r1).flat_map(|r| (w.c1..w.c1 + 3).map(move |c| (r, c)));
+            let new_rows = (w.r0 - 3..w.r0).flat_map(|r| (w.c0..w.c1 + 3).map(move |c| (r, c)));
+            let cells: Vec<_> = new_cols.chain(new_rows).collect();
+            for cell in cells {
+                let class = if rnd().is_multiple_of(5) {
+                    CellClass::Obstacle
+                } else {
+                    CellClass::Navigable
+                };
+                agent.map.set_class(cell, class);
+            }
+            dec.push(decide(agent, &decisions[k % 2], recompute));
+            rows += agent.values.clearance_field.last_rows;
+            cols += agent.values.clearance_field.last_cols;
+        }
+        let w = agent.map.bounds();
+        stats(
+            &format!(
+                "decision, window growing to {}x{}, {what} ({} rows + {} cols per decision)",
+                w.rows(),
+                w.cols(),
+                rows / 16,
+                cols / 16
+            ),
+            dec,
+        );
     }
 }
 

@@ -166,6 +166,8 @@ pub struct ControlConfig {
     pub lookahead_m: f32,
     pub goal_tolerance_m: f32,
     pub heading_tolerance_rad: f32,
+    /// Pure pursuit turns in place while the look-ahead point is more than this off the heading.
+    pub rotate_to_heading_rad: f32,
     pub slow_radius_m: f32,
     pub turn_slowdown: f32,
     pub w_track_v: f32,
@@ -535,6 +537,13 @@ impl AgentConfig {
             af,
             "control.heading_tolerance_rad",
             k.heading_tolerance_rad,
+            0.0,
+            3.2,
+        )?;
+        check(
+            af,
+            "control.rotate_to_heading_rad",
+            k.rotate_to_heading_rad,
             0.0,
             3.2,
         )?;

@@ -23,6 +23,13 @@ use std::time::Instant;
 /// Within this distance of the aligned landmark a flagged plan stops the episode.
 pub const REACH_M: f32 = 0.8;
 
+/// A waypoint closer than this to the robot counts as reached.
+pub const WAYPOINT_REACHED_M: f32 = 0.35;
+
+/// The "arrived" stops apply only this close to the flagged landmark (the success radii of the
+/// tasks are 1 m and more).
+pub const ARRIVED_MAX_M: f32 = 1.0;
+
 /// One decision, as written to `decisions.jsonl` and the `decision` topic.
 #[derive(Debug, Clone, Serialize)]
 pub struct DecisionRecord {
@@ -72,6 +79,10 @@ pub struct Navigator {
     /// The last plan's Flag, set only with an aligned landmark.
     pub flag: bool,
     pub target: Option<String>,
+    /// The robot stands where a flagged approach to the target ends: the plan's waypoint was
+    /// already reached when it was made (no cell the robot fits on is nearer the target), or the
+    /// decision came from reaching the waypoint of the same flagged approach.
+    arrived: bool,
     first_answer: Option<String>,
     last_plan_pos: [f32; 2],
     /// Set by the caller when the robot is stuck (≥ 2 fires the `stuck` trigger).
@@ -94,6 +105,7 @@ impl Navigator {
             previous: Vec::new(),
             flag: false,
             target: None,
+            arrived: false,
             first_answer: None,
             last_plan_pos: [0.0; 2],
             stuck: 0,
@@ -111,6 +123,7 @@ impl Navigator {
         self.previous.clear();
         self.flag = false;
         self.target = None;
+        self.arrived = false;
         self.first_answer = None;
         self.last_plan_pos = [start.x, start.y];
         self.stuck = 0;
@@ -130,8 +143,15 @@ impl Navigator {
             .collect()
     }
 
-    /// The plan is flagged and its landmark is within [`REACH_M`]: stop.
+    /// The plan is flagged and its landmark is within [`REACH_M`], or the robot has arrived where a
+    /// flagged approach ends and is within [`ARRIVED_MAX_M`] of the landmark (it can get no nearer:
+    /// the landmark is on a desk against a wall, say): stop. Without the second rule a robot just
+    /// beyond the reach re-planned the same waypoint at its feet, one decision per step, or, the
+    /// trajectory map having lowered the cells it had just visited, went off to a far corner.
     pub fn target_reached(&self) -> bool {
+        if self.arrived {
+            return true;
+        }
         let Some(t) = &self.target else { return false };
         let Some(id) = self.agent.map.labels.find(t) else {
             return false;
@@ -169,7 +189,7 @@ impl Navigator {
         }
         if self
             .path_end()
-            .is_some_and(|e| (e[0] - p.x).hypot(e[1] - p.y) < 0.35)
+            .is_some_and(|e| (e[0] - p.x).hypot(e[1] - p.y) < WAYPOINT_REACHED_M)
         {
             return Some("waypoint_reached");
         }
@@ -286,10 +306,33 @@ impl Navigator {
                 intuition_yaw,
             });
         }
+        // Before the new plan replaces them: was this decision due to reaching the waypoint of a
+        // flagged approach to the same target?
+        let same_approach_reached = p.trigger == "waypoint_reached"
+            && self.flag
+            && self.target == aligned
+            && self
+                .previous
+                .last()
+                .is_some_and(|(a, _)| a.normalise(None).0 == NavAction::Approach);
         self.flag = flag && aligned.is_some();
         self.target = aligned.clone();
-        self.previous.push((action, landmark.clone()));
         let pose = self.agent.pose();
+        let near_target = |t: &str| {
+            let map = &self.agent.map;
+            map.labels
+                .find(t)
+                .is_some_and(|id| map.distance_to_label(id, pose.x, pose.y) <= ARRIVED_MAX_M)
+        };
+        let at_waypoint = out.error.is_none()
+            && self
+                .path_end()
+                .is_some_and(|e| (e[0] - pose.x).hypot(e[1] - pose.y) < WAYPOINT_REACHED_M);
+        self.arrived = self.flag
+            && action == NavAction::Approach
+            && (at_waypoint || same_approach_reached)
+            && aligned.as_deref().is_some_and(near_target);
+        self.previous.push((action, landmark.clone()));
         self.last_plan_pos = [pose.x, pose.y];
         self.stuck = 0;
         self.replan = None;
@@ -369,6 +412,35 @@ mod tests {
             };
             nav.agent.update_pose(moved, 1.0);
             assert_eq!(nav.trigger(), expect, "flag {flag}");
+        }
+    }
+
+    /// Flagged approach from 0.95 m before the sofa. With a table between (x 8.8–9.45 m) no cell the
+    /// robot fits on is nearer: the fresh waypoint is at its feet and it has arrived, though the
+    /// sofa is beyond [`REACH_M`]. Without the table the waypoint is ahead and it has not.
+    #[test]
+    fn a_flagged_approach_with_no_nearer_cell_has_arrived() {
+        for (table, arrived) in [(true, true), (false, false)] {
+            let mut nav = corridor();
+            let m = &mut nav.agent.map;
+            let (r, c) = m.spec.cell_of(0.0, 0.0).unwrap();
+            if table {
+                for row in r - 10..=r + 10 {
+                    for col in c + 176..c + 190 {
+                        m.set_class((row, col), CellClass::Obstacle);
+                    }
+                }
+            }
+            let [x, y] = m.spec.center(r, c + 171);
+            nav.agent.update_pose(Pose2 { x, y, yaw: 0.0 }, 1.0);
+            assert!(!nav.target_reached());
+            let p = nav.request("start", 0, 0.0);
+            let answer =
+                r#"{"Reason": "", "Action": "Approach", "Landmark": "sofa", "Flag": true}"#;
+            let rec = nav.complete(p, Ok(answer.into()), 0.0, ("test".into(), false), None);
+            assert!(rec.plan_error.is_none(), "{rec:?}");
+            let waypoint = rec.waypoint;
+            assert_eq!(nav.target_reached(), arrived, "table {table}: {waypoint:?}");
         }
     }
 }

@@ -75,6 +75,7 @@ impl Controller {
                     lookahead_m: c.lookahead_m,
                     goal_tolerance_m: c.goal_tolerance_m,
                     heading_tolerance_rad: c.heading_tolerance_rad,
+                    rotate_to_heading_rad: c.rotate_to_heading_rad,
                     slow_radius_m: c.slow_radius_m,
                     turn_slowdown: c.turn_slowdown,
                 },

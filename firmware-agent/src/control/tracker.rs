@@ -8,7 +8,9 @@
 //! around (the path keeps its clearance; the arc to a point past the corner need not).
 //! - **Pure pursuit**: curvature `κ = 2·y_l / L²` for the look-ahead point at `(x_l, y_l)` in the robot
 //!   frame, `L` its distance; `v = v_max / (1 + c_turn·|κ|)`, `ω = κ·v`, and `v` is reduced so `|ω| ≤ ω_max`.
-//!   A point behind the robot (`x_l < 0`) is turned to in place.
+//!   A point more than `rotate_to_heading` off the heading (at most 90°: behind the robot) is turned
+//!   to in place at up to `ω_max`, as Nav2's regulated pure pursuit does; a slow wide arc toward a
+//!   point far to the side wastes seconds and sweeps the footprint through more of the room.
 //! - **Rotate then forward** (the authors' discrete robot): turn in place while the heading error
 //!   exceeds `heading_tolerance`, then drive with a proportional heading correction.
 //!
@@ -32,6 +34,7 @@ pub struct TrackerParams {
     pub lookahead_m: f32,
     pub goal_tolerance_m: f32,
     pub heading_tolerance_rad: f32,
+    pub rotate_to_heading_rad: f32,
     pub slow_radius_m: f32,
     pub turn_slowdown: f32,
 }
@@ -162,7 +165,11 @@ impl Tracker {
         let (c, s) = (p.yaw.cos(), p.yaw.sin());
         let (xl, yl) = (c * dx + s * dy, -s * dx + c * dy);
         let l2 = dx * dx + dy * dy;
-        let arc = self.params.mode == TrackerMode::PurePursuit && xl > 0.0;
+        let rotate = self
+            .params
+            .rotate_to_heading_rad
+            .min(std::f32::consts::FRAC_PI_2);
+        let arc = self.params.mode == TrackerMode::PurePursuit && yl.atan2(xl).abs() <= rotate;
         let kappa = 2.0 * yl / l2.max(1e-9);
         // Arc length to the target: the arc turns through twice the angle between heading and chord.
         let length = if arc && kappa.abs() > 1e-4 {
@@ -222,7 +229,7 @@ impl Tracker {
         }
         match pp.mode {
             TrackerMode::PurePursuit => {
-                if xl < 0.0 {
+                if alpha.abs() > pp.rotate_to_heading_rad.min(std::f32::consts::FRAC_PI_2) {
                     return turn_in_place(alpha);
                 }
                 let l2 = (dx * dx + dy * dy).max(1e-6);
@@ -261,6 +268,7 @@ mod tests {
             lookahead_m: 0.4,
             goal_tolerance_m: 0.1,
             heading_tolerance_rad: 0.35,
+            rotate_to_heading_rad: 0.785,
             slow_radius_m: 0.6,
             turn_slowdown: 1.0,
         }

@@ -102,6 +102,14 @@ impl Window {
     pub fn contains(&self, (r, c): Cell) -> bool {
         r >= self.r0 && r < self.r1 && c >= self.c0 && c < self.c1
     }
+    /// Whether every cell of `inner` is in `self` (an empty `inner` always is).
+    pub fn holds(&self, inner: &Window) -> bool {
+        inner.is_empty()
+            || (self.r0 <= inner.r0
+                && self.c0 <= inner.c0
+                && self.r1 >= inner.r1
+                && self.c1 >= inner.c1)
+    }
     /// The smallest window holding both.
     pub fn union(&self, o: &Window) -> Window {
         if self.is_empty() {

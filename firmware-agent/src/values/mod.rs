@@ -273,7 +273,7 @@ impl ValueMaps {
     /// navigable yet).
     pub fn compute(&mut self, map: &WorldMap, q: &ValueQuery) -> Option<Waypoint> {
         let win = map.bounds();
-        if !win_contains(&win, &self.window) {
+        if !win.holds(&self.window) {
             // The map was cleared or recentred: forget values outside the new window.
             self.zero(self.window);
         }
@@ -425,14 +425,6 @@ impl ValueMaps {
             self.obstacle_dist[i] = f32::INFINITY;
         });
     }
-}
-
-fn win_contains(outer: &Window, inner: &Window) -> bool {
-    inner.is_empty()
-        || (outer.r0 <= inner.r0
-            && outer.c0 <= inner.c0
-            && outer.r1 >= inner.r1
-            && outer.c1 >= inner.c1)
 }
 
 /// Calls `f` on every cell index of `w`, row-major.

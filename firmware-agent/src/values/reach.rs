@@ -42,11 +42,11 @@ impl ReachScratch {
     }
 }
 
-/// Fills `reachable` over `win` (indexed like the grid) with the navigable cells 4-connected to
-/// `start` through open cells, where a cell is open when it is `navigable` and the robot fits on it
-/// (`footprint`, with `obstacle_dist` in metres), or it is `start`: the planner's traversable set.
-/// Cells of `win` not reached are set to `false`; cells outside `win` are not touched. `start` must
-/// lie in `win`.
+/// Fills `reachable` over `win` (indexed like the grid) with the navigable cells the robot fits on
+/// (`footprint`, with `obstacle_dist` in metres) 4-connected to `start` through open cells, where
+/// a cell is open when the planner may traverse it: `navigable` and the robot fits, or in the
+/// footprint's escape zone, or `start`. Cells of `win` not reached are set to `false`; cells outside
+/// `win` are not touched. `start` must lie in `win`.
 #[allow(clippy::too_many_arguments)]
 pub fn fill_reachable(
     spec: &GridSpec,
@@ -114,8 +114,18 @@ pub fn fill_reachable(
             }
         }
     }
+    // The escape zone is open to pass through, but a waypoint must be a cell the robot fits on.
+    let e = (footprint.escape_m / spec.resolution).ceil() as usize;
+    for r in sr.saturating_sub(e).max(win.r0)..(sr + e + 1).min(win.r1) {
+        for c in sc.saturating_sub(e).max(win.c0)..(sc + e + 1).min(win.c1) {
+            let i = r * cols + c;
+            if obstacle_dist[i] < footprint.contact_m {
+                reachable[i] = false;
+            }
+        }
+    }
     let si = sr * cols + sc;
-    reachable[si] = navigable[si];
+    reachable[si] = navigable[si] && obstacle_dist[si] >= footprint.contact_m;
 }
 
 /// Passes the reached cells of row `from` to the open cells of row `to` and fills their runs.
@@ -245,8 +255,9 @@ mod tests {
         assert_eq!(scratch.rounds, 3);
     }
 
-    /// The reachable set is the planner's: every reachable cell has a path, every other cell none,
-    /// on random grids with random clearances and a footprint that closes some cells.
+    /// The reachable set is the planner's: every reachable cell has a path, every other cell beyond
+    /// the escape zone none, on random grids with random clearances and a footprint that closes
+    /// some cells; no reachable cell is one the robot does not fit on.
     #[test]
     fn reachable_cells_are_exactly_those_the_planner_finds_a_path_to() {
         use crate::plan::{AStar, PlanError, PlanGrid, PlanParams};
@@ -304,10 +315,13 @@ mod tests {
             };
             for g in (0..n).step_by(7) {
                 let planned = astar.plan(grid, start, spec.cell_of_index(g), &params);
+                let (r, c) = spec.cell_of_index(g);
+                let in_escape = r.abs_diff(start.0).pow(2) + c.abs_diff(start.1).pow(2) <= 9;
                 if reach[g] {
                     reached += 1;
                     assert!(planned.is_ok(), "cell {g}: {planned:?}");
-                } else if nav[g] && g != spec.index(start.0, start.1) {
+                    assert!(clear[g] >= footprint.contact_m, "cell {g} is no waypoint");
+                } else if nav[g] && !in_escape {
                     assert!(
                         matches!(
                             planned,
