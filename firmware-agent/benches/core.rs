@@ -85,7 +85,7 @@ fn main() {
     );
 
     // Fully known areas: a 16 m x 16 m house (320 x 320 cells) and the whole 40 m x 40 m arena
-    // (800 x 800), 20 % obstacle cells, a trajectory across. The second is the worst case.
+    // (800 x 800), about 18 % obstacle cells in furniture blocks, a trajectory across. The second is the worst case.
     for (n, lawnmower) in [(320, false), (800, false), (800, true)] {
         fill_known(&mut agent, n);
         if lawnmower {
@@ -120,11 +120,16 @@ fn main() {
                     let [x, y] = spec.center(spec.rows / 2 + 10 + k, spec.cols / 2 + 3 * k + j);
                     agent.map.push_pose(x, y, 0.0);
                 }
+                // Cells of the furniture blocks there (a chair moved, a new view of a table), so
+                // the edits do not wall the robot in.
                 for j in 0..12 {
-                    let cell = (
-                        spec.rows / 2 - 50 + (k * 7 + j * 5) % 60,
-                        spec.cols / 2 + (k * 13 + j * 29) % 100,
-                    );
+                    let Some((br, bc)) = block_origin(
+                        (spec.rows / 2 - 50 + (k * 7 + j * 5) % 60) / 20,
+                        (spec.cols / 2 + (k * 13 + j * 29) % 100) / 20,
+                    ) else {
+                        continue;
+                    };
+                    let cell = (br + (k + j) % 9, bc + (k * j) % 9);
                     let class = if (k + j + recompute as usize).is_multiple_of(2) {
                         CellClass::Obstacle
                     } else {
@@ -164,17 +169,10 @@ fn decide(agent: &mut Agent, d: &Decision, recompute: bool) -> f64 {
 }
 
 /// Exploration: every decision sees a new strip of the house (3 columns on the right, 3 rows on
-/// top, 20 % obstacles), so the window grows each time. Baseline: the clearance transform over the
+/// top, [`furniture`]), so the window grows each time. Baseline: the clearance transform over the
 /// whole window (as before growth was folded in), then bands along the new cells only. The
 /// trajectory field is recomputed in both (a grown window changes its domain).
 fn growing(agent: &mut Agent, decisions: &[Decision]) {
-    let mut seed = 0x2545_F491u32;
-    let mut rnd = move || {
-        seed ^= seed << 13;
-        seed ^= seed >> 17;
-        seed ^= seed << 5;
-        seed
-    };
     for (what, recompute) in [("clearance recomputed", true), ("clearance kept", false)] {
         let mut dec = Vec::new();
         let (mut rows, mut cols) = (0, 0);
@@ -184,7 +182,7 @@ fn growing(agent: &mut Agent, decisions: &[Decision]) {
             let new_rows = (w.r0 - 3..w.r0).flat_map(|r| (w.c0..w.c1 + 3).map(move |c| (r, c)));
             let cells: Vec<_> = new_cols.chain(new_rows).collect();
             for cell in cells {
-                let class = if rnd().is_multiple_of(5) {
+                let class = if furniture(cell.0, cell.1) {
                     CellClass::Obstacle
                 } else {
                     CellClass::Navigable
@@ -282,20 +280,34 @@ fn split(agent: &Agent, cfg: &AgentConfig, action: NavAction) {
     );
 }
 
-/// Marks a centred `n x n` block of the grid known: 20 % obstacles (pseudo-random, fixed seed), the
-/// rest navigable, with a straight trajectory through the middle.
+/// Furniture: in each 1 m tile (20 x 20 cells), a 0.45 m block (9 x 9 cells) at a pseudo-random
+/// offset of 0-2 cells, in 9 tiles of 10: about 18 % obstacle cells, with gaps of at least 0.45 m
+/// the robot fits through (random single obstacle cells would leave no cell it fits on).
+fn furniture(r: usize, c: usize) -> bool {
+    block_origin(r / 20, c / 20)
+        .is_some_and(|(br, bc)| (br..br + 9).contains(&r) && (bc..bc + 9).contains(&c))
+}
+
+/// The top-left cell of tile `(tr, tc)`'s furniture block, if it has one.
+fn block_origin(tr: usize, tc: usize) -> Option<(usize, usize)> {
+    let mut h = (tr as u32).wrapping_mul(0x9E37_79B9) ^ (tc as u32).wrapping_mul(0x85EB_CA6B);
+    h ^= h >> 15;
+    h = h.wrapping_mul(0x2C1B_3C6D);
+    h ^= h >> 12;
+    let (dr, dc) = ((h % 3) as usize, ((h >> 8) % 3) as usize);
+    (!(h >> 16).is_multiple_of(10)).then_some((tr * 20 + dr, tc * 20 + dc))
+}
+
+/// Marks a centred `n x n` block of the grid known: [`furniture`] obstacles, the rest navigable,
+/// with a straight trajectory through the middle.
 fn fill_known(agent: &mut Agent, n: usize) {
     let spec = agent.map.spec;
     let (r0, c0) = ((spec.rows - n) / 2, (spec.cols - n) / 2);
-    let mut seed = 0x9E37_79B9u32;
     let (rc, cc) = spec.cell_of(agent.pose().x, agent.pose().y).unwrap();
     for r in r0..r0 + n {
         for c in c0..c0 + n {
-            seed ^= seed << 13;
-            seed ^= seed >> 17;
-            seed ^= seed << 5;
-            let near_robot = r.abs_diff(rc) <= 4 && c.abs_diff(cc) <= 4;
-            let class = if seed.is_multiple_of(5) && !near_robot {
+            let near_robot = r.abs_diff(rc) <= 8 && c.abs_diff(cc) <= 8;
+            let class = if furniture(r, c) && !near_robot {
                 CellClass::Obstacle
             } else {
                 CellClass::Navigable
