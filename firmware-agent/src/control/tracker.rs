@@ -1,7 +1,9 @@
 //! Path tracking: the A* path becomes references `(v_ref, ω_ref)` over the smoother's horizon.
 //!
 //! Both modes aim at a look-ahead point: the first path point at least `lookahead` from the robot,
-//! past the closest point reached so far (progress never goes back), else the path's end. The
+//! past the closest point reached so far (progress never goes back), else the path's end, chosen
+//! at the robot's pose and held over the horizon's roll-out (re-chosen per rolled pose, a near
+//! point passed within one step flipped the later references to the other side). The
 //! look-ahead shrinks to the farthest of the path points up to there that the robot can drive to
 //! without its footprint touching an obstacle — along the pure-pursuit arc, or the straight line
 //! after a turn in place — so the robot does not cut a corner into the furniture the path goes
@@ -41,6 +43,9 @@ pub struct TrackerParams {
 
 /// Proportional gain of in-place and heading-correction turns, 1/s.
 const K_HEADING: f32 = 2.0;
+
+/// The shortest look-ahead the fit test may shrink to: two cells.
+pub const MIN_LOOKAHEAD_M: f32 = 0.1;
 
 #[derive(Debug, Clone)]
 pub struct Tracker {
@@ -105,13 +110,16 @@ impl Tracker {
         out: &mut [Twist],
         fits: impl Fn(Pose2) -> bool,
     ) {
+        if self.path.is_empty() {
+            out.fill(Twist::ZERO);
+            return;
+        }
         self.progress = self.advance(pose, self.progress);
         let lookahead = self.clear_lookahead(pose, self.progress, &fits);
+        let target = self.path[self.target_index(pose, self.progress, lookahead)];
         let mut p = pose;
-        let mut progress = self.progress;
         for r in out.iter_mut() {
-            progress = self.advance(p, progress);
-            *r = self.command(p, progress, l, lookahead);
+            *r = self.command(p, target, l);
             p = Pose2 {
                 x: p.x + r.v * p.yaw.cos() * l.dt,
                 y: p.y + r.v * p.yaw.sin() * l.dt,
@@ -138,22 +146,28 @@ impl Tracker {
     }
 
     /// The look-ahead distance for `p`: the configured one if the robot can drive to its point,
-    /// else the distance to the farthest path point before it that it can drive to (the next
-    /// point if none: it is a cell away, and the safety layer guards the rest).
+    /// else the distance to the farthest path point before it that it can drive to, but at least
+    /// [`MIN_LOOKAHEAD_M`] (the safety layer guards the rest). A look-ahead point a few mm away
+    /// is passed within one step of the horizon's roll-out, whose later references then turned
+    /// the other way: the smoother averaged the two and the robot stood still, turning neither way.
     fn clear_lookahead(&self, p: Pose2, progress: usize, fits: &impl Fn(Pose2) -> bool) -> f32 {
         let lookahead = self.params.lookahead_m;
-        if self.path.is_empty() {
+        if self.path.is_empty() || lookahead <= MIN_LOOKAHEAD_M {
             return lookahead;
         }
         let far = self.target_index(p, progress, lookahead);
-        let near = (progress + 1).min(far);
+        let near = self.target_index(p, progress, MIN_LOOKAHEAD_M).min(far);
         let dist = |k: usize| (self.path[k][0] - p.x).hypot(self.path[k][1] - p.y);
         for k in (near..=far).rev() {
             if self.drivable(p, self.path[k], fits) {
-                return if k == far { lookahead } else { dist(k) };
+                return if k == far {
+                    lookahead
+                } else {
+                    dist(k).max(MIN_LOOKAHEAD_M)
+                };
             }
         }
-        dist(near).min(lookahead)
+        MIN_LOOKAHEAD_M
     }
 
     /// Whether the footprint fits all along the motion toward `target`: the pure-pursuit arc
@@ -205,7 +219,8 @@ impl Tracker {
         })
     }
 
-    fn command(&self, p: Pose2, progress: usize, l: &Limits, lookahead: f32) -> Twist {
+    /// The reference at `p` toward look-ahead point `target`.
+    fn command(&self, p: Pose2, target: [f32; 2], l: &Limits) -> Twist {
         let pp = &self.params;
         let Some(goal) = self.path.last() else {
             return Twist::ZERO;
@@ -214,7 +229,6 @@ impl Tracker {
         if d_goal < pp.goal_tolerance_m {
             return Twist::ZERO;
         }
-        let target = &self.path[self.target_index(p, progress, lookahead)];
         let (dx, dy) = (target[0] - p.x, target[1] - p.y);
         let (c, s) = (p.yaw.cos(), p.yaw.sin());
         let (xl, yl) = (c * dx + s * dy, -s * dx + c * dy);
