@@ -16,9 +16,10 @@ pub mod safety;
 pub mod tracker;
 pub mod watchdog;
 
-/// A 3 m x 2 m free map with a wall from x = 2.5 m (cells 50.. of 60), for the control tests.
+/// A 3 m x 2 m map (40 x 60 cells of 0.05 m, origin at 0) whose cells `(row, col)` are obstacles
+/// where `obstacle` says so and navigable elsewhere, for the control tests.
 #[cfg(test)]
-pub(crate) fn wall_map() -> crate::map::WorldMap {
+pub(crate) fn test_map(obstacle: impl Fn(usize, usize) -> bool) -> crate::map::WorldMap {
     use crate::map::{CellClass, GridSpec, WorldMap};
     let spec = GridSpec {
         rows: 40,
@@ -29,7 +30,7 @@ pub(crate) fn wall_map() -> crate::map::WorldMap {
     let mut m = WorldMap::new(spec, 1, 1, 1);
     for r in 0..40 {
         for c in 0..60 {
-            let class = if c >= 50 {
+            let class = if obstacle(r, c) {
                 CellClass::Obstacle
             } else {
                 CellClass::Navigable
@@ -38,6 +39,12 @@ pub(crate) fn wall_map() -> crate::map::WorldMap {
         }
     }
     m
+}
+
+/// [`test_map`] with a wall from x = 2.5 m (cells 50.. of 60).
+#[cfg(test)]
+pub(crate) fn wall_map() -> crate::map::WorldMap {
+    test_map(|_, c| c >= 50)
 }
 
 pub use controller::{ControlOutput, Controller};

@@ -342,28 +342,11 @@ mod tests {
     #[test]
     fn the_look_ahead_does_not_cut_a_corner_into_an_obstacle() {
         use crate::control::safety::SafetyLayer;
-        use crate::map::{CellClass, GridSpec, WorldMap};
         let l = limits();
-        let spec = GridSpec {
-            rows: 40,
-            cols: 60,
-            resolution: 0.05,
-            origin: [0.0, 0.0],
-        };
         // The box: x < 1 m, y > 1 m.
-        let mut map = WorldMap::new(spec, 1, 1, 1);
-        for r in 0..40 {
-            for c in 0..60 {
-                let class = if r < 20 && c < 20 {
-                    CellClass::Obstacle
-                } else {
-                    CellClass::Navigable
-                };
-                map.set_class((r, c), class);
-            }
-        }
+        let map = crate::control::test_map(|r, c| r < 20 && c < 20);
         let (radius, margin) = (0.17, 0.03);
-        let safety = SafetyLayer::new(radius, margin, spec.resolution, l);
+        let safety = SafetyLayer::new(radius, margin, map.spec.resolution, l);
         let to_box = |p: Pose2| (p.x - 1.0).max(0.0).hypot((1.0 - p.y).max(0.0));
         let run = |with_map: bool| {
             let mut t = Tracker::new(params(TrackerMode::PurePursuit), 256);

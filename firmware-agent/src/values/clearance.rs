@@ -173,46 +173,21 @@ impl ClearanceField {
             keep.0.saturating_sub(reach).max(start),
             (keep.1 + reach).min(end),
         );
-        let (band, strips) = match axis {
-            Axis::Rows => (
-                Window {
-                    r0: outer.0,
-                    r1: outer.1,
-                    ..win
-                },
-                [
-                    Window {
-                        r0: outer.0,
-                        r1: keep.0,
-                        ..win
-                    },
-                    Window {
-                        r0: keep.1,
-                        r1: outer.1,
-                        ..win
-                    },
-                ],
-            ),
-            Axis::Cols => (
-                Window {
-                    c0: outer.0,
-                    c1: outer.1,
-                    ..win
-                },
-                [
-                    Window {
-                        c0: outer.0,
-                        c1: keep.0,
-                        ..win
-                    },
-                    Window {
-                        c0: keep.1,
-                        c1: outer.1,
-                        ..win
-                    },
-                ],
-            ),
+        // `win` cut to `a..b` along the axis.
+        let span = |a: usize, b: usize| match axis {
+            Axis::Rows => Window {
+                r0: a,
+                r1: b,
+                ..win
+            },
+            Axis::Cols => Window {
+                c0: a,
+                c1: b,
+                ..win
+            },
         };
+        let band = span(outer.0, outer.1);
+        let strips = [span(outer.0, keep.0), span(keep.1, outer.1)];
         let cols = spec.cols;
         let mut k = 0;
         for s in strips {
