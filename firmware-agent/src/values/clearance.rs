@@ -117,32 +117,13 @@ impl ClearanceField {
             bounded_distance(spec, win, cap, edt, out, seeds);
             return;
         };
-        if let Some((lo, hi)) = changed {
-            self.band(spec, win, cap, edt, out, seeds, Axis::Rows, (lo, hi));
-        }
-        if win.c0 < o.c0 {
-            self.band(
-                spec,
-                win,
-                cap,
-                edt,
-                out,
-                seeds,
-                Axis::Cols,
-                (win.c0, o.c0 - 1),
-            );
-        }
-        if o.c1 < win.c1 {
-            self.band(
-                spec,
-                win,
-                cap,
-                edt,
-                out,
-                seeds,
-                Axis::Cols,
-                (o.c1, win.c1 - 1),
-            );
+        let bands = [
+            changed.map(|span| (Axis::Rows, span)),
+            (win.c0 < o.c0).then(|| (Axis::Cols, (win.c0, o.c0 - 1))),
+            (o.c1 < win.c1).then(|| (Axis::Cols, (o.c1, win.c1 - 1))),
+        ];
+        for (axis, span) in bands.into_iter().flatten() {
+            self.band(spec, win, cap, edt, out, seeds, axis, span);
         }
     }
 
