@@ -169,7 +169,8 @@ pub struct ControlConfig {
     /// Pure pursuit turns in place while the look-ahead point is more than this off the heading.
     pub rotate_to_heading_rad: f32,
     pub slow_radius_m: f32,
-    pub turn_slowdown: f32,
+    /// Pure pursuit slows on turns tighter than this radius, in proportion to the radius.
+    pub turn_min_radius_m: f32,
     pub w_track_v: f32,
     pub w_track_w: f32,
     pub w_smooth_v: f32,
@@ -548,7 +549,13 @@ impl AgentConfig {
             3.2,
         )?;
         check(af, "control.slow_radius_m", k.slow_radius_m, 0.001, 10.0)?;
-        check(af, "control.turn_slowdown", k.turn_slowdown, 0.0, 100.0)?;
+        check(
+            af,
+            "control.turn_min_radius_m",
+            k.turn_min_radius_m,
+            0.0,
+            100.0,
+        )?;
         for (key, w) in [
             ("control.w_track_v", k.w_track_v),
             ("control.w_track_w", k.w_track_w),

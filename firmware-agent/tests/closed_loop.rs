@@ -95,7 +95,9 @@ fn heuristic_agent_closes_the_loop_deterministically_on_the_mini_suites() {
 
 /// The agent on the continuous robot (20 Hz, tracker → QP → safety, back-up recovery) reaches the
 /// ObjNav and DDN goals of the mini suites. It used to freeze where a path grazed the safety
-/// margin (SR 0.00 on objnav-mini).
+/// margin (SR 0.00 on objnav-mini). Observing at 20 Hz must not fill the object arena (it did in
+/// objnav-mini-001 within a minute: a microwave on a counter lost its cells to the counter and was
+/// made again at every sighting, and one-cell shifts of a face between frames did not associate).
 #[test]
 fn the_agent_drives_the_continuous_robot_to_the_goals() {
     let base = std::env::temp_dir().join(format!("instructnav-continuous-{}", std::process::id()));
@@ -107,6 +109,17 @@ fn the_agent_drives_the_continuous_robot_to_the_goals() {
         );
         assert_eq!(s["robot"], "continuous");
         assert!(s["sr"].as_f64().unwrap() >= 0.66, "{suite}: {s}");
+        assert_eq!(s["episodes_with_full_map_arenas"], 0, "{suite}: {s}");
+        for ep in std::fs::read_dir(base.join(suite).join("episodes")).unwrap() {
+            let e: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(ep.unwrap().path()).unwrap()).unwrap();
+            let m = &e["map"];
+            assert_eq!(m["objects_refused"], 0, "{m}");
+            assert!(
+                m["objects"].as_u64().unwrap() <= m["max_objects"].as_u64().unwrap() / 2,
+                "{m}"
+            );
+        }
     }
     std::fs::remove_dir_all(&base).ok();
 }

@@ -139,6 +139,20 @@ pub trait RunnablePolicy: Policy {
     fn take_records(&mut self) -> Vec<serde_json::Value> {
         Vec::new()
     }
+    /// The agent's map at the end of the last episode: instances made, capacity events.
+    fn map_report(&self) -> Option<MapReport> {
+        None
+    }
+}
+
+/// What an episode's `map` entry says: how full the object arena got and what was refused.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct MapReport {
+    /// Instances owning at least one cell at the end.
+    pub objects: usize,
+    pub max_objects: usize,
+    #[serde(flatten)]
+    pub overflow: instructnav_agent::map::MapOverflow,
 }
 
 impl RunnablePolicy for ShortestPath {}
@@ -153,6 +167,14 @@ impl RunnablePolicy for instructnav_agent::io::sim_agent::AgentPolicy {
             .drain(..)
             .map(|r| serde_json::to_value(r).expect("records serialise"))
             .collect()
+    }
+    fn map_report(&self) -> Option<MapReport> {
+        let map = &self.agent().map;
+        Some(MapReport {
+            objects: map.live_objects(),
+            max_objects: map.max_objects(),
+            overflow: map.overflow,
+        })
     }
 }
 
@@ -203,6 +225,7 @@ pub fn run_cmd(
             .with_context(|| format!("cannot write {}", log_path.display()))?,
     );
     let (mut decisions, mut fallbacks, mut latencies) = (0usize, 0usize, Vec::new());
+    let mut overflowed = 0usize;
     for ep in &suite.episodes {
         let (house, scene) = cache.get(ep.house_seed, cfg);
         let r = match record {
@@ -230,8 +253,23 @@ pub fn run_cmd(
         log.flush()
             .with_context(|| format!("cannot write {}", log_path.display()))?;
         let marks = policy.marks();
+        let mut episode = serde_json::to_value(&r)?;
+        if let Some(m) = policy.map_report() {
+            if m.overflow.objects_refused + m.overflow.labels_refused > 0 {
+                overflowed += 1;
+                tracing::warn!(
+                    "{}: the map's arenas ran full ({} of {} object instances; {} new instances and {} new labels refused): raise [arena] max_objects / max_labels",
+                    ep.id,
+                    m.objects,
+                    m.max_objects,
+                    m.overflow.objects_refused,
+                    m.overflow.labels_refused
+                );
+            }
+            episode["map"] = serde_json::to_value(m)?;
+        }
         let file = ep_dir.join(format!("{}.json", ep.id));
-        std::fs::write(&file, serde_json::to_string_pretty(&r)? + "\n")
+        std::fs::write(&file, serde_json::to_string_pretty(&episode)? + "\n")
             .with_context(|| format!("cannot write {}", file.display()))?;
         let ov = Overlay {
             path: &r.path,
@@ -260,6 +298,7 @@ pub fn run_cmd(
     obj.insert("robot".into(), serde_json::to_value(mode)?);
     obj.insert("decisions".into(), decisions.into());
     obj.insert("fallbacks".into(), fallbacks.into());
+    obj.insert("episodes_with_full_map_arenas".into(), overflowed.into());
     obj.insert(
         "decision_latency_ms_median".into(),
         latencies.get(latencies.len() / 2).copied().into(),

@@ -77,7 +77,7 @@ impl Controller {
                     heading_tolerance_rad: c.heading_tolerance_rad,
                     rotate_to_heading_rad: c.rotate_to_heading_rad,
                     slow_radius_m: c.slow_radius_m,
-                    turn_slowdown: c.turn_slowdown,
+                    turn_min_radius_m: c.turn_min_radius_m,
                 },
                 cfg.arena.max_path_cells,
             ),

@@ -9,7 +9,11 @@
 //! after a turn in place — so the robot does not cut a corner into the furniture the path goes
 //! around (the path keeps its clearance; the arc to a point past the corner need not).
 //! - **Pure pursuit**: curvature `κ = 2·y_l / L²` for the look-ahead point at `(x_l, y_l)` in the robot
-//!   frame, `L` its distance; `v = v_max / (1 + c_turn·|κ|)`, `ω = κ·v`, and `v` is reduced so `|ω| ≤ ω_max`.
+//!   frame, `L` its distance; on a turn tighter than `turn_min_radius` the speed is scaled by the
+//!   radius, `v = v_max · min(1, 1 / (r_min·|κ|))` (Nav2's curvature regulation), `ω = κ·v`, and
+//!   `v` is reduced so `|ω| ≤ ω_max`. Gentle curves, such as the kinks of an 8-connected grid path,
+//!   are driven at full speed (a `v_max / (1 + |κ|)` rule halved the speed at a 1 m radius: the
+//!   robot explored at 0.18 m/s on average).
 //!   A point more than `rotate_to_heading` off the heading (at most 90°: behind the robot) is turned
 //!   to in place at up to `ω_max`, as Nav2's regulated pure pursuit does; a slow wide arc toward a
 //!   point far to the side wastes seconds and sweeps the footprint through more of the room.
@@ -38,7 +42,7 @@ pub struct TrackerParams {
     pub heading_tolerance_rad: f32,
     pub rotate_to_heading_rad: f32,
     pub slow_radius_m: f32,
-    pub turn_slowdown: f32,
+    pub turn_min_radius_m: f32,
 }
 
 /// Proportional gain of in-place and heading-correction turns, 1/s.
@@ -248,7 +252,8 @@ impl Tracker {
                 }
                 let l2 = (dx * dx + dy * dy).max(1e-6);
                 let kappa = 2.0 * yl / l2;
-                let mut v = (l.v_max / (1.0 + pp.turn_slowdown * kappa.abs())).min(v_cap);
+                let regulated = (1.0 / (pp.turn_min_radius_m * kappa.abs()).max(1e-6)).min(1.0);
+                let mut v = (l.v_max * regulated).min(v_cap);
                 if (kappa * v).abs() > l.w_max {
                     v = l.w_max / kappa.abs();
                 }
@@ -284,7 +289,7 @@ mod tests {
             heading_tolerance_rad: 0.35,
             rotate_to_heading_rad: 0.785,
             slow_radius_m: 0.6,
-            turn_slowdown: 1.0,
+            turn_min_radius_m: 0.9,
         }
     }
 

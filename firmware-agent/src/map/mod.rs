@@ -7,4 +7,4 @@ pub mod world;
 
 pub use grid::{Cell, GridSpec, Window};
 pub use labels::{LabelId, LabelTable};
-pub use world::{CellClass, ObjectInstance, WorldMap};
+pub use world::{CellClass, MapOverflow, ObjectInstance, WorldMap};

@@ -290,18 +290,46 @@ impl WorldMap {
         &self.objects
     }
 
-    /// Adds an instance of `label`; `None` (counted) when the instance arena is full.
+    /// The instance arena's capacity (`[arena] max_objects`).
+    pub fn max_objects(&self) -> usize {
+        self.max_objects
+    }
+
+    /// Adds an instance of `label`; `None` (counted) when the instance arena is full. Once the
+    /// arena's slots are all used, the slot of an instance left with no cell is reused: a small
+    /// object on a larger one (a microwave on a counter) loses its cells to the larger one's
+    /// detections and is made again at its next sighting, and those empty instances would
+    /// otherwise fill the arena.
     pub fn new_object(&mut self, label: LabelId, frame: u32) -> Option<usize> {
-        if self.objects.len() >= self.max_objects {
-            self.overflow.objects_refused += 1;
-            return None;
-        }
-        self.objects.push(ObjectInstance {
+        let fresh = ObjectInstance {
             label,
             cells: 0,
             last_seen: frame,
-        });
-        Some(self.objects.len() - 1)
+        };
+        if self.objects.len() < self.max_objects {
+            self.objects.push(fresh);
+            return Some(self.objects.len() - 1);
+        }
+        match self.objects.iter().position(|o| o.cells == 0) {
+            Some(id) => {
+                self.objects[id] = fresh;
+                Some(id)
+            }
+            None => {
+                self.overflow.objects_refused += 1;
+                None
+            }
+        }
+    }
+
+    /// Whether [`Self::new_object`] would succeed.
+    pub fn has_object_room(&self) -> bool {
+        self.objects.len() < self.max_objects || self.objects.iter().any(|o| o.cells == 0)
+    }
+
+    /// Instances that own at least one cell.
+    pub fn live_objects(&self) -> usize {
+        self.objects.iter().filter(|o| o.cells > 0).count()
     }
 
     /// Gives cell `cell` to instance `id` (taking it from any previous owner); the cell becomes seen.
@@ -424,14 +452,34 @@ mod tests {
         assert_ne!(m.epoch(), e);
     }
 
+    /// A full arena reuses the slot of an instance whose cells all went to another one.
+    #[test]
+    fn a_full_object_arena_reuses_the_slot_of_an_instance_with_no_cells() {
+        let mut m = WorldMap::new(spec(), 2, 4, 2);
+        let counter = m.labels.intern("counter").unwrap();
+        let microwave = m.labels.intern("microwave").unwrap();
+        let c = m.new_object(counter, 0).unwrap();
+        let w = m.new_object(microwave, 0).unwrap();
+        m.assign_object((2, 2), c, 0);
+        m.assign_object((2, 3), w, 0);
+        assert!(!m.has_object_room());
+        m.assign_object((2, 3), c, 1);
+        assert_eq!((m.objects()[c].cells, m.objects()[w].cells), (2, 0));
+        assert_eq!(m.live_objects(), 1);
+        assert_eq!(m.new_object(microwave, 2), Some(w));
+        assert_eq!(m.objects()[w].last_seen, 2);
+        assert_eq!(m.overflow.objects_refused, 0);
+    }
+
     #[test]
     fn object_capacity_and_trajectory_ring_are_counted() {
         let mut m = WorldMap::new(spec(), 1, 4, 2);
         let l = m.labels.intern("sofa").unwrap();
         let a = m.new_object(l, 0).unwrap();
+        m.assign_object((1, 1), a, 0);
+        assert!(!m.has_object_room());
         assert!(m.new_object(l, 0).is_none());
         assert_eq!(m.overflow.objects_refused, 1);
-        m.assign_object((1, 1), a, 0);
         m.assign_object((1, 1), a, 1);
         assert_eq!(m.objects()[a].cells, 1);
         assert_eq!(
