@@ -224,6 +224,7 @@ fn split(agent: &Agent, cfg: &AgentConfig, action: NavAction) {
         profile: cfg.values.profile,
         weights: Weights::ONES,
         footprint: agent.footprint(),
+        approach_radius_m: cfg.values.approach_radius_m,
     };
     let mut values = agent.values.clone();
     let mut wp = None;

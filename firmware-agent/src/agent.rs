@@ -479,6 +479,7 @@ impl Agent {
             profile: self.cfg.values.profile,
             weights: self.weights,
             footprint: self.footprint(),
+            approach_radius_m: self.cfg.values.approach_radius_m,
         };
         let params = self.plan_params();
         let outcome = plan_decision(&mut self.values, &mut self.planner, &self.map, &q, &params);

@@ -136,6 +136,9 @@ pub struct ValuesConfig {
     pub w_action: f32,
     pub w_trajectory: f32,
     pub w_intuition: f32,
+    /// Approach waypoints are chosen among the reachable cells this close to the landmark when
+    /// there are any (0: the argmax over the whole map, as the paper).
+    pub approach_radius_m: f32,
 }
 
 #[derive(Debug, Clone, Deserialize, PartialEq)]
@@ -515,6 +518,13 @@ impl AgentConfig {
         ] {
             check(af, key, w, 0.0, 100.0)?;
         }
+        check(
+            af,
+            "values.approach_radius_m",
+            v.approach_radius_m,
+            0.0,
+            100.0,
+        )?;
         check(af, "plan.value_cost", self.plan.value_cost, 0.0, 1000.0)?;
         check(
             af,

@@ -184,3 +184,36 @@ fn landmark_not_in_legend_is_an_all_zero_semantic_map() {
     assert!(!s.outcome.landmark_found);
     assert!(s.values.semantic.iter().all(|&v| v == 0.0));
 }
+
+/// The trajectory map, normalised over the map, can outweigh the semantic map's slope near the
+/// landmark: here the robot has driven the corridor up to the sofa, and the paper's argmax is the
+/// corridor's far end beyond it, 2.4 m from the sofa. With `approach_radius_m` the waypoint is the
+/// best reachable cell within that distance of it; the maps themselves are the same.
+#[test]
+fn an_approach_radius_keeps_the_waypoint_near_the_landmark() {
+    let run = |radius: f32| {
+        let wall = "#".repeat(70);
+        let sofa_row = format!("{}a{}", ".".repeat(40), ".".repeat(29));
+        let trajectory: Vec<[f32; 2]> = (5..39).map(|c| [c as f32 * 0.1 + 0.05, 0.15]).collect();
+        let json = serde_json::json!({
+            "resolution": 0.1, "origin": [0, 0],
+            "rows": [wall, sofa_row, sofa_row, sofa_row, ".".repeat(70), ".".repeat(70), wall],
+            "legend": {"a": "sofa"}, "robot": {"x": 3.85, "y": 0.15, "yaw": 0},
+            "trajectory": trajectory, "robot_radius_m": 0.05,
+            "action": "Approach", "landmark": "sofa", "approach_radius_m": radius
+        })
+        .to_string();
+        Scenario::from_json(&json, Path::new("x.json")).unwrap()
+    };
+    // The sofa: x in [4.0, 4.1], y in [0.3, 0.6].
+    let to_sofa = |s: &Scenario| {
+        let wp = s.outcome.waypoint.unwrap();
+        let dx = (4.0 - wp.x).max(wp.x - 4.1).max(0.0);
+        dx.hypot((0.3 - wp.y).max(wp.y - 0.6).max(0.0))
+    };
+    let (paper, near) = (run(0.0), run(0.8));
+    assert!(to_sofa(&paper) > 2.0, "{:?}", paper.outcome);
+    assert!(to_sofa(&near) <= 0.8, "{:?}", near.outcome);
+    assert!(near.outcome.error.is_none(), "{:?}", near.outcome);
+    assert_eq!(paper.values.fused, near.values.fused);
+}

@@ -1,5 +1,6 @@
 //! Property tests: on random maps every value map is in [0, 1] and zero off the navigable set, and
-//! the fused map is zero off it and bounded by the sum of the weights.
+//! the fused map is zero off it and bounded by the sum of the weights; the waypoint is the best
+//! reachable cell, or with an approach radius the best reachable cell that near the landmark.
 
 use instructnav_agent::config::ValueProfile;
 use instructnav_agent::dcon::NavAction;
@@ -16,6 +17,7 @@ type Case = (
     usize,
     bool,
     Option<f32>,
+    Option<f32>,
 );
 
 fn arb_case() -> impl Strategy<Value = Case> {
@@ -30,6 +32,7 @@ fn arb_case() -> impl Strategy<Value = Case> {
             0usize..8,
             any::<bool>(),
             proptest::option::of(-4.0f32..4.0),
+            proptest::option::of(0.2f32..1.5),
         )
     })
 }
@@ -37,7 +40,7 @@ fn arb_case() -> impl Strategy<Value = Case> {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(300))]
     #[test]
-    fn maps_are_bounded_and_zero_off_navigable((rows, cols, cells, visited, robot, action, reference, iyaw) in arb_case()) {
+    fn maps_are_bounded_and_zero_off_navigable((rows, cols, cells, visited, robot, action, reference, iyaw, radius) in arb_case()) {
         let spec = GridSpec { rows, cols, resolution: 0.25, origin: [0.0, 0.0] };
         let mut map = WorldMap::new(spec, 4, 4, 16);
         let sofa = map.labels.intern("sofa").unwrap();
@@ -65,6 +68,7 @@ proptest! {
             weights: Weights::ONES,
             // Closes the cells next to obstacles, except within two cells of the robot.
             footprint: Footprint { contact_m: 0.3, escape_m: 0.5 },
+            approach_radius_m: radius.unwrap_or(0.0),
         };
         let mut v = ValueMaps::new(spec, 0.5);
         let wp = v.compute(&map, &q);
@@ -83,9 +87,25 @@ proptest! {
         }
         let any_reachable = (0..spec.len()).any(|i| v.reachable[i]);
         prop_assert_eq!(wp.is_some(), any_reachable);
+        // Brute force: the cells within the approach radius of a sofa cell (centre to centre).
+        let sofa_cells: Vec<usize> = (0..spec.len()).filter(|&i| map.object_label(i) == Some(sofa)).collect();
+        let near = |i: usize| {
+            let (r, c) = spec.cell_of_index(i);
+            sofa_cells.iter().any(|&j| {
+                let (rj, cj) = spec.cell_of_index(j);
+                let d = (r as f32 - rj as f32).hypot(c as f32 - cj as f32) * spec.resolution;
+                d <= radius.unwrap_or(0.0) + 1e-4
+            })
+        };
+        let restricted = radius.is_some() && q.action == NavAction::Approach && !sofa_cells.is_empty();
+        let candidates: Vec<usize> = (0..spec.len()).filter(|&i| v.reachable[i]).collect();
+        let near_ones: Vec<usize> = candidates.iter().copied().filter(|&i| restricted && near(i)).collect();
         if let Some(w) = wp {
-            prop_assert!(v.reachable[spec.index(w.row, w.col)]);
-            prop_assert!((0..spec.len()).all(|i| !v.reachable[i] || v.fused[i] <= w.value));
+            let at = spec.index(w.row, w.col);
+            prop_assert!(v.reachable[at]);
+            let pool = if near_ones.is_empty() { &candidates } else { &near_ones };
+            prop_assert!(pool.contains(&at), "waypoint {:?} outside the approach radius", w);
+            prop_assert!(pool.iter().all(|&i| v.fused[i] <= w.value));
         }
     }
 }

@@ -341,6 +341,30 @@ mod tests {
         assert!(!t.set_path([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]));
     }
 
+    /// Curvature regulation: an arc wider than `turn_min_radius` is driven at full speed, a
+    /// tighter one at `v_max · r / r_min`.
+    #[test]
+    fn only_turns_tighter_than_the_minimum_radius_slow_the_robot() {
+        let l = limits();
+        let arc = |radius: f32| {
+            // Points on a circle through the robot, tangent to its heading (centre at (0, r)).
+            let mut t = Tracker::new(params(TrackerMode::PurePursuit), 256);
+            t.set_path((0..=60).map(|k| {
+                let phi = k as f32 * 0.02 / radius;
+                [radius * phi.sin(), radius * (1.0 - phi.cos())]
+            }));
+            let mut refs = [Twist::ZERO; 1];
+            t.references(Pose2::default(), &l, &mut refs, |_| true);
+            refs[0]
+        };
+        let wide = arc(2.0);
+        assert!((wide.v - l.v_max).abs() < 1e-4, "{wide:?}");
+        assert!((wide.w - wide.v / 2.0).abs() < 0.01, "{wide:?}");
+        let tight = arc(0.45);
+        assert!((tight.v - l.v_max * 0.45 / 0.9).abs() < 0.01, "{tight:?}");
+        assert!((tight.w * 0.45 - tight.v).abs() < 0.01, "{tight:?}");
+    }
+
     /// A path that keeps 0.225 m from a box while turning round its corner: pure pursuit with the
     /// full look-ahead cuts the corner into the footprint's margin; with the map's fit test the
     /// look-ahead shrinks there and the footprint keeps clear, and the robot still gets round.

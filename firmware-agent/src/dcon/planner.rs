@@ -146,14 +146,16 @@ impl HeuristicPlanner {
         }
     }
 
-    /// The objects an instruction points to, in priority order.
+    /// The objects an instruction points to, in priority order. An object named after "find",
+    /// "go to" or "look for" is the only goal (the "tv" of "find the tv monitor" once added the
+    /// movie-watching need's laptop, and the robot stopped at one); needs match whole words
+    /// ("eat" is not in "seat").
     pub fn targets_of(instruction: &str) -> (Vec<String>, bool) {
         let lower = normalise(instruction).trim_end_matches('.').to_string();
         let mut targets: Vec<String> = Vec::new();
-        let mut push = |t: &str| {
-            let t = t.to_string();
-            if !targets.contains(&t) {
-                targets.push(t);
+        let push = |targets: &mut Vec<String>, t: &str| {
+            if !targets.iter().any(|x| x == t) {
+                targets.push(t.to_string());
             }
         };
         // Step-by-step instructions end where to stop; that object is the goal, and the landmarks
@@ -165,7 +167,10 @@ impl HeuristicPlanner {
                 .is_some_and(|c| c.contains("exit the"));
         for marker in ["stop next to ", "stop at ", "stop by ", "stop near "] {
             if let Some(pos) = lower.rfind(marker) {
-                push(normalise(&lower[pos + marker.len()..]).as_str());
+                push(
+                    &mut targets,
+                    normalise(&lower[pos + marker.len()..]).as_str(),
+                );
                 return (targets, exit_first);
             }
         }
@@ -179,27 +184,26 @@ impl HeuristicPlanner {
                     .trim()
                     .to_string();
                 if !obj.is_empty() {
-                    push(&obj);
+                    push(&mut targets, &obj);
                 }
             }
         }
+        if targets.iter().any(|t| OBJECTS.contains(&t.as_str())) {
+            return (targets, exit_first);
+        }
+        let padded = format!(" {} ", lower.replace([',', '.', '!', '?'], " "));
         for (words, objects) in NEEDS {
-            if words.iter().any(|w| lower.contains(w)) {
+            if words.iter().any(|w| padded.contains(&format!(" {w} "))) {
                 for o in *objects {
-                    push(o);
+                    push(&mut targets, o);
                 }
             }
         }
         for o in OBJECTS {
             if lower.contains(o) {
-                push(o);
+                push(&mut targets, o);
             }
         }
-        let exit_first = lower.starts_with("exit")
-            || lower
-                .split(',')
-                .next()
-                .is_some_and(|c| c.contains("exit the"));
         (targets, exit_first)
     }
 }
@@ -352,8 +356,15 @@ mod tests {
     #[test]
     fn heuristic_targets_for_the_three_instruction_types() {
         assert_eq!(
-            HeuristicPlanner::targets_of("Find the tv monitor.").0[0],
-            "tv monitor"
+            HeuristicPlanner::targets_of("Find the tv monitor.").0,
+            ["tv monitor"],
+            "a named object is the only goal"
+        );
+        let (t, _) = HeuristicPlanner::targets_of("I would like to sit on a seat.");
+        assert!(!t.iter().any(|o| o == "fridge"), "{t:?}");
+        assert_eq!(
+            HeuristicPlanner::targets_of("I want to watch a movie.").0,
+            ["tv monitor", "laptop"]
         );
         let (t, exit) = HeuristicPlanner::targets_of(
             "Exit the bedroom, turn left, walk past the sofa and stop next to the fridge.",

@@ -58,6 +58,9 @@ pub struct ScenarioFile {
     /// Footprint radius for the planner's inflation (TurtleBot 4 by default).
     #[serde(default = "default_radius")]
     pub robot_radius_m: f32,
+    /// The agent's `[values] approach_radius_m`; 0 (the default) is the paper's argmax.
+    #[serde(default)]
+    pub approach_radius_m: f32,
 }
 
 fn default_hfov() -> f32 {
@@ -225,6 +228,7 @@ impl Scenario {
                 contact_m: file.robot_radius_m,
                 escape_m: ESCAPE_M,
             },
+            approach_radius_m: file.approach_radius_m,
         };
         let params = PlanParams {
             radius_m: file.robot_radius_m,

@@ -80,8 +80,8 @@ pub const NEIGHBOURS_8: [(isize, isize); 8] = [
     (1, 1),
 ];
 
-/// A half-open rectangle of cells `[r0, r1) x [c0, c1)`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// A half-open rectangle of cells `[r0, r1) x [c0, c1)`; the default is empty.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Window {
     pub r0: usize,
     pub c0: usize,
@@ -123,6 +123,18 @@ impl Window {
             c0: self.c0.min(o.c0),
             r1: self.r1.max(o.r1),
             c1: self.c1.max(o.c1),
+        }
+    }
+    /// `self` grown by `k` cells on every side, within `bounds` (an empty window stays empty).
+    pub fn grown(&self, k: usize, bounds: &Window) -> Window {
+        if self.is_empty() {
+            return *self;
+        }
+        Window {
+            r0: self.r0.saturating_sub(k).max(bounds.r0),
+            c0: self.c0.saturating_sub(k).max(bounds.c0),
+            r1: (self.r1 + k).min(bounds.r1),
+            c1: (self.c1 + k).min(bounds.c1),
         }
     }
     pub fn around(cell: Cell) -> Window {

@@ -6,7 +6,7 @@
 //! `Approach`: 0 everywhere (the semantic map leads). The robot's own cell has no bearing and gets 0.
 
 use super::cells::{NAVIGABLE, OBSTACLE};
-use super::{fill_window, mark_bearing, Cone, Pose2};
+use super::{mark_bearing, Cone, Pose2, Written};
 use crate::dcon::NavAction;
 use crate::map::{GridSpec, Window};
 use std::f32::consts::FRAC_PI_4;
@@ -20,15 +20,19 @@ pub fn compute(
     flags: &[u8],
     nav: &[bool],
     out: &mut [f32],
+    written: &mut Written,
 ) {
-    if action == NavAction::Explore {
-        frontier(spec, win, flags, out);
-        return;
-    }
     let Some(offset) = action.sector_offset() else {
-        fill_window(out, spec, win, 0.0);
+        if action == NavAction::Explore {
+            frontier(spec, win, flags, out);
+            written.0 = win;
+        } else {
+            written.zero(out, spec);
+        }
         return;
     };
+    // The sector pass writes every cell of the window, which holds what was written before.
+    written.0 = win;
     let cone = Cone::new(robot.yaw + offset, FRAC_PI_4);
     mark_bearing(spec, win, robot, nav, out, |dx, dy, _| {
         cone.contains(dx, dy)

@@ -19,6 +19,9 @@ pub struct CellFlags {
     pub flags: Vec<u8>,
     /// Indexed by the map's object layer (instance index + 1; entry 0 is "no instance").
     landmark_instance: Vec<bool>,
+    /// The smallest window holding every landmark cell of the last [`Self::classify`] (empty
+    /// without one).
+    pub landmark_bounds: Window,
 }
 
 impl CellFlags {
@@ -26,6 +29,7 @@ impl CellFlags {
         Self {
             flags: vec![0; spec.len()],
             landmark_instance: vec![false; u16::MAX as usize + 1],
+            landmark_bounds: Window::default(),
         }
     }
 
@@ -51,6 +55,7 @@ impl CellFlags {
         }
         let layers = map.layers();
         let cols = map.spec.cols;
+        let mut bounds = Window::default();
         for r in win.r0..win.r1 {
             let row = r * cols + win.c0..r * cols + win.c1;
             let cells = self.flags[row.clone()]
@@ -70,13 +75,15 @@ impl CellFlags {
             // of the vectorised one above.
             if any_landmark {
                 let owned = self.flags[row.clone()].iter_mut().zip(&layers.object[row]);
-                for (flag, &object) in owned {
+                for (c, (flag, &object)) in (win.c0..).zip(owned) {
                     if object != 0 && table[object as usize] {
                         *flag |= LANDMARK;
+                        bounds = bounds.union(&Window::around((r, c)));
                     }
                 }
             }
         }
+        self.landmark_bounds = bounds;
     }
 }
 
@@ -130,9 +137,12 @@ mod tests {
             }
         }
         assert_eq!(f.flags[spec.index(3, 3)] & LANDMARK, LANDMARK);
+        assert_eq!(f.landmark_bounds, Window::around((3, 3)));
         // Another query re-labels: the bed is the landmark now, the sofa is not.
         f.classify(&map, win, Some(bed), &mut nav);
         assert_eq!(f.flags[spec.index(3, 3)] & LANDMARK, 0);
         assert_eq!(f.flags[spec.index(3, 4)] & LANDMARK, LANDMARK);
+        f.classify(&map, win, None, &mut nav);
+        assert!(f.landmark_bounds.is_empty());
     }
 }

@@ -4,7 +4,8 @@
 //! Reference-code profile (the authors' released code): `m = 0.25 (m_s + m_a + m_i + m_t)`, clipped to
 //! [0.1, 1] on navigable cells, then 0 within 0.25 m of an obstacle.
 //! The waypoint is the argmax over the navigable cells the robot can reach; ties go to the cell
-//! nearest the robot, then row-major order.
+//! nearest the robot, then row-major order. [`argmax_where`] takes the argmax over a subset
+//! (an Approach's cells near the landmark) with the same tie-break.
 
 use super::{Pose2, ValueMaps, Waypoint, Weights, REFERENCE_CLIP, REFERENCE_OBSTACLE_CLEARANCE_M};
 use crate::map::{GridSpec, Window};
@@ -70,30 +71,69 @@ pub fn argmax(
     robot: Pose2,
 ) -> Option<Waypoint> {
     let cols = spec.cols;
-    let mut pick: Option<(f32, usize)> = None;
+    let mut pick = Pick::default();
     for r in (win.r0..win.r1).filter(|&r| row_max[r] == best) {
         let base = r * cols;
         for c in win.c0..win.c1 {
             let i = base + c;
-            if !(candidates[i] && fused[i] == best) {
-                continue;
-            }
-            let [x, y] = spec.center(r, c);
-            let d2 = (x - robot.x).powi(2) + (y - robot.y).powi(2);
-            if pick.is_none_or(|(bd, _)| d2 < bd) {
-                pick = Some((d2, i));
+            if candidates[i] && fused[i] == best {
+                pick.offer(best, i, spec, robot);
             }
         }
     }
-    pick.map(|(_, i)| {
-        let (row, col) = spec.cell_of_index(i);
-        let [x, y] = spec.center(row, col);
-        Waypoint {
-            row,
-            col,
-            x,
-            y,
-            value: fused[i],
+    pick.waypoint(fused, spec)
+}
+
+/// The argmax of `fused` over the cells of `win` that `keep` accepts, with [`argmax`]'s tie-break
+/// (one pass over the window; `None` when it accepts none).
+pub fn argmax_where(
+    fused: &[f32],
+    keep: impl Fn(usize) -> bool,
+    spec: &GridSpec,
+    win: Window,
+    robot: Pose2,
+) -> Option<Waypoint> {
+    let mut pick = Pick::default();
+    for r in win.r0..win.r1 {
+        let start = r * spec.cols + win.c0;
+        for (i, &value) in (start..).zip(&fused[start..r * spec.cols + win.c1]) {
+            if keep(i) {
+                pick.offer(value, i, spec, robot);
+            }
         }
-    })
+    }
+    pick.waypoint(fused, spec)
+}
+
+/// The best cell offered so far: the larger value, then the nearer to the robot, then the first
+/// offered (cells are offered in row-major order).
+#[derive(Default)]
+struct Pick(Option<(f32, f32, usize)>);
+
+impl Pick {
+    fn offer(&mut self, value: f32, i: usize, spec: &GridSpec, robot: Pose2) {
+        let (r, c) = spec.cell_of_index(i);
+        let [x, y] = spec.center(r, c);
+        let d2 = (x - robot.x).powi(2) + (y - robot.y).powi(2);
+        if self
+            .0
+            .is_none_or(|(bv, bd, _)| value > bv || (value == bv && d2 < bd))
+        {
+            self.0 = Some((value, d2, i));
+        }
+    }
+
+    fn waypoint(&self, fused: &[f32], spec: &GridSpec) -> Option<Waypoint> {
+        self.0.map(|(_, _, i)| {
+            let (row, col) = spec.cell_of_index(i);
+            let [x, y] = spec.center(row, col);
+            Waypoint {
+                row,
+                col,
+                x,
+                y,
+                value: fused[i],
+            }
+        })
+    }
 }

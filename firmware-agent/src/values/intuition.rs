@@ -2,7 +2,7 @@
 //! multimodal model picked, i.e. bearing within ±HFOV/2 (inclusive) of the view's yaw and distance from
 //! the robot at most the depth range. No choice (or `Stop`) gives 0 everywhere.
 
-use super::{fill_window, mark_bearing, Cone, IntuitionCone, Pose2};
+use super::{mark_bearing, Cone, IntuitionCone, Pose2, Written};
 use crate::map::{Cell, GridSpec, Window};
 
 /// The grid cell nearest a robot that stands off the grid (`None` for a non-finite pose); cells
@@ -23,18 +23,20 @@ pub fn compute(
     cone: Option<IntuitionCone>,
     nav: &[bool],
     out: &mut [f32],
+    written: &mut Written,
 ) {
+    // Only cells within the range can be 1: zero what the last cone wrote, test the square
+    // around the robot.
+    written.zero(out, spec);
     let Some(cone) = cone else {
-        fill_window(out, spec, win, 0.0);
         return;
     };
     let r2 = cone.range * cone.range;
     let view = Cone::new(cone.yaw, cone.hfov * 0.5);
-    // Only cells within the range can be 1: test the square around the robot, zero the rest.
-    fill_window(out, spec, win, 0.0);
     let Some(square) = range_square(spec, win, robot, cone.range) else {
         return;
     };
+    written.0 = square;
     mark_bearing(spec, square, robot, nav, out, |dx, dy, d2| {
         (d2 <= r2) & view.contains(dx, dy)
     });
@@ -87,7 +89,8 @@ mod tests {
     use super::*;
 
     /// The square around the robot holds every cell in range: same result as testing every cell,
-    /// for robots on the grid, near its edge and off it.
+    /// for robots on the grid, near its edge and off it, one cone after another on the same map
+    /// (each clears only what the one before wrote).
     #[test]
     fn restricting_to_the_range_square_changes_nothing() {
         let spec = GridSpec {
@@ -103,8 +106,11 @@ mod tests {
             c1: 77,
         };
         let nav: Vec<bool> = (0..spec.len()).map(|i| i % 7 != 3).collect();
+        // 0 inside the window (a map is 0 outside what it wrote), a marker outside it.
         let mut out = vec![0.5; spec.len()];
-        let mut brute = vec![0.5; spec.len()];
+        crate::values::fill_window(&mut out, &spec, win, 0.0);
+        let mut brute = out.clone();
+        let mut written = Written::default();
         for (x, y) in [
             (2.0, 1.0),
             (-0.95, -1.9),
@@ -120,7 +126,7 @@ mod tests {
                     hfov: 1.38,
                     range: 1.5,
                 };
-                compute(&spec, win, robot, Some(cone), &nav, &mut out);
+                compute(&spec, win, robot, Some(cone), &nav, &mut out, &mut written);
                 let view = Cone::new(yaw, 0.69);
                 mark_bearing(&spec, win, robot, &nav, &mut brute, |dx, dy, d2| {
                     (d2 <= 2.25) & view.contains(dx, dy)
@@ -130,6 +136,24 @@ mod tests {
             }
         }
         assert!(out.contains(&0.5), "cells outside the window untouched");
+        compute(
+            &spec,
+            win,
+            Pose2::default(),
+            None,
+            &nav,
+            &mut out,
+            &mut written,
+        );
+        assert!(
+            (0..spec.len()).all(|i| out[i]
+                == if win.contains(spec.cell_of_index(i)) {
+                    0.0
+                } else {
+                    0.5
+                }),
+            "no cone: all zero again"
+        );
     }
 
     /// `any_navigable` over the range square equals a scan of every cell, for robots on and off the

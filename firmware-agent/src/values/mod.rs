@@ -81,6 +81,10 @@ pub struct ValueQuery {
     pub weights: Weights,
     /// Where the robot fits: waypoint candidates are the cells it can reach on them.
     pub footprint: Footprint,
+    /// Approach: the waypoint is the best reachable cell within this many metres of the landmark
+    /// when there is one, else the argmax over the whole map; 0 takes the whole map's argmax, as
+    /// the paper does. Off without a semantic weight (the ablation removes the landmark's pull).
+    pub approach_radius_m: f32,
 }
 
 /// The chosen waypoint: the argmax of the fused map.
@@ -183,6 +187,9 @@ pub struct ValueMaps {
     footprint: Footprint,
     /// Stage timings of the last [`compute`](Self::compute).
     pub times: StageTimes,
+    written_semantic: Written,
+    written_action: Written,
+    written_intuition: Written,
 }
 
 impl ValueMaps {
@@ -214,6 +221,9 @@ impl ValueMaps {
             fused_max: 0.0,
             footprint: Footprint::NONE,
             times: StageTimes::default(),
+            written_semantic: Written::default(),
+            written_action: Written::default(),
+            written_intuition: Written::default(),
             window: Window {
                 r0: 0,
                 c0: 0,
@@ -304,7 +314,7 @@ impl ValueMaps {
         t.clearance_us = lap.next();
 
         let reference = q.profile == ValueProfile::ReferenceCode;
-        semantic::compute(
+        let scale = semantic::compute(
             &spec,
             win,
             q.landmark.is_some(),
@@ -314,6 +324,7 @@ impl ValueMaps {
             &mut self.edt,
             &mut self.dist,
             &mut self.semantic,
+            &mut self.written_semantic,
         );
         t.semantic_us = lap.next();
         trajectory::compute(
@@ -337,6 +348,7 @@ impl ValueMaps {
             flags,
             &self.navigable,
             &mut self.action,
+            &mut self.written_action,
         );
         t.action_us = lap.next();
         intuition::compute(
@@ -346,6 +358,7 @@ impl ValueMaps {
             q.intuition,
             &self.navigable,
             &mut self.intuition,
+            &mut self.written_intuition,
         );
         t.intuition_us = lap.next();
         self.footprint = q.footprint;
@@ -358,7 +371,7 @@ impl ValueMaps {
         };
         let best = fusion::fuse(self, win, weights, reference);
         t.fuse_us = lap.next();
-        let waypoint = best.and_then(|best| {
+        let mut waypoint = best.and_then(|best| {
             fusion::argmax(
                 &self.fused,
                 &self.reachable,
@@ -369,6 +382,29 @@ impl ValueMaps {
                 q.robot,
             )
         });
+        let near = scale
+            .filter(|_| {
+                q.action == NavAction::Approach
+                    && q.approach_radius_m > 0.0
+                    && (reference || weights.semantic > 0.0)
+            })
+            .map(|s| s.value_within(q.approach_radius_m));
+        if let (Some(near), Some(w)) = (near, waypoint) {
+            // The trajectory map, normalised over the whole map, outweighs the semantic map's
+            // slope near the landmark and sent approach waypoints to far corners of the house.
+            if self.semantic[spec.index(w.row, w.col)] < near {
+                let (reachable, semantic) = (&self.reachable, &self.semantic);
+                let k = (q.approach_radius_m / spec.resolution).ceil() as usize + 1;
+                waypoint = fusion::argmax_where(
+                    &self.fused,
+                    |i| reachable[i] && semantic[i] >= near,
+                    &spec,
+                    self.cells.landmark_bounds.grown(k, &win),
+                    q.robot,
+                )
+                .or(waypoint);
+            }
+        }
         t.argmax_us = lap.next();
         self.times = t;
         waypoint
@@ -414,6 +450,9 @@ impl ValueMaps {
         let spec = self.spec;
         self.trajectory_field.invalidate();
         self.clearance_field.invalidate();
+        self.written_semantic = Written::default();
+        self.written_action = Written::default();
+        self.written_intuition = Written::default();
         for_window(w, &spec, |i| {
             self.semantic[i] = 0.0;
             self.action[i] = 0.0;
@@ -435,6 +474,21 @@ pub(crate) fn for_window(w: Window, spec: &GridSpec, mut f: impl FnMut(usize)) {
         for c in w.c0..w.c1 {
             f(base + c);
         }
+    }
+}
+
+/// The part of a value map that may hold non-zero values; the rest is 0 (a map is only written
+/// inside the window, and zeroed over it when the window is given up). A map that comes out all
+/// zero — no landmark, an Approach's action map, no intuition — then clears only what was written
+/// since it was last zero, not the whole window (2.5 MB of stores each on the 800 x 800 grid).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Written(pub(crate) Window);
+
+impl Written {
+    /// Zeroes what may be non-zero; the map is all zero after.
+    pub(crate) fn zero(&mut self, out: &mut [f32], spec: &GridSpec) {
+        fill_window(out, spec, self.0, 0.0);
+        self.0 = Window::default();
     }
 }
 
@@ -554,6 +608,87 @@ pub fn wrap_angle(a: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// One `ValueMaps` kept over a sequence of decisions — actions, landmark or none, intuition or
+    /// none, an approach radius, a growing window — gives exactly the maps and the waypoint of a
+    /// fresh one each time (the kept fields and the zeroing of only what was written).
+    #[test]
+    fn kept_maps_equal_fresh_maps_over_mixed_decisions() {
+        use crate::map::CellClass;
+        let spec = GridSpec {
+            rows: 50,
+            cols: 70,
+            resolution: 0.1,
+            origin: [0.0, 0.0],
+        };
+        let mut map = WorldMap::new(spec, 4, 4, 64);
+        let sofa = map.labels.intern("sofa").unwrap();
+        let inst = map.new_object(sofa, 0).unwrap();
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let reveal =
+            |map: &mut WorldMap, rows: std::ops::Range<usize>, rnd: &mut dyn FnMut() -> u64| {
+                for r in rows {
+                    for c in 5..65 {
+                        match rnd() % 12 {
+                            0 => map.set_class((r, c), CellClass::Obstacle),
+                            1 if r > 20 => map.assign_object((r, c), inst, 0),
+                            _ => map.set_class((r, c), CellClass::Navigable),
+                        }
+                    }
+                }
+            };
+        reveal(&mut map, 10..25, &mut rnd);
+        let mut kept = ValueMaps::new(spec, 0.3);
+        for step in 0..36 {
+            if step % 6 == 5 {
+                // The window grows (and with it, once, the sofa appears).
+                let r0 = 25 + step / 6 * 4;
+                reveal(&mut map, r0..r0 + 4, &mut rnd);
+            }
+            let robot = Pose2 {
+                x: 1.0 + (rnd() % 40) as f32 * 0.1,
+                y: 3.0 + (rnd() % 10) as f32 * 0.1,
+                yaw: (rnd() % 628) as f32 * 0.01,
+            };
+            map.push_pose(robot.x, robot.y, robot.yaw);
+            let action = NavAction::ALL[(rnd() % NavAction::ALL.len() as u64) as usize]
+                .normalise(None)
+                .0;
+            let q = ValueQuery {
+                robot,
+                action,
+                landmark: (rnd() % 3 != 0).then_some(sofa),
+                intuition: (rnd() % 2 == 0).then(|| IntuitionCone {
+                    yaw: (rnd() % 628) as f32 * 0.01,
+                    hfov: 1.38,
+                    range: 1.5,
+                }),
+                profile: ValueProfile::Paper,
+                weights: Weights::ONES,
+                footprint: Footprint::NONE,
+                approach_radius_m: if step % 2 == 0 { 0.8 } else { 0.0 },
+            };
+            let wk = kept.compute(&map, &q);
+            let mut fresh = ValueMaps::new(spec, 0.3);
+            let wf = fresh.compute(&map, &q);
+            assert_eq!(wk, wf, "step {step}");
+            for (name, k, f) in [
+                ("semantic", &kept.semantic, &fresh.semantic),
+                ("action", &kept.action, &fresh.action),
+                ("trajectory", &kept.trajectory, &fresh.trajectory),
+                ("intuition", &kept.intuition, &fresh.intuition),
+                ("fused", &kept.fused, &fresh.fused),
+            ] {
+                assert!(k == f, "step {step}: {name} differs ({action:?})");
+            }
+        }
+    }
 
     /// The bit-row flood fill against a plain 8-connected, no-corner-cutting BFS, on random grids
     /// and windows wider than one 64-cell word, with the robot on open and on blocked cells.

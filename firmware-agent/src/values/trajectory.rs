@@ -199,6 +199,7 @@ mod tests {
             profile: ValueProfile::Paper,
             weights: Weights::ONES,
             footprint: Footprint::NONE,
+            approach_radius_m: 0.0,
         };
         let mut kept = ValueMaps::new(spec, 0.3);
         let (mut px, mut py) = (4.0f32, 2.0f32);
