@@ -30,6 +30,12 @@ pub const WAYPOINT_REACHED_M: f32 = 0.35;
 /// tasks are 1 m and more).
 pub const ARRIVED_MAX_M: f32 = 1.0;
 
+/// No progress: a robot that has stayed within this distance of one spot for
+/// [`PROGRESS_TIMEOUT_S`] re-plans (`no_progress`), as Nav2's progress checker does.
+pub const PROGRESS_RADIUS_M: f32 = 0.3;
+/// See [`PROGRESS_RADIUS_M`].
+pub const PROGRESS_TIMEOUT_S: f32 = 10.0;
+
 /// One decision, as written to `decisions.jsonl` and the `decision` topic.
 #[derive(Debug, Clone, Serialize)]
 pub struct DecisionRecord {
@@ -85,6 +91,9 @@ pub struct Navigator {
     arrived: bool,
     first_answer: Option<String>,
     last_plan_pos: [f32; 2],
+    /// Where and since when (stream seconds) the robot has stayed within [`PROGRESS_RADIUS_M`].
+    progress_at: [f32; 2],
+    progress_since: f32,
     /// Set by the caller when the robot is stuck (≥ 2 fires the `stuck` trigger).
     pub stuck: usize,
     /// Set by the caller on an external reason to re-plan (a pose jump); fires once.
@@ -108,6 +117,8 @@ impl Navigator {
             arrived: false,
             first_answer: None,
             last_plan_pos: [0.0; 2],
+            progress_at: [0.0; 2],
+            progress_since: 0.0,
             stuck: 0,
             replan: None,
             records: Vec::new(),
@@ -126,8 +137,26 @@ impl Navigator {
         self.arrived = false;
         self.first_answer = None;
         self.last_plan_pos = [start.x, start.y];
+        self.progress_at = [start.x, start.y];
+        self.progress_since = f32::NAN;
         self.stuck = 0;
         self.replan = None;
+    }
+
+    /// Called at the control rate with the stream clock: a robot that has stayed within
+    /// [`PROGRESS_RADIUS_M`] for [`PROGRESS_TIMEOUT_S`] re-plans. The stall test (commanded forward,
+    /// not moving) misses a robot that turns in place: held by the fit test it turned back and
+    /// forth on one spot for four minutes (objnav-val-043 on the continuous robot).
+    pub fn check_progress(&mut self, now_s: f32) {
+        let p = self.agent.pose();
+        let far = (p.x - self.progress_at[0]).hypot(p.y - self.progress_at[1]) > PROGRESS_RADIUS_M;
+        if far || self.progress_since.is_nan() {
+            self.progress_at = [p.x, p.y];
+            self.progress_since = now_s;
+        } else if now_s - self.progress_since >= PROGRESS_TIMEOUT_S && self.replan.is_none() {
+            self.replan = Some("no_progress");
+            self.progress_since = now_s;
+        }
     }
 
     pub fn instruction(&self) -> &str {
@@ -413,6 +442,33 @@ mod tests {
             nav.agent.update_pose(moved, 1.0);
             assert_eq!(nav.trigger(), expect, "flag {flag}");
         }
+    }
+
+    /// Ten seconds within 0.3 m of one spot re-plan once per ten seconds; moving on resets.
+    #[test]
+    fn standing_ten_seconds_in_one_spot_re_plans() {
+        let mut nav = corridor();
+        let p = nav.request("start", 0, 0.0);
+        let answer = r#"{"Reason": "", "Action": "Explore", "Landmark": "", "Flag": false}"#;
+        nav.complete(p, Ok(answer.into()), 0.0, ("test".into(), false), None);
+        let at = |nav: &mut Navigator, x: f32, t: f32| {
+            nav.agent.update_pose(Pose2 { x, y: 0.0, yaw: t }, t as f64);
+            nav.check_progress(t);
+        };
+        for k in 0..=99 {
+            at(&mut nav, 0.002 * k as f32, k as f32 * 0.1);
+        }
+        assert_eq!(nav.replan, None, "9.9 s");
+        at(&mut nav, 0.2, 10.0);
+        assert_eq!(nav.trigger(), Some("no_progress"));
+        nav.replan = None;
+        at(&mut nav, 0.25, 15.0);
+        assert_eq!(nav.replan, None, "fires once per timeout");
+        at(&mut nav, 0.6, 19.0);
+        at(&mut nav, 0.6, 28.0);
+        assert_eq!(nav.replan, None, "moved on at 19 s");
+        at(&mut nav, 0.6, 29.0);
+        assert_eq!(nav.replan, Some("no_progress"));
     }
 
     /// Flagged approach from 0.95 m before the sofa. With a table between (x 8.8–9.45 m) no cell the

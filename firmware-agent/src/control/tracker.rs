@@ -16,7 +16,10 @@
 //!   robot explored at 0.18 m/s on average).
 //!   A point more than `rotate_to_heading` off the heading (at most 90°: behind the robot) is turned
 //!   to in place at up to `ω_max`, as Nav2's regulated pure pursuit does; a slow wide arc toward a
-//!   point far to the side wastes seconds and sweeps the footprint through more of the room.
+//!   point far to the side wastes seconds and sweeps the footprint through more of the room. The
+//!   point an in-place turn started toward is held until the turn ends: the fit test's look-ahead
+//!   depends on the heading, and a turn that re-chose its point every tick swung between points
+//!   on either side and turned back and forth on the spot for minutes (objnav-val-043).
 //! - **Rotate then forward** (the authors' discrete robot): turn in place while the heading error
 //!   exceeds `heading_tolerance`, then drive with a proportional heading correction.
 //!
@@ -56,6 +59,8 @@ pub struct Tracker {
     pub params: TrackerParams,
     path: Vec<[f32; 2]>,
     progress: usize,
+    /// The path index an in-place turn is turning toward, held until the turn ends.
+    turning_to: Option<usize>,
 }
 
 impl Tracker {
@@ -64,6 +69,7 @@ impl Tracker {
             params,
             path: Vec::with_capacity(capacity),
             progress: 0,
+            turning_to: None,
         }
     }
 
@@ -72,6 +78,7 @@ impl Tracker {
     pub fn set_path(&mut self, points: impl IntoIterator<Item = [f32; 2]>) -> bool {
         self.path.clear();
         self.progress = 0;
+        self.turning_to = None;
         let cap = self.path.capacity();
         let mut complete = true;
         for p in points {
@@ -87,6 +94,7 @@ impl Tracker {
     pub fn clear(&mut self) {
         self.path.clear();
         self.progress = 0;
+        self.turning_to = None;
     }
 
     pub fn path(&self) -> &[[f32; 2]] {
@@ -119,8 +127,15 @@ impl Tracker {
             return;
         }
         self.progress = self.advance(pose, self.progress);
-        let lookahead = self.clear_lookahead(pose, self.progress, &fits);
-        let target = self.path[self.target_index(pose, self.progress, lookahead)];
+        let index = match self.turning_to.filter(|&k| k >= self.progress) {
+            Some(k) => k,
+            None => {
+                let lookahead = self.clear_lookahead(pose, self.progress, &fits);
+                self.target_index(pose, self.progress, lookahead)
+            }
+        };
+        let target = self.path[index];
+        self.turning_to = self.turns_in_place(pose, target).then_some(index);
         let mut p = pose;
         for r in out.iter_mut() {
             *r = self.command(p, target, l);
@@ -221,6 +236,21 @@ impl Tracker {
             };
             fits(q)
         })
+    }
+
+    /// Whether the reference toward `target` from `p` is a turn in place (pure pursuit: the point
+    /// is more than `rotate_to_heading` off the heading).
+    fn turns_in_place(&self, p: Pose2, target: [f32; 2]) -> bool {
+        let (dx, dy) = (target[0] - p.x, target[1] - p.y);
+        let (c, s) = (p.yaw.cos(), p.yaw.sin());
+        let alpha = (-s * dx + c * dy).atan2(c * dx + s * dy);
+        self.params.mode == TrackerMode::PurePursuit
+            && !self.goal_reached(p)
+            && alpha.abs()
+                > self
+                    .params
+                    .rotate_to_heading_rad
+                    .min(std::f32::consts::FRAC_PI_2)
     }
 
     /// The reference at `p` toward look-ahead point `target`.
@@ -363,6 +393,104 @@ mod tests {
         let tight = arc(0.45);
         assert!((tight.v - l.v_max * 0.45 / 0.9).abs() < 0.01, "{tight:?}");
         assert!((tight.w * 0.45 - tight.v).abs() < 0.01, "{tight:?}");
+    }
+
+    /// An in-place turn keeps its direction until it ends, on random paths between random boxes
+    /// (the fit test's look-ahead depends on the heading; re-chosen every tick, the point swung
+    /// from one side to the other and the robot turned back and forth on the spot).
+    #[test]
+    fn an_in_place_turn_never_reverses() {
+        use crate::control::safety::SafetyLayer;
+        let l = limits();
+        let mut x = 0x853c_49e6_748f_ea9bu64;
+        let mut rnd = move |n: u64| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x % n
+        };
+        let (mut turns, mut reversals) = (0, 0);
+        for _case in 0..60 {
+            let boxes: Vec<(usize, usize)> = (0..6)
+                .map(|_| (rnd(34) as usize, rnd(54) as usize))
+                .collect();
+            let map = crate::control::test_map(|r, c| {
+                boxes
+                    .iter()
+                    .any(|&(br, bc)| (br..br + 6).contains(&r) && (bc..bc + 6).contains(&c))
+            });
+            let safety = SafetyLayer::new(0.17, 0.03, map.spec.resolution, l);
+            // A polyline through random free points, sampled every 5 cm.
+            let free = |p: [f32; 2]| {
+                safety.fits_near(
+                    &map,
+                    Pose2 {
+                        x: p[0],
+                        y: p[1],
+                        yaw: 0.0,
+                    },
+                )(Pose2 {
+                    x: p[0],
+                    y: p[1],
+                    yaw: 0.0,
+                })
+            };
+            let corners: Vec<[f32; 2]> = (0..40)
+                .map(|_| [0.3 + rnd(240) as f32 * 0.01, 0.3 + rnd(140) as f32 * 0.01])
+                .filter(|&p| free(p))
+                .take(4)
+                .collect();
+            if corners.len() < 2 {
+                continue;
+            }
+            let mut pts = vec![corners[0]];
+            for w in corners.windows(2) {
+                let n = ((w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]) / 0.05).ceil() as usize;
+                pts.extend((1..=n).map(|k| {
+                    let t = k as f32 / n as f32;
+                    [
+                        w[0][0] + (w[1][0] - w[0][0]) * t,
+                        w[0][1] + (w[1][1] - w[0][1]) * t,
+                    ]
+                }));
+            }
+            let mut t = Tracker::new(params(TrackerMode::PurePursuit), 1024);
+            t.set_path(pts.iter().copied());
+            let mut p = Pose2 {
+                x: corners[0][0],
+                y: corners[0][1],
+                yaw: rnd(628) as f32 * 0.01,
+            };
+            let mut refs = [Twist::ZERO; 10];
+            let mut last_turn = 0.0f32;
+            for _ in 0..1500 {
+                if t.goal_reached(p) {
+                    break;
+                }
+                let fits = safety.fits_near(&map, p);
+                t.references(p, &l, &mut refs, &fits);
+                let r = refs[0];
+                if r.v == 0.0 && r.w != 0.0 {
+                    turns += 1;
+                    if last_turn * r.w < 0.0 {
+                        reversals += 1;
+                    }
+                    last_turn = r.w;
+                } else {
+                    last_turn = 0.0;
+                }
+                p = Pose2 {
+                    x: p.x + r.v * p.yaw.cos() * l.dt,
+                    y: p.y + r.v * p.yaw.sin() * l.dt,
+                    yaw: p.yaw + r.w * l.dt,
+                };
+            }
+        }
+        assert!(turns > 100, "the cases turn in place ({turns} ticks)");
+        assert_eq!(
+            reversals, 0,
+            "{reversals} reversals in {turns} in-place ticks"
+        );
     }
 
     /// A path that keeps 0.225 m from a box while turning round its corner: pure pursuit with the

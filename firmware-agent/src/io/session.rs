@@ -255,6 +255,9 @@ impl Session {
     /// brakes within its acceleration limits and then holds still.
     pub fn tick(&mut self, now: f64) -> Output {
         self.report.ticks += 1;
+        if self.started {
+            self.nav.check_progress(now as f32);
+        }
         let out = self.nav.agent.control(now);
         if out.watchdog.is_some() {
             self.report.watchdog_trips += 1;

@@ -353,6 +353,7 @@ impl AgentPolicy {
         if self.look_left > 0 {
             return self.look_continuous(ctx);
         }
+        self.nav.check_progress(ctx.time);
         if self.nav.flag && self.nav.target_reached() && last.v.abs() < 0.05 {
             return Command::Stop;
         }
