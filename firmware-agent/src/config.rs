@@ -17,11 +17,10 @@ pub const EMBEDDED_ROBOT_TOML: &str = include_str!("../../config/robots/turtlebo
 /// A configuration problem, always naming the file (and the key where there is one).
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read config file {file}: {source}")]
+    #[error("cannot read config file {file}: {reason}")]
     Io {
         file: PathBuf,
-        #[source]
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     #[error("invalid config file {file}: {message}")]
     Parse { file: PathBuf, message: String },
@@ -377,7 +376,7 @@ fn parse<T: serde::de::DeserializeOwned>(text: &str, file: &Path) -> Result<T, C
 fn read(file: &Path) -> Result<String, ConfigError> {
     std::fs::read_to_string(file).map_err(|source| ConfigError::Io {
         file: file.to_path_buf(),
-        source,
+        reason: source,
     })
 }
 

@@ -262,6 +262,13 @@ fn load_config(cli: &Cli, robot: Option<&PathBuf>) -> Result<AgentConfig> {
 /// User errors (bad files, unknown flags, unreachable endpoints) print as one `error:` line with their
 /// causes and exit 1; no stack trace, whatever RUST_BACKTRACE says.
 fn main() -> std::process::ExitCode {
+    // Rust ignores SIGPIPE, so printing into a closed pipe (`instructnav ... | head -1`) made
+    // `println!` panic; the default disposition ends the process quietly, as for other tools.
+    #[cfg(unix)]
+    // SAFETY: called first in `main`, before any thread exists; SIG_DFL is a valid disposition.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

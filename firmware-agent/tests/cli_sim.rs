@@ -146,3 +146,21 @@ fn episodes_and_baseline_run_with_summary() {
     assert!(!err.contains("panicked"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Output into a closed pipe (`instructnav ... | head -1`) ends the process without a panic.
+#[test]
+fn a_closed_stdout_pipe_is_no_panic() {
+    let out = tmp("pipe.json");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_instructnav"))
+        .args(["sim", "episodes", "--suite", "objnav-mini", "--out"])
+        .arg(&out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    std::fs::remove_file(&out).ok();
+}

@@ -7,11 +7,10 @@ pub const EMBEDDED_SIM_TOML: &str = include_str!("../../config/sim/objectnav.tom
 
 #[derive(Debug, thiserror::Error)]
 pub enum SimConfigError {
-    #[error("cannot read {file}: {source}")]
+    #[error("cannot read {file}: {reason}")]
     Io {
         file: PathBuf,
-        #[source]
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     #[error("invalid sim config {file}: {message}")]
     Parse { file: PathBuf, message: String },
@@ -89,7 +88,7 @@ impl SimConfig {
     pub fn load(file: &Path) -> Result<Self, SimConfigError> {
         let text = std::fs::read_to_string(file).map_err(|source| SimConfigError::Io {
             file: file.to_path_buf(),
-            source,
+            reason: source,
         })?;
         Self::from_str(&text, file)
     }

@@ -254,7 +254,7 @@ impl Suite {
     pub fn load(file: &Path) -> Result<Suite, SimError> {
         let text = std::fs::read_to_string(file).map_err(|source| SimError::Io {
             file: file.to_path_buf(),
-            source,
+            reason: source,
         })?;
         let s: Suite = serde_json::from_str(&text).map_err(|e| SimError::Malformed {
             file: file.to_path_buf(),

@@ -29,11 +29,10 @@ pub use scene::Scene;
 pub enum SimError {
     #[error("unknown suite `{0}` (expected one of: objnav-mini, vln-mini, ddn-mini, objnav-val, vln-val, ddn-val)")]
     UnknownSuite(String),
-    #[error("cannot read {file}: {source}")]
+    #[error("cannot read {file}: {reason}")]
     Io {
         file: std::path::PathBuf,
-        #[source]
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     #[error("malformed {file}: {message}")]
     Malformed {

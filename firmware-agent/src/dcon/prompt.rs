@@ -15,11 +15,10 @@ pub struct Templates {
 
 #[derive(Debug, thiserror::Error)]
 pub enum PromptError {
-    #[error("cannot read prompt template {file}: {source}")]
+    #[error("cannot read prompt template {file}: {reason}")]
     Io {
         file: std::path::PathBuf,
-        #[source]
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     #[error("prompt template {file} lacks the placeholder {placeholder}")]
     Missing {
@@ -57,7 +56,7 @@ impl Templates {
             if file.exists() {
                 *slot = std::fs::read_to_string(&file).map_err(|source| PromptError::Io {
                     file: file.clone(),
-                    source,
+                    reason: source,
                 })?;
             }
         }

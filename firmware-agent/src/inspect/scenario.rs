@@ -21,11 +21,10 @@ use std::path::{Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
-    #[error("cannot read scenario {file}: {source}")]
+    #[error("cannot read scenario {file}: {reason}")]
     Io {
         file: PathBuf,
-        #[source]
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     #[error("malformed scenario {file}: {message}")]
     Malformed { file: PathBuf, message: String },
@@ -86,7 +85,7 @@ impl Scenario {
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
         let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
             file: path.to_path_buf(),
-            source,
+            reason: source,
         })?;
         Self::from_json(&text, path)
     }

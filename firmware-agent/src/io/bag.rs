@@ -21,23 +21,21 @@ use std::sync::Arc;
 
 #[derive(Debug, thiserror::Error)]
 pub enum BagError {
-    #[error("{file}: {source}")]
+    #[error("{file}: {reason}")]
     Io {
         file: PathBuf,
-        #[source]
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     #[error("{file}: not an MCAP file (bad magic)")]
     NotMcap { file: PathBuf },
     #[error("{file}: {detail}")]
     Mcap { file: PathBuf, detail: String },
-    #[error("{file}: topic {topic}: cannot encode {type_name}: {source}")]
+    #[error("{file}: topic {topic}: cannot encode {type_name}: {reason}")]
     Encode {
         file: PathBuf,
         topic: String,
         type_name: String,
-        #[source]
-        source: cdr::CdrError,
+        reason: cdr::CdrError,
     },
     #[error("{file}: topic {topic}: no ros2msg schema for type {type_name}")]
     NoSchema {
@@ -137,7 +135,7 @@ impl Bag {
     pub fn open(path: &Path) -> Result<Bag, BagError> {
         let io = |source| BagError::Io {
             file: path.to_path_buf(),
-            source,
+            reason: source,
         };
         let file = File::open(path).map_err(io)?;
         // SAFETY: the map is read-only and private to this process; a file truncated by another
@@ -386,12 +384,12 @@ impl BagWriter {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|source| BagError::Io {
                 file: dir.to_path_buf(),
-                source,
+                reason: source,
             })?;
         }
         let file = File::create(path).map_err(|source| BagError::Io {
             file: path.to_path_buf(),
-            source,
+            reason: source,
         })?;
         let writer = mcap::WriteOptions::new()
             .profile("ros2")
@@ -467,7 +465,7 @@ impl BagWriter {
             file: self.path.clone(),
             topic: topic.to_string(),
             type_name: M::TYPE.to_string(),
-            source,
+            reason: source,
         });
         let r = r.and_then(|_| self.write_bytes(id, log_time_ns, log_time_ns, &buf));
         self.scratch = buf;
@@ -522,7 +520,7 @@ impl BagWriter {
         use std::io::Write;
         w.into_inner().flush().map_err(|source| BagError::Io {
             file: self.path.clone(),
-            source,
+            reason: source,
         })
     }
 }
