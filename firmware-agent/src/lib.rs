@@ -27,3 +27,14 @@ pub mod inspect;
 pub mod intuition;
 pub mod io;
 pub mod viz;
+
+/// A xorshift64 generator for tests: deterministic, no dependency, good enough for random grids.
+#[cfg(test)]
+pub(crate) fn xorshift(mut x: u64) -> impl FnMut() -> u64 {
+    move || {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        x
+    }
+}

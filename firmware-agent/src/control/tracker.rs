@@ -402,13 +402,8 @@ mod tests {
     fn an_in_place_turn_never_reverses() {
         use crate::control::safety::SafetyLayer;
         let l = limits();
-        let mut x = 0x853c_49e6_748f_ea9bu64;
-        let mut rnd = move |n: u64| {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            x % n
-        };
+        let mut next = crate::xorshift(0x853c_49e6_748f_ea9bu64);
+        let mut rnd = move |n: u64| next() % n;
         let (mut turns, mut reversals) = (0, 0);
         for _case in 0..60 {
             let boxes: Vec<(usize, usize)> = (0..6)

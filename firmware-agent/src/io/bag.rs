@@ -542,7 +542,7 @@ mod tests {
     /// `n` steps of a string, a twist and a 16 KB incompressible image: several chunks.
     fn sample(path: &Path, n: usize) {
         let mut w = BagWriter::create(path).unwrap();
-        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = crate::xorshift(0x2545_f491_4f6c_dd1du64);
         for i in 0..n {
             let t = i as u64 * 50_000_000;
             w.write(
@@ -561,14 +561,7 @@ mod tests {
                 ..Default::default()
             };
             w.write("/cmd_vel", t, &tw).unwrap();
-            let data = (0..16384)
-                .map(|_| {
-                    x ^= x << 13;
-                    x ^= x >> 7;
-                    x ^= x << 17;
-                    x as u8
-                })
-                .collect();
+            let data = (0..16384).map(|_| rnd() as u8).collect();
             let img = Image {
                 header: Header::new(t as f64 * 1e-9, "cam"),
                 data,

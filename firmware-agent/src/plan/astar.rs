@@ -471,13 +471,7 @@ mod tests {
             resolution: 0.05,
             origin: [0.0, 0.0],
         };
-        let mut x = 0x2545_f491_4f6c_dd1du64;
-        let mut rnd = move || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            x
-        };
+        let mut rnd = crate::xorshift(0x2545_f491_4f6c_dd1du64);
         let p = PlanParams {
             radius_m: 0.1,
             margin_m: 0.1,

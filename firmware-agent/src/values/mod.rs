@@ -624,13 +624,7 @@ mod tests {
         let mut map = WorldMap::new(spec, 4, 4, 64);
         let sofa = map.labels.intern("sofa").unwrap();
         let inst = map.new_object(sofa, 0).unwrap();
-        let mut x = 0x2545_f491_4f6c_dd1du64;
-        let mut rnd = move || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            x
-        };
+        let mut rnd = crate::xorshift(0x2545_f491_4f6c_dd1du64);
         let reveal =
             |map: &mut WorldMap, rows: std::ops::Range<usize>, rnd: &mut dyn FnMut() -> u64| {
                 for r in rows {
@@ -663,8 +657,8 @@ mod tests {
             let q = ValueQuery {
                 robot,
                 action,
-                landmark: (rnd() % 3 != 0).then_some(sofa),
-                intuition: (rnd() % 2 == 0).then(|| IntuitionCone {
+                landmark: (!rnd().is_multiple_of(3)).then_some(sofa),
+                intuition: rnd().is_multiple_of(2).then(|| IntuitionCone {
                     yaw: (rnd() % 628) as f32 * 0.01,
                     hfov: 1.38,
                     range: 1.5,
@@ -700,13 +694,7 @@ mod tests {
             resolution: 0.1,
             origin: [0.0, 0.0],
         };
-        let mut x = 0x9e37_79b9_7f4a_7c15u64;
-        let mut rnd = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            x
-        };
+        let mut rnd = crate::xorshift(0x9e37_79b9_7f4a_7c15u64);
         for trial in 0..200 {
             let mut v = ValueMaps::new(spec, 0.3);
             let density = 10 + (trial % 5) as u64 * 10;

@@ -279,13 +279,7 @@ mod tests {
             value_cost: 1.0,
             lethal_cost: 50.0,
         };
-        let mut x = 0x9e37_79b9_7f4a_7c15u64;
-        let mut rnd = move || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            x
-        };
+        let mut rnd = crate::xorshift(0x9e37_79b9_7f4a_7c15u64);
         let mut scratch = ReachScratch::new(&spec);
         let mut astar = AStar::new(spec, 8 * n, n);
         let mut reach = vec![false; n];

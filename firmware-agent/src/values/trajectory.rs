@@ -174,16 +174,10 @@ mod tests {
             origin: [0.0, 0.0],
         };
         let mut map = WorldMap::new(spec, 4, 4, 64);
-        let mut x = 0x1234_5678_9abc_def1u64;
-        let mut rnd = move || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            x
-        };
+        let mut rnd = crate::xorshift(0x1234_5678_9abc_def1u64);
         for r in 2..38 {
             for c in 3..85 {
-                let class = if rnd() % 5 == 0 {
+                let class = if rnd().is_multiple_of(5) {
                     CellClass::Obstacle
                 } else {
                     CellClass::Navigable
