@@ -363,6 +363,9 @@ impl Navigator {
             && aligned.as_deref().is_some_and(near_target);
         self.previous.push((action, landmark.clone()));
         self.last_plan_pos = [pose.x, pose.y];
+        // A new plan gets its own 10 s (a robot that stood while a slow planner answered would
+        // otherwise re-plan at once).
+        self.progress_since = f32::NAN;
         self.stuck = 0;
         self.replan = None;
         self.records.push(DecisionRecord {
@@ -469,6 +472,12 @@ mod tests {
         assert_eq!(nav.replan, None, "moved on at 19 s");
         at(&mut nav, 0.6, 29.0);
         assert_eq!(nav.replan, Some("no_progress"));
+        // The decision it leads to starts the clock again, however long the robot stood.
+        let p = nav.request("no_progress", 0, 29.0);
+        nav.complete(p, Ok(answer.into()), 0.0, ("test".into(), false), None);
+        at(&mut nav, 0.6, 45.0);
+        at(&mut nav, 0.6, 54.0);
+        assert_eq!(nav.replan, None, "9 s since the decision");
     }
 
     /// Flagged approach from 0.95 m before the sofa. With a table between (x 8.8–9.45 m) no cell the
