@@ -118,7 +118,7 @@ impl Navigator {
             first_answer: None,
             last_plan_pos: [0.0; 2],
             progress_at: [0.0; 2],
-            progress_since: 0.0,
+            progress_since: f32::NAN,
             stuck: 0,
             replan: None,
             records: Vec::new(),

@@ -196,13 +196,10 @@ impl Tracker {
         const STEP_M: f32 = 0.025;
         let (dx, dy) = (target[0] - p.x, target[1] - p.y);
         let (c, s) = (p.yaw.cos(), p.yaw.sin());
-        let (xl, yl) = (c * dx + s * dy, -s * dx + c * dy);
+        let [xl, yl] = robot_frame(p, target);
         let l2 = dx * dx + dy * dy;
-        let rotate = self
-            .params
-            .rotate_to_heading_rad
-            .min(std::f32::consts::FRAC_PI_2);
-        let arc = self.params.mode == TrackerMode::PurePursuit && yl.atan2(xl).abs() <= rotate;
+        let arc = self.params.mode == TrackerMode::PurePursuit
+            && yl.atan2(xl).abs() <= self.rotate_limit();
         let kappa = 2.0 * yl / l2.max(1e-9);
         // Arc length to the target: the arc turns through twice the angle between heading and chord.
         let length = if arc && kappa.abs() > 1e-4 {
@@ -241,16 +238,17 @@ impl Tracker {
     /// Whether the reference toward `target` from `p` is a turn in place (pure pursuit: the point
     /// is more than `rotate_to_heading` off the heading).
     fn turns_in_place(&self, p: Pose2, target: [f32; 2]) -> bool {
-        let (dx, dy) = (target[0] - p.x, target[1] - p.y);
-        let (c, s) = (p.yaw.cos(), p.yaw.sin());
-        let alpha = (-s * dx + c * dy).atan2(c * dx + s * dy);
+        let [xl, yl] = robot_frame(p, target);
         self.params.mode == TrackerMode::PurePursuit
             && !self.goal_reached(p)
-            && alpha.abs()
-                > self
-                    .params
-                    .rotate_to_heading_rad
-                    .min(std::f32::consts::FRAC_PI_2)
+            && yl.atan2(xl).abs() > self.rotate_limit()
+    }
+
+    /// How far off the heading a look-ahead point is turned to in place (at most 90°: behind).
+    fn rotate_limit(&self) -> f32 {
+        self.params
+            .rotate_to_heading_rad
+            .min(std::f32::consts::FRAC_PI_2)
     }
 
     /// The reference at `p` toward look-ahead point `target`.
@@ -263,9 +261,7 @@ impl Tracker {
         if d_goal < pp.goal_tolerance_m {
             return Twist::ZERO;
         }
-        let (dx, dy) = (target[0] - p.x, target[1] - p.y);
-        let (c, s) = (p.yaw.cos(), p.yaw.sin());
-        let (xl, yl) = (c * dx + s * dy, -s * dx + c * dy);
+        let [xl, yl] = robot_frame(p, target);
         let alpha = yl.atan2(xl);
         let turn_in_place = |a: f32| Twist {
             v: 0.0,
@@ -277,9 +273,10 @@ impl Tracker {
         }
         match pp.mode {
             TrackerMode::PurePursuit => {
-                if alpha.abs() > pp.rotate_to_heading_rad.min(std::f32::consts::FRAC_PI_2) {
+                if alpha.abs() > self.rotate_limit() {
                     return turn_in_place(alpha);
                 }
+                let (dx, dy) = (target[0] - p.x, target[1] - p.y);
                 let l2 = (dx * dx + dy * dy).max(1e-6);
                 let kappa = 2.0 * yl / l2;
                 let regulated = (1.0 / (pp.turn_min_radius_m * kappa.abs()).max(1e-6)).min(1.0);
@@ -300,6 +297,13 @@ impl Tracker {
             }
         }
     }
+}
+
+/// `target` in the frame of the robot at `p`: x ahead, y to the left.
+fn robot_frame(p: Pose2, target: [f32; 2]) -> [f32; 2] {
+    let (dx, dy) = (target[0] - p.x, target[1] - p.y);
+    let (c, s) = (p.yaw.cos(), p.yaw.sin());
+    [c * dx + s * dy, -s * dx + c * dy]
 }
 
 #[cfg(test)]
@@ -417,18 +421,12 @@ mod tests {
             let safety = SafetyLayer::new(0.17, 0.03, map.spec.resolution, l);
             // A polyline through random free points, sampled every 5 cm.
             let free = |p: [f32; 2]| {
-                safety.fits_near(
-                    &map,
-                    Pose2 {
-                        x: p[0],
-                        y: p[1],
-                        yaw: 0.0,
-                    },
-                )(Pose2 {
+                let at = Pose2 {
                     x: p[0],
                     y: p[1],
                     yaw: 0.0,
-                })
+                };
+                safety.fits_near(&map, at)(at)
             };
             let corners: Vec<[f32; 2]> = (0..40)
                 .map(|_| [0.3 + rnd(240) as f32 * 0.01, 0.3 + rnd(140) as f32 * 0.01])

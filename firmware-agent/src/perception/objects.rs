@@ -134,9 +134,11 @@ impl ObjectScratch {
             self.overlap[id] = 0;
         }
         self.touched.clear();
-        let full = !map.has_object_room();
         let target = match best {
-            Some((count, id)) if full || count as f32 >= min_overlap * n as f32 => {
+            // A full arena (checked only when the overlap falls short: it scans the table).
+            Some((count, id))
+                if count as f32 >= min_overlap * n as f32 || !map.has_object_room() =>
+            {
                 stats.objects_merged += 1;
                 Some(id)
             }
