@@ -4,6 +4,7 @@
 
 mod support;
 
+use instructnav_models::local::common::LoadOptions;
 use instructnav_models::local::gemma3::{argmax, Gemma3};
 use instructnav_models::local::tokenizer::GgufTokenizer;
 use instructnav_models::local::{LocalBackend, LocalConfig};
@@ -34,7 +35,7 @@ fn greedy(m: &Gemma3, ids: &[u32], n: usize) -> Vec<u32> {
 
 #[test]
 fn tokenizer_model_requantization_and_prefix_cache() {
-    let (m, ct) = Gemma3::load(&gguf(), 512, true).unwrap();
+    let (m, ct) = Gemma3::load(&gguf(), LoadOptions::new(512)).unwrap();
     assert_eq!(m.requantized, 81, "every Q5_0 tensor re-quantized");
     assert_eq!(m.context, 512);
     let tk = GgufTokenizer::from_gguf(&ct).unwrap();
@@ -62,12 +63,31 @@ fn tokenizer_model_requantization_and_prefix_cache() {
     let out = greedy(&m, &ids, 3);
     assert_eq!(tk.decode(&out).unwrap(), " 6,", "{out:?}");
     // Q5_0 -> Q8_0 keeps the greedy output of the file as shipped.
-    let (plain, _) = Gemma3::load(&gguf(), 512, false).unwrap();
+    let opts = LoadOptions::new(512);
+    let (plain, _) = Gemma3::load(
+        &gguf(),
+        LoadOptions {
+            requantize: false,
+            ..opts
+        },
+    )
+    .unwrap();
     assert_eq!(plain.requantized, 0);
     let ids = tk
         .encode("The robot walked into the kitchen and", true)
         .unwrap();
-    assert_eq!(greedy(&m, &ids, 12), greedy(&plain, &ids, 12));
+    let ours = greedy(&m, &ids, 12);
+    assert_eq!(ours, greedy(&plain, &ids, 12));
+    // The packed Q8_0 kernels keep the greedy output of candle's own.
+    let (unpacked, _) = Gemma3::load(
+        &gguf(),
+        LoadOptions {
+            packed_q8: false,
+            ..opts
+        },
+    )
+    .unwrap();
+    assert_eq!(ours, greedy(&unpacked, &ids, 12));
     // A cache cut back to a shared prefix continues exactly like a fresh run.
     let a = tk
         .encode("The robot walked into the kitchen and saw", true)
@@ -75,7 +95,7 @@ fn tokenizer_model_requantization_and_prefix_cache() {
     let mut cache = m.new_cache();
     m.forward(&a, &mut cache).unwrap();
     let shared = ids.len();
-    cache.truncate(shared - 1).unwrap();
+    cache.truncate(shared - 1);
     let resumed = m.forward(&ids[shared - 1..], &mut cache).unwrap();
     let fresh = m.forward(&ids, &mut m.new_cache()).unwrap();
     let d = (resumed - fresh)
@@ -96,6 +116,7 @@ fn backend(prefix_cache: bool) -> LocalBackend {
             template: "plain".into(),
             context: 1024,
             requantize: true,
+            packed_q8: true,
             prefix_cache,
             reason_tokens: 16,
         },
@@ -134,7 +155,7 @@ fn constrained_answers_parse_and_use_allowed_values() {
 
 #[test]
 fn bad_files_are_named() {
-    let e = Gemma3::load(Path::new("/nonexistent/model.gguf"), 512, true)
+    let e = Gemma3::load(Path::new("/nonexistent/model.gguf"), LoadOptions::new(512))
         .err()
         .unwrap()
         .to_string();
@@ -146,7 +167,10 @@ fn bad_files_are_named() {
     std::fs::create_dir_all(&dir).unwrap();
     let junk = dir.join("junk.gguf");
     std::fs::write(&junk, b"not a gguf file at all").unwrap();
-    let e = Gemma3::load(&junk, 512, true).err().unwrap().to_string();
+    let e = Gemma3::load(&junk, LoadOptions::new(512))
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("junk.gguf"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }

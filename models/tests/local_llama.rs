@@ -8,6 +8,7 @@ mod support;
 
 use candle_core::quantized::{gguf_file, GgmlDType, QTensor};
 use candle_core::{Device, Tensor};
+use instructnav_models::local::common::LoadOptions;
 use instructnav_models::local::model::LocalModel;
 use instructnav_models::local::tokenizer::GgufTokenizer;
 use instructnav_models::local::{LocalBackend, LocalConfig};
@@ -18,7 +19,7 @@ const HIDDEN: usize = 32;
 const HEADS: usize = 4;
 const KV_HEADS: usize = 2;
 const LAYERS: usize = 2;
-const FFN: usize = 48;
+const FFN: usize = 64;
 const SPECIALS: [&str; 5] = [
     "<|begin_of_text|>",
     "<|end_of_text|>",
@@ -136,6 +137,11 @@ fn write_tiny_hf(dir: &Path, gguf: &Path) -> serde_json::Value {
 }
 
 fn write_tiny_llama(dir: &Path) -> PathBuf {
+    write_tiny_llama_as(dir, GgmlDType::F32)
+}
+
+/// The tiny Llama GGUF with its matrices stored as `dtype` (norms stay F32).
+fn write_tiny_llama_as(dir: &Path, dtype: GgmlDType) -> PathBuf {
     let dev = Device::Cpu;
     let (tokens, merges, types) = vocab();
     let n_vocab = tokens.len();
@@ -144,7 +150,12 @@ fn write_tiny_llama(dir: &Path) -> PathBuf {
     let mut add = |name: String, shape: &[usize], std: f32| {
         seed += 1;
         let t = random(seed, shape, std, &dev);
-        tensors.push((name, QTensor::quantize(&t, GgmlDType::F32).unwrap()));
+        let dt = if shape.len() == 2 {
+            dtype
+        } else {
+            GgmlDType::F32
+        };
+        tensors.push((name, QTensor::quantize(&t, dt).unwrap()));
     };
     let head_dim = HIDDEN / HEADS;
     add("token_embd.weight".into(), &[n_vocab, HIDDEN], 0.5);
@@ -222,9 +233,20 @@ fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
 
 #[test]
 fn forward_matches_candle_quantized_llama_and_the_cache_resumes() {
-    let dir = tmp("llama-fwd");
-    let path = write_tiny_llama(&dir);
-    let (ours, _) = LocalModel::load(&path, 256, false).unwrap();
+    matches_candle_quantized_llama("llama-fwd", GgmlDType::F32, 1e-4);
+}
+
+/// Q8_0 weights run on the packed int8 kernels (on an x86-64 CPU with AVX2), the reference on
+/// candle's own.
+#[test]
+fn packed_q8_forward_matches_candle_quantized_llama() {
+    matches_candle_quantized_llama("llama-q8", GgmlDType::Q8_0, 1e-4);
+}
+
+fn matches_candle_quantized_llama(name: &str, dtype: GgmlDType, tol: f32) {
+    let dir = tmp(name);
+    let path = write_tiny_llama_as(&dir, dtype);
+    let (ours, _) = LocalModel::load(&path, LoadOptions::new(256)).unwrap();
     assert_eq!(ours.arch(), "llama");
     let mut f = std::fs::File::open(&path).unwrap();
     let ct = gguf_file::Content::read(&mut f).unwrap();
@@ -251,7 +273,7 @@ fn forward_matches_candle_quantized_llama_and_the_cache_resumes() {
     let spread = b.abs().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();
     assert!(spread > 0.1, "logits carry signal: {spread}");
     assert!(
-        max_diff(&a, &b) < 1e-4,
+        max_diff(&a, &b) < tol,
         "prompt logits differ by {}",
         max_diff(&a, &b)
     );
@@ -263,12 +285,12 @@ fn forward_matches_candle_quantized_llama_and_the_cache_resumes() {
         .squeeze(0)
         .unwrap();
     assert!(
-        max_diff(&a, &b) < 1e-4,
+        max_diff(&a, &b) < tol,
         "step logits differ by {}",
         max_diff(&a, &b)
     );
     // Cut back to a shared prefix: resumes like a fresh run.
-    cache.truncate(4).unwrap();
+    cache.truncate(4);
     let resumed = ours.forward(&ids[4..], &mut cache).unwrap();
     let fresh = ours.forward(&ids, &mut ours.new_cache()).unwrap();
     assert!(max_diff(&resumed, &fresh) < 1e-5);
@@ -282,7 +304,7 @@ fn safetensors_checkpoint_matches_candle_llama() {
     let hf = dir.join("hf");
     std::fs::create_dir_all(&hf).unwrap();
     let config = write_tiny_hf(&hf, &gguf);
-    let (ours, tok) = LocalModel::load(&hf, 256, false).unwrap();
+    let (ours, tok) = LocalModel::load(&hf, LoadOptions::new(256)).unwrap();
     assert_eq!(tok.bos, config["bos_token_id"].as_u64().unwrap() as u32);
     assert_eq!(tok.encode("the", true).unwrap()[0], tok.bos);
     use candle_transformers::models::llama as reference;
@@ -329,7 +351,10 @@ fn safetensors_checkpoint_matches_candle_llama() {
     );
     // A missing tensor is named with the file.
     std::fs::remove_file(hf.join("tokenizer.json")).unwrap();
-    let e = LocalModel::load(&hf, 256, false).err().unwrap().to_string();
+    let e = LocalModel::load(&hf, LoadOptions::new(256))
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("tokenizer.json"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -373,6 +398,7 @@ fn backend_gives_a_constrained_answer_with_the_llama3_template() {
             template: "llama3".into(),
             context: 512,
             requantize: true,
+            packed_q8: true,
             prefix_cache: true,
             reason_tokens: 8,
         },
@@ -418,7 +444,7 @@ fn an_unknown_architecture_is_named() {
     let arch = gguf_file::Value::String("mamba".into());
     gguf_file::write(&mut f, &[("general.architecture", &arch)], &[]).unwrap();
     drop(f);
-    let e = LocalModel::load(&path, 256, false)
+    let e = LocalModel::load(&path, LoadOptions::new(256))
         .err()
         .unwrap()
         .to_string();

@@ -11,7 +11,7 @@
 //! - With a JSON schema in the request (the DCoN answer), decoding is grammar-constrained
 //!   ([`super::grammar`]) and always yields a parsable answer with allowed values.
 
-use super::common::KvCache;
+use super::common::{KvCache, LoadOptions};
 use super::gemma3::argmax;
 use super::grammar::{free_string_token, segments, Segment, Trie};
 use super::model::LocalModel;
@@ -40,6 +40,11 @@ pub struct LocalConfig {
     /// Re-quantize Q5_0 tensors to Q8_0 at load (faster on CPU; same greedy output).
     #[serde(default = "yes")]
     pub requantize: bool,
+    /// Pack Q8_0 weights for this CPU's int8 dot-product instructions (AVX-512 VNNI, AVX-VNNI or
+    /// AVX2, chosen at run time; ~3x faster generation and ~10x faster prompts here). Off, or on
+    /// a CPU without them: candle's kernels.
+    #[serde(default = "yes")]
+    pub packed_q8: bool,
     #[serde(default = "yes")]
     pub prefix_cache: bool,
     /// Token budget of a constrained free-text field (the DCoN `Reason`).
@@ -102,8 +107,15 @@ impl LocalBackend {
                 cfg.template
             )));
         }
-        let (model, tok) = LocalModel::load(&cfg.model, cfg.context, cfg.requantize)
-            .map_err(|e| err(e.to_string()))?;
+        let (model, tok) = LocalModel::load(
+            &cfg.model,
+            LoadOptions {
+                context: cfg.context,
+                requantize: cfg.requantize,
+                packed_q8: cfg.packed_q8,
+            },
+        )
+        .map_err(|e| err(e.to_string()))?;
         let n = model.vocab().min(tok.vocab_size());
         let mut mask = vec![f32::NEG_INFINITY; model.vocab()];
         for (m, piece) in mask.iter_mut().zip(&tok.pieces).take(n) {
@@ -147,14 +159,15 @@ impl LocalBackend {
     /// Runs the prompt, reusing the prefix cache; returns the cache and the last logits.
     fn prefill(&mut self, ids: &[u32]) -> Result<(KvCache, Tensor), BackendError> {
         let t0 = Instant::now();
-        let (mut cache, start) = match (&self.prefix, self.cfg.prefix_cache) {
-            (Some((prev, cache)), true) => {
+        // Taken, not shared: this pass writes into the cache in place (a failed pass leaves no
+        // half-written prefix behind).
+        let (mut cache, start) = match (self.prefix.take(), self.cfg.prefix_cache) {
+            (Some((prev, mut cache)), true) => {
                 let lcp = prev.iter().zip(ids).take_while(|(a, b)| a == b).count();
                 // At least one token must run, for its logits.
                 let keep = lcp.min(ids.len() - 1).min(cache.len());
-                let mut c = cache.clone();
-                c.truncate(keep).map_err(|e| self.err(e))?;
-                (c, keep)
+                cache.truncate(keep);
+                (cache, keep)
             }
             _ => (self.model.new_cache(), 0),
         };
@@ -169,7 +182,8 @@ impl LocalBackend {
             ..Default::default()
         };
         if self.cfg.prefix_cache {
-            self.prefix = Some((ids.to_vec(), cache.clone()));
+            let kept = cache.fork().map_err(|e| self.err(e))?;
+            self.prefix = Some((ids.to_vec(), kept));
         }
         Ok((cache, logits))
     }

@@ -13,17 +13,75 @@ pub enum ModelError {
     Candle(#[from] candle_core::Error),
 }
 
-/// Keys and values per layer, `(1, n_kv_head, positions, head_dim)`.
-#[derive(Clone, Default)]
+/// How a local model is built.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LoadOptions {
+    /// Positions the model may use (RoPE tables and masks are sized to this).
+    pub context: usize,
+    /// Gemma 3: re-quantize Q5_0 tensors to Q8_0 at load.
+    pub requantize: bool,
+    /// Pack Q8_0 weights for this CPU's int8 dot-product instructions ([`super::q8`]); off:
+    /// candle's kernels for every weight.
+    pub packed_q8: bool,
+}
+
+impl LoadOptions {
+    /// `context` positions, re-quantized and packed.
+    pub fn new(context: usize) -> Self {
+        Self {
+            context,
+            requantize: true,
+            packed_q8: true,
+        }
+    }
+}
+
+/// Keys and values per layer, in buffers `(1, n_kv_head, capacity, head_dim)` that a forward
+/// pass writes in place: a decoding step appends one position instead of copying the cache. The
+/// capacity doubles as needed, up to the model's context.
+///
+/// Not `Clone`: two caches sharing buffers would overwrite each other; [`KvCache::fork`] copies.
+#[derive(Default)]
 pub struct KvCache {
-    pub(crate) layers: Vec<Option<(Tensor, Tensor)>>,
+    pub(crate) layers: Vec<Option<LayerKv>>,
     len: usize,
+}
+
+/// One layer's key and value buffers; positions `0..len` of the owning cache are valid.
+pub(crate) struct LayerKv {
+    k: Tensor,
+    v: Tensor,
+}
+
+impl LayerKv {
+    /// New buffers of `cap` positions shaped like `like` (`(1, n_kv, _, head_dim)`), holding a
+    /// copy of positions `0..keep` of `from`.
+    fn with_capacity(
+        like: &Tensor,
+        cap: usize,
+        from: Option<&LayerKv>,
+        keep: usize,
+    ) -> candle_core::Result<Self> {
+        let (_, n_kv, _, head_dim) = like.dims4()?;
+        let zeros = || Tensor::zeros((1, n_kv, cap, head_dim), like.dtype(), like.device());
+        let new = LayerKv {
+            k: zeros()?,
+            v: zeros()?,
+        };
+        if let Some(old) = from.filter(|_| keep > 0) {
+            new.k
+                .slice_set(&old.k.narrow(2, 0, keep)?.contiguous()?, 2, 0)?;
+            new.v
+                .slice_set(&old.v.narrow(2, 0, keep)?.contiguous()?, 2, 0)?;
+        }
+        Ok(new)
+    }
 }
 
 impl KvCache {
     pub fn new(layers: usize) -> Self {
         Self {
-            layers: vec![None; layers],
+            layers: (0..layers).map(|_| None).collect(),
             len: 0,
         }
     }
@@ -33,17 +91,27 @@ impl KvCache {
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }
-    /// Keeps the first `n` positions (a shared prompt prefix).
-    pub fn truncate(&mut self, n: usize) -> candle_core::Result<()> {
-        if n >= self.len {
-            return Ok(());
-        }
-        for (k, v) in self.layers.iter_mut().flatten() {
-            *k = k.narrow(2, 0, n)?;
-            *v = v.narrow(2, 0, n)?;
-        }
-        self.len = n;
-        Ok(())
+    /// Keeps the first `n` positions (a shared prompt prefix); the next forward pass overwrites
+    /// the rest.
+    pub fn truncate(&mut self, n: usize) {
+        self.len = self.len.min(n);
+    }
+
+    /// An independent copy of the valid positions.
+    pub fn fork(&self) -> candle_core::Result<Self> {
+        let layers = self
+            .layers
+            .iter()
+            .map(|l| {
+                l.as_ref()
+                    .map(|l| LayerKv::with_capacity(&l.k, l.k.dims()[2], Some(l), self.len))
+                    .transpose()
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(Self {
+            layers,
+            len: self.len,
+        })
     }
 
     /// Before a forward pass of `l` tokens: at least one token, within `context`, and a cache
@@ -73,6 +141,33 @@ impl KvCache {
     pub(crate) fn advance(&mut self, l: usize) {
         self.len += l;
     }
+}
+
+/// Smallest capacity of a layer's buffers, in positions.
+const MIN_KV_CAPACITY: usize = 256;
+
+/// Writes `k`, `v` (`(1, n_kv, l, head_dim)`) at positions `past..past+l` of a layer's buffers
+/// (growing them, at most to `context`) and returns views of positions `0..past+l`.
+fn append_kv(
+    slot: &mut Option<LayerKv>,
+    k: &Tensor,
+    v: &Tensor,
+    past: usize,
+    context: usize,
+) -> candle_core::Result<(Tensor, Tensor)> {
+    let need = past + k.dims()[2];
+    let cap = slot.as_ref().map_or(0, |s| s.k.dims()[2]);
+    if cap < need {
+        let cap = need
+            .next_power_of_two()
+            .max(MIN_KV_CAPACITY)
+            .min(context.max(need));
+        *slot = Some(LayerKv::with_capacity(k, cap, slot.as_ref(), past)?);
+    }
+    let s = slot.as_ref().expect("allocated above");
+    s.k.slice_set(&k.contiguous()?, 2, past)?;
+    s.v.slice_set(&v.contiguous()?, 2, past)?;
+    Ok((s.k.narrow(2, 0, need)?, s.v.narrow(2, 0, need)?))
 }
 
 /// RoPE `(cos, sin)` tables, `(context, head_dim / 2)`: angle `pos · base^(-2i/d) / factor_i`
@@ -143,32 +238,177 @@ pub fn gguf_arch(ct: &gguf_file::Content) -> String {
         .unwrap_or_default()
 }
 
-/// Grouped-query attention of one layer for `l` new positions: appends `k`, `v`
-/// (`(1, n_kv, l, head_dim)`) to the layer's cache `kv`, then `softmax(q kᵀ / sqrt(head_dim) + mask) v`
-/// with every key/value head shared by `n_head / n_kv` query heads. Returns `(1, l, n_head·head_dim)`.
-pub fn attend(
+/// Grouped-query attention of one layer for `l` new positions after `past` cached ones: writes
+/// `k`, `v` (`(1, n_kv, l, head_dim)`) into the layer's cache `kv`, then
+/// `softmax(q kᵀ / sqrt(head_dim) + mask) v`, every key/value head shared by `n_head / n_kv`
+/// query heads. Returns `(1, l, n_head·head_dim)`.
+///
+/// The keys and values are read in place, one product per query head, never repeated into a
+/// copy. Per head, so that each product has the same shape whatever else is stacked with it:
+/// candle's matmul rounds differently for other shapes (stacked heads, a stride-0 broadcast),
+/// and a prefix resumed from the cache would then no longer give the logits of a fresh run.
+pub(crate) fn attend(
     q: &Tensor,
-    k: Tensor,
-    v: Tensor,
-    kv: &mut Option<(Tensor, Tensor)>,
+    k: &Tensor,
+    v: &Tensor,
+    kv: &mut Option<LayerKv>,
+    past: usize,
+    context: usize,
     mask: Option<&Tensor>,
 ) -> candle_core::Result<Tensor> {
     let (_, n_head, l, head_dim) = q.dims4()?;
-    let n_kv = k.dims()[1];
-    let (k, v) = match kv.take() {
-        Some((pk, pv)) => (Tensor::cat(&[&pk, &k], 2)?, Tensor::cat(&[&pv, &v], 2)?),
-        None => (k, v),
+    let rep = n_head / k.dims()[1];
+    let (k, v) = append_kv(kv, k, v, past, context)?;
+    let per_head = |f: &dyn Fn(usize) -> candle_core::Result<Tensor>| {
+        let heads = (0..n_head)
+            .map(f)
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        Tensor::cat(&heads, 1)
     };
-    *kv = Some((k.clone(), v.clone()));
-    let rep = n_head / n_kv;
-    let k = candle_transformers::utils::repeat_kv(k, rep)?.contiguous()?;
-    let v = candle_transformers::utils::repeat_kv(v, rep)?.contiguous()?;
-    let mut att = (q.matmul(&k.t()?)? / (head_dim as f64).sqrt())?;
+    let scores = per_head(&|h| q.narrow(1, h, 1)?.matmul(&k.narrow(1, h / rep, 1)?.t()?))?;
+    let mut att = (scores / (head_dim as f64).sqrt())?;
     if let Some(m) = mask {
         att = att.broadcast_add(m)?;
     }
     let att = candle_nn::ops::softmax_last_dim(&att)?;
-    att.matmul(&v)?
+    per_head(&|h| att.narrow(1, h, 1)?.matmul(&v.narrow(1, h / rep, 1)?))?
         .transpose(1, 2)?
         .reshape((1, l, n_head * head_dim))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn det(shape: (usize, usize, usize, usize), seed: usize) -> Tensor {
+        let n = shape.0 * shape.1 * shape.2 * shape.3;
+        let v: Vec<f32> = (0..n)
+            .map(|i| (((i + seed) * 2654435761) % 1000) as f32 / 500.0 - 1.0)
+            .collect();
+        Tensor::from_vec(v, shape, &Device::Cpu).unwrap()
+    }
+
+    /// The reference: keys and values concatenated and repeated per query head.
+    fn naive(q: &Tensor, k: &Tensor, v: &Tensor, mask: Option<&Tensor>) -> Tensor {
+        let (_, n_head, l, d) = q.dims4().unwrap();
+        let rep = n_head / k.dims()[1];
+        let k = candle_transformers::utils::repeat_kv(k.clone(), rep).unwrap();
+        let v = candle_transformers::utils::repeat_kv(v.clone(), rep).unwrap();
+        let mut att = (q.matmul(&k.t().unwrap()).unwrap() / (d as f64).sqrt()).unwrap();
+        if let Some(m) = mask {
+            att = att.broadcast_add(m).unwrap();
+        }
+        candle_nn::ops::softmax_last_dim(&att)
+            .unwrap()
+            .matmul(&v)
+            .unwrap()
+            .transpose(1, 2)
+            .unwrap()
+            .reshape((1, l, n_head * d))
+            .unwrap()
+    }
+
+    fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar()
+            .unwrap()
+    }
+
+    #[test]
+    fn attention_over_the_in_place_cache_matches_concatenation() {
+        for (n_head, n_kv, d) in [(4, 1, 8), (4, 2, 8), (2, 2, 8), (4, 1, 256)] {
+            let mut slot = None;
+            let (mut ks, mut vs): (Vec<Tensor>, Vec<Tensor>) = (vec![], vec![]);
+            let mut past = 0;
+            // A prompt, single steps past the first capacity, then a cut and a rewrite.
+            for (step, (l, cut)) in [
+                (9usize, 0usize),
+                (1, 2),
+                (5, 0),
+                (1, 0),
+                (1, 0),
+                (300, 0),
+                (1, 4),
+                (1, 0),
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                if cut > 0 {
+                    past -= cut;
+                    for _ in 0..cut {
+                        let last = ks.pop().unwrap();
+                        let n = last.dims()[2];
+                        if n > 1 {
+                            ks.push(last.narrow(2, 0, n - 1).unwrap());
+                        }
+                        let last = vs.pop().unwrap();
+                        if n > 1 {
+                            vs.push(last.narrow(2, 0, n - 1).unwrap());
+                        }
+                    }
+                }
+                let q = det((1, n_head, l, d), step * 7 + 1);
+                let k = det((1, n_kv, l, d), step * 7 + 2);
+                let v = det((1, n_kv, l, d), step * 7 + 3);
+                ks.push(k.clone());
+                vs.push(v.clone());
+                let mask = (l > 1).then(|| causal_mask(l, past, None, &Device::Cpu).unwrap());
+                let got = attend(&q, &k, &v, &mut slot, past, 4096, mask.as_ref()).unwrap();
+                let kc = Tensor::cat(&ks, 2).unwrap();
+                let vc = Tensor::cat(&vs, 2).unwrap();
+                let want = naive(&q, &kc, &vc, mask.as_ref());
+                assert!(
+                    max_diff(&got, &want) < 1e-5,
+                    "{n_head}/{n_kv} step {step}: {}",
+                    max_diff(&got, &want)
+                );
+                past += l;
+            }
+        }
+    }
+
+    /// The rows of a prompt's prefix come out bit for bit as when the prefix runs alone: the
+    /// prefix cache relies on it (Gemma 3 amplifies a 1e-5 difference into logits 0.8 apart).
+    #[test]
+    fn a_prefix_attends_bit_for_bit_as_alone() {
+        for (n_head, n_kv, d) in [(4, 1, 256), (4, 2, 64)] {
+            let (q, k, v) = (
+                det((1, n_head, 9, d), 1),
+                det((1, n_kv, 9, d), 2),
+                det((1, n_kv, 9, d), 3),
+            );
+            let first = |t: &Tensor| t.narrow(2, 0, 7).unwrap().contiguous().unwrap();
+            let long = attend(
+                &q,
+                &k,
+                &v,
+                &mut None,
+                0,
+                512,
+                Some(&causal_mask(9, 0, None, &Device::Cpu).unwrap()),
+            )
+            .unwrap()
+            .narrow(1, 0, 7)
+            .unwrap();
+            let short = attend(
+                &first(&q),
+                &first(&k),
+                &first(&v),
+                &mut None,
+                0,
+                512,
+                Some(&causal_mask(7, 0, None, &Device::Cpu).unwrap()),
+            )
+            .unwrap();
+            assert_eq!(max_diff(&long, &short), 0.0, "{n_head}/{n_kv}");
+        }
+    }
 }

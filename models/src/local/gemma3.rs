@@ -10,38 +10,39 @@
 //! projection is the tied embedding matrix.
 //!
 //! Q5_0 tensors (this GGUF stores q/k/v and gate/up so, as 640 is not a multiple of 256) run on
-//! candle's scalar Q5_0 kernel; with `requantize` they are converted to Q8_0 at load.
+//! candle's scalar Q5_0 kernel; with `requantize` they are converted to Q8_0 at load, and Q8_0
+//! weights are packed for the CPU's int8 instructions ([`super::linear`]) with `packed_q8`.
 
 use super::common::{attend, causal_mask, gguf_arch, rope_tables};
-pub use super::common::{KvCache, ModelError};
-use candle_core::quantized::{gguf_file, GgmlDType, QMatMul, QTensor};
+pub use super::common::{KvCache, LoadOptions, ModelError};
+use super::linear::{EmbedOutput, Linear};
+use candle_core::quantized::{gguf_file, GgmlDType, QTensor};
 use candle_core::{DType, Device, IndexOp, Module, Tensor, D};
 use candle_transformers::quantized_nn::RmsNorm;
 use std::path::Path;
 
 struct Layer {
-    wq: QMatMul,
-    wk: QMatMul,
-    wv: QMatMul,
-    wo: QMatMul,
+    wq: Linear,
+    wk: Linear,
+    wv: Linear,
+    wo: Linear,
     q_norm: RmsNorm,
     k_norm: RmsNorm,
     attn_norm: RmsNorm,
     post_attn_norm: RmsNorm,
     ffn_norm: RmsNorm,
     post_ffn_norm: RmsNorm,
-    gate: QMatMul,
-    up: QMatMul,
-    down: QMatMul,
+    gate: Linear,
+    up: Linear,
+    down: Linear,
     sliding: bool,
 }
 
 pub struct Gemma3 {
-    embed: Tensor,
+    embed: EmbedOutput,
     hidden: usize,
     layers: Vec<Layer>,
     norm: RmsNorm,
-    output: QMatMul,
     n_head: usize,
     n_kv: usize,
     head_dim: usize,
@@ -56,12 +57,8 @@ pub struct Gemma3 {
 }
 
 impl Gemma3 {
-    /// Loads `path` (architecture `gemma3`) for at most `context` positions.
-    pub fn load(
-        path: &Path,
-        context: usize,
-        requantize: bool,
-    ) -> Result<(Self, gguf_file::Content), ModelError> {
+    /// Loads `path` (architecture `gemma3`).
+    pub fn load(path: &Path, opts: LoadOptions) -> Result<(Self, gguf_file::Content), ModelError> {
         let file_err = |m: String| ModelError::File {
             file: path.display().to_string(),
             message: m,
@@ -76,7 +73,7 @@ impl Gemma3 {
         if arch != "gemma3" {
             return Err(file_err(format!("architecture {arch:?} is not gemma3")));
         }
-        let m = Self::from_gguf(&ct, &mut f, path, context, requantize)?;
+        let m = Self::from_gguf(&ct, &mut f, path, opts)?;
         Ok((m, ct))
     }
 
@@ -85,9 +82,9 @@ impl Gemma3 {
         ct: &gguf_file::Content,
         f: &mut std::fs::File,
         path: &Path,
-        context: usize,
-        requantize: bool,
+        opts: LoadOptions,
     ) -> Result<Self, ModelError> {
+        let context = opts.context;
         let file_err = |m: String| ModelError::File {
             file: path.display().to_string(),
             message: m,
@@ -131,20 +128,25 @@ impl Gemma3 {
         };
         let mut matmul = |name: &str,
                           t: &mut dyn FnMut(&str) -> Result<QTensor, ModelError>|
-         -> Result<QMatMul, ModelError> {
+         -> Result<Linear, ModelError> {
             let mut q = t(name)?;
-            if requantize && q.dtype() == GgmlDType::Q5_0 {
+            if opts.requantize && q.dtype() == GgmlDType::Q5_0 {
                 q = QTensor::quantize(&q.dequantize(&dev)?, GgmlDType::Q8_0)?;
                 requantized += 1;
             }
-            Ok(QMatMul::from_qtensor(q)?)
+            Ok(Linear::new(q, opts.packed_q8)?)
         };
         let embed_q = tensor("token_embd.weight")?;
-        let embed = embed_q.dequantize_f16(&dev)?;
-        let output = QMatMul::from_qtensor(match tensor("output.weight") {
-            Ok(t) => t,
-            Err(_) => embed_q,
-        })?;
+        let embed = EmbedOutput::new(
+            embed_q,
+            ct.tensor_infos
+                .contains_key("output.weight")
+                .then(|| tensor("output.weight"))
+                .transpose()?,
+            opts.packed_q8,
+            DType::F16,
+            &dev,
+        )?;
         let norm = RmsNorm::from_qtensor(tensor("output_norm.weight")?, eps)?;
         let mut layers = Vec::with_capacity(layers_n);
         for i in 0..layers_n {
@@ -186,7 +188,6 @@ impl Gemma3 {
             hidden,
             layers,
             norm,
-            output,
             n_head,
             n_kv,
             head_dim,
@@ -208,12 +209,7 @@ impl Gemma3 {
         let l = tokens.len();
         let past = cache.len();
         cache.check(l, self.context, self.layers.len())?;
-        let ids = Tensor::new(tokens, &self.device)?;
-        let mut x = self
-            .embed
-            .index_select(&ids, 0)?
-            .to_dtype(DType::F32)?
-            .unsqueeze(0)?;
+        let mut x = self.embed.embed(tokens, &self.device)?.unsqueeze(0)?;
         x = (x * (self.hidden as f64).sqrt())?;
         let masks = if l > 1 {
             Some((
@@ -247,7 +243,7 @@ impl Gemma3 {
             let mask = masks
                 .as_ref()
                 .map(|(ms, mg)| if layer.sliding { ms } else { mg });
-            let o = attend(&q, k, v, kv, mask)?;
+            let o = attend(&q, &k, &v, kv, past, self.context, mask)?;
             let o = layer.post_attn_norm.forward(&layer.wo.forward(&o)?)?;
             let h = (o + &x)?;
             let f = layer.ffn_norm.forward(&h)?;
@@ -260,12 +256,12 @@ impl Gemma3 {
         }
         cache.advance(l);
         let last = x.i((.., l - 1, ..))?;
-        let logits = self.output.forward(&self.norm.forward(&last)?)?;
+        let logits = self.embed.output.forward(&self.norm.forward(&last)?)?;
         Ok(logits.squeeze(0)?.to_dtype(DType::F32)?)
     }
 
     pub fn vocab(&self) -> usize {
-        self.embed.dims()[0]
+        self.embed.vocab()
     }
 }
 

@@ -11,7 +11,10 @@
 //! `config.json`), scale `1/sqrt(head_dim)`, causal mask. The output projection is its own matrix
 //! or the tied embedding.
 
-use super::common::{attend, causal_mask, gguf_usize, rope_tables, KvCache, ModelError};
+use super::common::{
+    attend, causal_mask, gguf_usize, rope_tables, KvCache, LoadOptions, ModelError,
+};
+use super::linear::{EmbedOutput, Linear};
 use candle_core::quantized::{gguf_file, QMatMul};
 use candle_core::{DType, Device, IndexOp, Module, Tensor};
 use serde::Deserialize;
@@ -104,22 +107,21 @@ impl RopeScaling {
 }
 
 struct Layer {
-    wq: QMatMul,
-    wk: QMatMul,
-    wv: QMatMul,
-    wo: QMatMul,
+    wq: Linear,
+    wk: Linear,
+    wv: Linear,
+    wo: Linear,
     attn_norm: RmsNorm,
     ffn_norm: RmsNorm,
-    gate: QMatMul,
-    up: QMatMul,
-    down: QMatMul,
+    gate: Linear,
+    up: Linear,
+    down: Linear,
 }
 
 pub struct Llama {
-    embed: Tensor,
+    embed: EmbedOutput,
     layers: Vec<Layer>,
     norm: RmsNorm,
-    output: QMatMul,
     n_head: usize,
     n_kv: usize,
     head_dim: usize,
@@ -138,8 +140,9 @@ impl Llama {
         ct: &gguf_file::Content,
         f: &mut std::fs::File,
         path: &Path,
-        context: usize,
+        opts: LoadOptions,
     ) -> Result<Self, ModelError> {
+        let context = opts.context;
         let file_err = |m: String| ModelError::File {
             file: path.display().to_string(),
             message: m,
@@ -174,11 +177,16 @@ impl Llama {
             Err(_) => None,
         };
         let embed_q = tensor("token_embd.weight")?;
-        let embed = embed_q.dequantize(&dev)?;
-        let output = QMatMul::from_qtensor(match tensor("output.weight") {
-            Ok(t) => t,
-            Err(_) => embed_q,
-        })?;
+        let embed = EmbedOutput::new(
+            embed_q,
+            ct.tensor_infos
+                .contains_key("output.weight")
+                .then(|| tensor("output.weight"))
+                .transpose()?,
+            opts.packed_q8,
+            DType::F32,
+            &dev,
+        )?;
         let mut norm_of = |name: &str| -> Result<RmsNorm, ModelError> {
             Ok(RmsNorm {
                 weight: tensor(name)?.dequantize(&dev)?,
@@ -189,8 +197,11 @@ impl Llama {
         let mut layers = Vec::with_capacity(layers_n);
         for i in 0..layers_n {
             let p = format!("blk.{i}");
-            let mut m = |s: &str| -> Result<QMatMul, ModelError> {
-                Ok(QMatMul::from_qtensor(tensor(&format!("{p}.{s}.weight"))?)?)
+            let mut m = |s: &str| -> Result<Linear, ModelError> {
+                Ok(Linear::new(
+                    tensor(&format!("{p}.{s}.weight"))?,
+                    opts.packed_q8,
+                )?)
             };
             let (wq, wk, wv, wo) = (m("attn_q")?, m("attn_k")?, m("attn_v")?, m("attn_output")?);
             let (gate, up, down) = (m("ffn_gate")?, m("ffn_up")?, m("ffn_down")?);
@@ -217,7 +228,6 @@ impl Llama {
             embed,
             layers,
             norm,
-            output,
             n_head,
             n_kv,
             head_dim,
@@ -272,12 +282,13 @@ impl Llama {
         }
         let head_dim = hidden / n_head;
         let eps = cfg.rms_norm_eps as f32;
-        let embed = take("model.embed_tokens.weight")?;
+        let embed_rows = take("model.embed_tokens.weight")?;
         let output = if cfg.tie_word_embeddings {
-            QMatMul::Tensor(embed.clone())
+            QMatMul::Tensor(embed_rows.clone())
         } else {
             QMatMul::Tensor(take("lm_head.weight")?)
         };
+        let embed = EmbedOutput::from_dense(embed_rows, output.into())?;
         let norm = RmsNorm {
             weight: take("model.norm.weight")?,
             eps,
@@ -285,8 +296,8 @@ impl Llama {
         let mut layers = Vec::with_capacity(cfg.num_hidden_layers);
         for i in 0..cfg.num_hidden_layers {
             let p = format!("model.layers.{i}");
-            let mut m = |s: &str| -> Result<QMatMul, ModelError> {
-                Ok(QMatMul::Tensor(take(&format!("{p}.{s}.weight"))?))
+            let mut m = |s: &str| -> Result<Linear, ModelError> {
+                Ok(QMatMul::Tensor(take(&format!("{p}.{s}.weight"))?).into())
             };
             let (wq, wk, wv, wo) = (
                 m("self_attn.q_proj")?,
@@ -327,7 +338,6 @@ impl Llama {
                 embed,
                 layers,
                 norm,
-                output,
                 n_head,
                 n_kv,
                 head_dim,
@@ -345,7 +355,7 @@ impl Llama {
     }
 
     pub fn vocab(&self) -> usize {
-        self.embed.dims()[0]
+        self.embed.vocab()
     }
 
     /// Runs `tokens` after what `cache` holds; returns the logits `(vocab,)` of the last one.
@@ -353,8 +363,7 @@ impl Llama {
         let l = tokens.len();
         let past = cache.len();
         cache.check(l, self.context, self.layers.len())?;
-        let ids = Tensor::new(tokens, &self.device)?;
-        let mut x = self.embed.index_select(&ids, 0)?.unsqueeze(0)?;
+        let mut x = self.embed.embed(tokens, &self.device)?.unsqueeze(0)?;
         let mask = if l > 1 {
             Some(causal_mask(l, past, None, &self.device)?)
         } else {
@@ -378,7 +387,7 @@ impl Llama {
                 candle_nn::rotary_emb::rope
             };
             let (q, k) = (rope(&q, &cos, &sin)?, rope(&k, &cos, &sin)?);
-            let o = attend(&q, k, v, kv, mask.as_ref())?;
+            let o = attend(&q, &k, &v, kv, past, self.context, mask.as_ref())?;
             let h = (layer.wo.forward(&o)? + &x)?;
             let f = layer.ffn_norm.forward(&h)?;
             let g = candle_nn::ops::silu(&layer.gate.forward(&f)?)?;
@@ -387,7 +396,7 @@ impl Llama {
         }
         cache.advance(l);
         let last = x.i((.., l - 1, ..))?;
-        let logits = self.output.forward(&self.norm.forward(&last)?)?;
+        let logits = self.embed.output.forward(&self.norm.forward(&last)?)?;
         Ok(logits.squeeze(0)?.to_dtype(DType::F32)?)
     }
 }

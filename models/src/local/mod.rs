@@ -6,9 +6,11 @@ pub mod backend;
 pub mod common;
 pub mod gemma3;
 pub mod grammar;
+pub mod linear;
 pub mod llama;
 pub mod llava;
 pub mod model;
+pub mod q8;
 pub mod tokenizer;
 
 pub use backend::{LocalBackend, LocalConfig};

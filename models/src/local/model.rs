@@ -2,7 +2,7 @@
 //! tokenizer from its metadata) or a Hugging Face Llama checkpoint (a directory or `.safetensors`
 //! file with `config.json` and `tokenizer.json` beside it).
 
-use super::common::{gguf_arch, KvCache, ModelError};
+use super::common::{gguf_arch, KvCache, LoadOptions, ModelError};
 use super::gemma3::Gemma3;
 use super::llama::Llama;
 use super::tokenizer::GgufTokenizer;
@@ -16,19 +16,14 @@ pub enum LocalModel {
 }
 
 impl LocalModel {
-    /// Opens `path` and builds its model for at most `context` positions (`requantize`: Gemma 3's
-    /// Q5_0 tensors to Q8_0) and its tokenizer.
-    pub fn load(
-        path: &Path,
-        context: usize,
-        requantize: bool,
-    ) -> Result<(Self, GgufTokenizer), ModelError> {
+    /// Opens `path` and builds its model as `opts` says, and its tokenizer.
+    pub fn load(path: &Path, opts: LoadOptions) -> Result<(Self, GgufTokenizer), ModelError> {
         let file_err = |m: String| ModelError::File {
             file: path.display().to_string(),
             message: m,
         };
         if path.is_dir() || path.extension().is_some_and(|e| e == "safetensors") {
-            let (m, cfg) = Llama::from_safetensors(path, context)?;
+            let (m, cfg) = Llama::from_safetensors(path, opts.context)?;
             let dir = if path.is_dir() {
                 path
             } else {
@@ -53,10 +48,8 @@ impl LocalModel {
         })?;
         let ct = gguf_file::Content::read(&mut f).map_err(|e| file_err(e.to_string()))?;
         let model = match gguf_arch(&ct).as_str() {
-            "gemma3" => {
-                LocalModel::Gemma3(Gemma3::from_gguf(&ct, &mut f, path, context, requantize)?)
-            }
-            "llama" => LocalModel::Llama(Llama::from_gguf(&ct, &mut f, path, context)?),
+            "gemma3" => LocalModel::Gemma3(Gemma3::from_gguf(&ct, &mut f, path, opts)?),
+            "llama" => LocalModel::Llama(Llama::from_gguf(&ct, &mut f, path, opts)?),
             other => {
                 return Err(file_err(format!(
                     "architecture {other:?} is not supported (supported: gemma3, llama)"

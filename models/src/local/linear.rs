@@ -1,0 +1,137 @@
+//! The weight matrices of a decoder's forward pass: Q8_0 packed for this CPU's int8 instructions
+//! ([`super::q8`]) where that applies, candle's `QMatMul` otherwise; and the token embedding,
+//! which reads its rows from a packed tied output matrix instead of keeping a dense copy.
+
+use super::q8::{Level, Q8Matrix, QK};
+use candle_core::quantized::{GgmlDType, QMatMul, QTensor};
+use candle_core::{DType, Device, Module, Tensor};
+
+/// `y = x · Wᵀ` for one weight `W (n, k)`.
+pub enum Linear {
+    Packed(Q8Matrix),
+    Candle(QMatMul),
+}
+
+impl Linear {
+    /// Packs `q` when `packed_q8` is on, it is a Q8_0 matrix with rows of whole blocks, and this
+    /// CPU has a [`Level`]; else candle's kernels.
+    pub fn new(q: QTensor, packed_q8: bool) -> candle_core::Result<Self> {
+        if let Some((level, n, k)) = Self::packs(&q, packed_q8) {
+            let p =
+                Q8Matrix::from_q8_0(&q.data()?, n, k, level).map_err(candle_core::Error::Msg)?;
+            return Ok(Linear::Packed(p));
+        }
+        Ok(Linear::Candle(QMatMul::from_qtensor(q)?))
+    }
+
+    /// Whether [`Linear::new`] would pack `q`, and how.
+    fn packs(q: &QTensor, packed_q8: bool) -> Option<(Level, usize, usize)> {
+        let (n, k) = q.shape().dims2().ok()?;
+        let fits = packed_q8 && q.dtype() == GgmlDType::Q8_0 && k.is_multiple_of(QK);
+        fits.then_some(())?;
+        Some((Level::detect()?, n, k))
+    }
+
+    pub fn packed(&self) -> Option<&Q8Matrix> {
+        match self {
+            Linear::Packed(p) => Some(p),
+            Linear::Candle(_) => None,
+        }
+    }
+}
+
+impl From<QMatMul> for Linear {
+    fn from(m: QMatMul) -> Self {
+        Linear::Candle(m)
+    }
+}
+
+impl Module for Linear {
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        match self {
+            Linear::Packed(p) => x.contiguous()?.apply_op1_no_bwd(p),
+            Linear::Candle(m) => m.forward(x),
+        }
+    }
+}
+
+/// Token embeddings with the output projection they may be tied to.
+pub struct EmbedOutput {
+    /// Dense rows, `(vocab, hidden)`; `None` when they are read from the packed `output`.
+    dense: Option<Tensor>,
+    pub output: Linear,
+    vocab: usize,
+}
+
+impl EmbedOutput {
+    /// From a GGUF's `token_embd` and, when the file has one, `output` (else the embedding is
+    /// the output projection too). Dense rows are kept as `dense_dtype` only where the tied
+    /// output is not packed.
+    pub fn new(
+        embed: QTensor,
+        output: Option<QTensor>,
+        packed_q8: bool,
+        dense_dtype: DType,
+        dev: &Device,
+    ) -> candle_core::Result<Self> {
+        let vocab = embed.shape().dims2()?.0;
+        let dense_of = |q: &QTensor| match dense_dtype {
+            DType::F16 => q.dequantize_f16(dev),
+            dt => q.dequantize(dev)?.to_dtype(dt),
+        };
+        let (dense, output) = match output {
+            Some(o) => (Some(dense_of(&embed)?), Linear::new(o, packed_q8)?),
+            None => {
+                let tied = Linear::new(embed, packed_q8)?;
+                let dense = match &tied {
+                    Linear::Packed(_) => None,
+                    Linear::Candle(QMatMul::QTensor(q)) => Some(dense_of(q)?),
+                    Linear::Candle(m) => Some(m.dequantize_f16()?.to_dtype(dense_dtype)?),
+                };
+                (dense, tied)
+            }
+        };
+        Ok(Self {
+            dense,
+            output,
+            vocab,
+        })
+    }
+
+    /// Dense embedding `embed (vocab, hidden)` and a separate output projection (checkpoints
+    /// that are not GGUF).
+    pub fn from_dense(embed: Tensor, output: Linear) -> candle_core::Result<Self> {
+        let vocab = embed.dims2()?.0;
+        Ok(Self {
+            dense: Some(embed),
+            output,
+            vocab,
+        })
+    }
+
+    pub fn vocab(&self) -> usize {
+        self.vocab
+    }
+
+    /// Rows of `tokens`, `(l, hidden)` f32. An id past the vocabulary is an error.
+    pub fn embed(&self, tokens: &[u32], dev: &Device) -> candle_core::Result<Tensor> {
+        if let Some(&bad) = tokens.iter().find(|&&t| t as usize >= self.vocab) {
+            candle_core::bail!("token id {bad} is past the vocabulary of {}", self.vocab);
+        }
+        match (&self.dense, self.output.packed()) {
+            (Some(d), _) => d
+                .index_select(&Tensor::new(tokens, dev)?, 0)?
+                .to_dtype(DType::F32),
+            (None, Some(p)) => {
+                let h = p.cols();
+                let mut v = vec![0f32; tokens.len() * h];
+                for (row, &t) in v.chunks_exact_mut(h).zip(tokens) {
+                    p.row(t as usize, row);
+                }
+                Tensor::from_vec(v, (tokens.len(), h), dev)
+            }
+            // Not built: dense rows are kept unless the output is packed.
+            (None, None) => candle_core::bail!("the embedding has no rows"),
+        }
+    }
+}

@@ -1,0 +1,450 @@
+//! Q8_0 matrix products on the CPU's int8 dot-product instructions, chosen at run time.
+//!
+//! Why: candle multiplies a Q8_0 weight whose rows are not a multiple of 256 values long one
+//! row-by-row dot product at a time (Gemma 3 270M: every 640-wide projection after the Q5_0 →
+//! Q8_0 re-quantization, and the 262 144 × 640 output matrix), ~17 GMAC/s here against 100–130
+//! for its repacked K-quant kernels. This packs such a weight once at load.
+//!
+//! Math (ggml's Q8_0): a row of `k` values is `k/32` blocks `(d, q[32])`, value `d·q`, so
+//! `y[i,r] = Σ_b dw[r,b] · da[i,b] · Σ_j qw[r,b,j] · qa[i,b,j]` for activation row `i` (quantized
+//! to Q8_0 per call, as candle and ggml do) and weight row `r`. `vpdpbusd` multiplies unsigned by
+//! signed bytes, so weights are stored as `qw + 128`: `Σ_j (qw+128)·qa = Σ_j qw·qa + 128·Σ_j qa`,
+//! and the second term is removed with the activation block's sum, `ca = 128·da·Σ_j qa`:
+//! `y[i,r] = Σ_b dw[r,b] · (da[i,b] · Σ_j (qw+128)·qa − ca[i,b])`.
+//!
+//! Layout: tiles of [`TILE`] = 16 weight rows. Per tile and block: 16 f16 scales, and 8 lines of
+//! 64 bytes, line `g` holding bytes `4g..4g+4` of the block for each of the 16 rows. One
+//! `vpdpbusd` with 4 activation bytes broadcast thus advances 16 rows by 4 values, every lane a
+//! whole row, and a tile's block ends with one `fmsub` and one `fma` per activation row.
+//!
+//! Levels: AVX-512 VNNI (16 lanes), AVX-VNNI (two 8-lane halves) and AVX2 + FMA (`vpmaddubsw`
+//! on sign-adjusted operands, exact without the correction). Elsewhere [`Level::detect`] answers
+//! `None` and callers keep candle's kernels. The same binary picks its level on each machine.
+
+use candle_core::{CpuStorage, CustomOp1, Layout, Shape};
+use half::f16;
+use std::sync::OnceLock;
+
+#[cfg(target_arch = "x86_64")]
+mod x86;
+
+/// Weight rows per tile.
+pub const TILE: usize = 16;
+/// Values per Q8_0 block.
+pub const QK: usize = 32;
+/// Bytes of a GGUF Q8_0 block: f16 scale, 32 signed bytes.
+const BLOCK_BYTES: usize = 34;
+/// Lines (4 bytes of each of 16 rows) per block.
+const GROUPS: usize = QK / 4;
+
+/// 64 bytes, aligned so that a 512-bit load never splits a cache line.
+#[repr(C, align(64))]
+#[derive(Clone, Copy)]
+pub(crate) struct Line(pub(crate) [u8; 64]);
+
+/// The instruction set a [`Q8Matrix`] product runs on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Level {
+    Avx512Vnni,
+    AvxVnni,
+    Avx2,
+}
+
+impl Level {
+    /// The best level this CPU runs; `None` where none applies (not x86-64, or no AVX2 / FMA /
+    /// F16C). Detected once.
+    pub fn detect() -> Option<Level> {
+        static LEVEL: OnceLock<Option<Level>> = OnceLock::new();
+        *LEVEL.get_or_init(|| Self::available().first().copied())
+    }
+
+    /// Every level this CPU runs, best first (the tests run each).
+    pub fn available() -> Vec<Level> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::is_x86_feature_detected as has;
+            let mut v = Vec::new();
+            if !(has!("avx2") && has!("fma") && has!("f16c")) {
+                return v;
+            }
+            if has!("avx512f") && has!("avx512bw") && has!("avx512vnni") {
+                v.push(Level::Avx512Vnni);
+            }
+            if has!("avxvnni") {
+                v.push(Level::AvxVnni);
+            }
+            v.push(Level::Avx2);
+            v
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        Vec::new()
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Level::Avx512Vnni => "avx512-vnni",
+            Level::AvxVnni => "avx-vnni",
+            Level::Avx2 => "avx2",
+        }
+    }
+}
+
+/// A Q8_0 weight `(n, k)` in the tiled layout above.
+pub struct Q8Matrix {
+    n: usize,
+    k: usize,
+    /// Blocks per row, `k / 32`.
+    kb: usize,
+    tiles: usize,
+    /// `[tile][block][group]`.
+    lines: Vec<Line>,
+    /// `[tile][block][lane]`; rows past `n` in the last tile have scale 0.
+    scales: Vec<f16>,
+    level: Level,
+}
+
+impl Q8Matrix {
+    /// Packs the raw bytes of a GGUF Q8_0 tensor of `n` rows of `k` values
+    /// (`n·k/32` blocks of f16 `d` then 32 `i8`).
+    pub fn from_q8_0(bytes: &[u8], n: usize, k: usize, level: Level) -> Result<Self, String> {
+        if k == 0 || !k.is_multiple_of(QK) {
+            return Err(format!("Q8_0 rows of {k} values (not a multiple of {QK})"));
+        }
+        let kb = k / QK;
+        if bytes.len() != n * kb * BLOCK_BYTES {
+            return Err(format!(
+                "Q8_0 tensor ({n}, {k}) has {} bytes, not {}",
+                bytes.len(),
+                n * kb * BLOCK_BYTES
+            ));
+        }
+        let tiles = n.div_ceil(TILE);
+        let mut lines = vec![Line([128; 64]); tiles * kb * GROUPS];
+        let mut scales = vec![f16::ZERO; tiles * kb * TILE];
+        for r in 0..n {
+            let (t, lane) = (r / TILE, r % TILE);
+            for b in 0..kb {
+                let src = &bytes[(r * kb + b) * BLOCK_BYTES..][..BLOCK_BYTES];
+                let slot = t * kb + b;
+                scales[slot * TILE + lane] = f16::from_le_bytes([src[0], src[1]]);
+                for g in 0..GROUPS {
+                    let dst = &mut lines[slot * GROUPS + g].0[lane * 4..lane * 4 + 4];
+                    for (d, &q) in dst.iter_mut().zip(&src[2 + g * 4..2 + g * 4 + 4]) {
+                        *d = (q as i8 as i16 + 128) as u8;
+                    }
+                }
+            }
+        }
+        Ok(Self {
+            n,
+            k,
+            kb,
+            tiles,
+            lines,
+            scales,
+            level,
+        })
+    }
+
+    pub fn rows(&self) -> usize {
+        self.n
+    }
+
+    pub fn cols(&self) -> usize {
+        self.k
+    }
+
+    pub fn level(&self) -> Level {
+        self.level
+    }
+
+    /// Bytes held (the packed weights and their scales).
+    pub fn size_in_bytes(&self) -> usize {
+        self.lines.len() * 64 + self.scales.len() * 2
+    }
+
+    /// Row `r` as `d·q` values (an embedding lookup from a tied output matrix).
+    pub fn row(&self, r: usize, out: &mut [f32]) {
+        let (t, lane) = (r / TILE, r % TILE);
+        for b in 0..self.kb {
+            let slot = t * self.kb + b;
+            let d = self.scales[slot * TILE + lane].to_f32();
+            for g in 0..GROUPS {
+                let q = &self.lines[slot * GROUPS + g].0[lane * 4..lane * 4 + 4];
+                for (j, &v) in q.iter().enumerate() {
+                    out[b * QK + g * 4 + j] = d * (v as f32 - 128.0);
+                }
+            }
+        }
+    }
+
+    /// `y (m × n) = x (m × k) · Wᵀ`, on candle's CPU thread pool.
+    pub fn matmul(&self, x: &[f32], m: usize, y: &mut [f32]) {
+        assert_eq!(
+            x.len(),
+            m * self.k,
+            "Q8Matrix::matmul: x is not {m} × {}",
+            self.k
+        );
+        assert_eq!(
+            y.len(),
+            m * self.n,
+            "Q8Matrix::matmul: y is not {m} × {}",
+            self.n
+        );
+        let a = QuantRows::new(x, m, self.k, self.level);
+        let out = SharedOut(y.as_mut_ptr());
+        let out = &out;
+        candle_core::utils::barrier_pool().execute_chunked(self.tiles, |tiles| {
+            for t in tiles {
+                // SAFETY: tile `t` writes only columns `16t..16t+16` of `y`'s m rows, so the
+                // workers' writes are disjoint; `y` outlives the pool call.
+                unsafe { self.tile(t, &a, out.0) };
+            }
+        });
+    }
+
+    /// All `m` activation rows against tile `t`.
+    ///
+    /// # Safety
+    /// `y` points to `m × n` floats; no other thread writes this tile's columns.
+    unsafe fn tile(&self, t: usize, a: &QuantRows, y: *mut f32) {
+        #[cfg(target_arch = "x86_64")]
+        unsafe {
+            x86::tile(self, t, a, y)
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        unsafe {
+            scalar_tile(self, t, a, y)
+        }
+    }
+}
+
+/// The output pointer, shared by the pool's workers (each writes its own tiles' columns).
+struct SharedOut(*mut f32);
+// SAFETY: see `Q8Matrix::matmul`: disjoint writes only.
+unsafe impl Sync for SharedOut {}
+
+/// Activation rows quantized to Q8_0: `q` (m × k), and per block `d` (rounded to f16 as ggml
+/// stores it) and the correction `c = 128·d·Σq` (zero for [`Level::Avx2`], which needs none).
+pub(crate) struct QuantRows {
+    pub(crate) m: usize,
+    pub(crate) k: usize,
+    pub(crate) q: Vec<i8>,
+    pub(crate) d: Vec<f32>,
+    pub(crate) c: Vec<f32>,
+}
+
+impl QuantRows {
+    pub(crate) fn new(x: &[f32], m: usize, k: usize, level: Level) -> Self {
+        let kb = k / QK;
+        let mut r = Self {
+            m,
+            k,
+            q: vec![0; m * k],
+            d: vec![0.0; m * kb],
+            c: vec![0.0; m * kb],
+        };
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: every level implies AVX2 and FMA, which `Level::available` checked.
+        unsafe {
+            x86::quantize(x, &mut r, level != Level::Avx2)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        quantize_blocks(x, &mut r, level != Level::Avx2);
+        r
+    }
+}
+
+/// ggml's Q8_0 quantization of each 32-value block: `d = max|x| / 127`, `q = round(x / d)`,
+/// `d` kept as f16. With `correct`, also `c = 128·d·Σq`.
+#[inline(always)]
+pub(crate) fn quantize_blocks(x: &[f32], r: &mut QuantRows, correct: bool) {
+    for (b, (xs, qs)) in x.chunks_exact(QK).zip(r.q.chunks_exact_mut(QK)).enumerate() {
+        let amax = xs.iter().fold(0f32, |m, v| m.max(v.abs()));
+        let d = amax / 127.0;
+        let id = if d != 0.0 { 1.0 / d } else { 0.0 };
+        let mut sum = 0i32;
+        for (q, &v) in qs.iter_mut().zip(xs) {
+            *q = (v * id).round() as i8;
+            sum += *q as i32;
+        }
+        let d = f16::from_f32(d).to_f32();
+        r.d[b] = d;
+        r.c[b] = if correct { 128.0 * d * sum as f32 } else { 0.0 };
+    }
+}
+
+/// The reference product of tile `t` (no SIMD): the tests' oracle, and the path off x86-64.
+///
+/// # Safety
+/// As [`Q8Matrix::tile`].
+#[cfg(any(test, not(target_arch = "x86_64")))]
+pub(crate) unsafe fn scalar_tile(w: &Q8Matrix, t: usize, a: &QuantRows, y: *mut f32) {
+    let valid = (w.n - t * TILE).min(TILE);
+    for i in 0..a.m {
+        for lane in 0..valid {
+            let mut acc = 0f32;
+            for b in 0..w.kb {
+                let slot = t * w.kb + b;
+                let mut dot = 0i32;
+                for g in 0..GROUPS {
+                    let q = &w.lines[slot * GROUPS + g].0[lane * 4..lane * 4 + 4];
+                    let x = &a.q[i * a.k + b * QK + g * 4..][..4];
+                    for j in 0..4 {
+                        dot += (q[j] as i32 - 128) * x[j] as i32;
+                    }
+                }
+                acc += w.scales[slot * TILE + lane].to_f32() * a.d[i * w.kb + b] * dot as f32;
+            }
+            // SAFETY: the caller's contract: `y` holds m × n floats.
+            unsafe { *y.add(i * w.n + t * TILE + lane) = acc };
+        }
+    }
+}
+
+impl CustomOp1 for Q8Matrix {
+    fn name(&self) -> &'static str {
+        "q8-matmul"
+    }
+
+    /// `x (…, k)` f32 → `(…, n)`.
+    fn cpu_fwd(
+        &self,
+        storage: &CpuStorage,
+        layout: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let dims = layout.shape().dims();
+        let k = *dims.last().unwrap_or(&0);
+        if k != self.k {
+            candle_core::bail!(
+                "q8-matmul: input rows of {k} values, the weight has {}",
+                self.k
+            );
+        }
+        let Some((start, end)) = layout.contiguous_offsets() else {
+            candle_core::bail!("q8-matmul: input is not contiguous");
+        };
+        let x = &storage.as_slice::<f32>()?[start..end];
+        let m = x.len() / k;
+        let mut y = vec![0f32; m * self.n];
+        self.matmul(x, m, &mut y);
+        let mut out = dims.to_vec();
+        *out.last_mut().expect("k checked above") = self.n;
+        Ok((CpuStorage::F32(y), Shape::from(out)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::quantized::{GgmlDType, QMatMul, QTensor};
+    use candle_core::{Device, Module, Tensor};
+
+    fn random_q8(n: usize, k: usize, seed: u64) -> (QTensor, Tensor) {
+        let mut s = seed;
+        let v: Vec<f32> = (0..n * k)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                (s % 2001) as f32 / 1000.0 - 1.0
+            })
+            .collect();
+        let t = Tensor::from_vec(v, (n, k), &Device::Cpu).unwrap();
+        (QTensor::quantize(&t, GgmlDType::Q8_0).unwrap(), t)
+    }
+
+    fn input(m: usize, k: usize) -> Vec<f32> {
+        (0..m * k)
+            .map(|i| ((i * 7919 % 211) as f32 / 50.0 - 2.1) * (1.0 + (i % 5) as f32))
+            .collect()
+    }
+
+    #[test]
+    fn every_level_matches_candle_and_the_reference() {
+        let levels = Level::available();
+        if levels.is_empty() {
+            eprintln!("no x86-64 AVX2 here: the packed Q8_0 kernels are not used on this CPU");
+            return;
+        }
+        // n not a multiple of 16 (a padded last tile), m past the kernels' row groups.
+        for (n, k, m) in [(37, 64, 1), (48, 640, 11), (16, 32, 3), (100, 96, 17)] {
+            let (qt, _) = random_q8(n, k, n as u64 * 31 + k as u64);
+            let bytes = qt.data().unwrap().into_owned();
+            let x = input(m, k);
+            let xt = Tensor::from_vec(x.clone(), (1, m, k), &Device::Cpu).unwrap();
+            let want: Vec<f32> = QMatMul::from_qtensor(qt)
+                .unwrap()
+                .forward(&xt)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            for &level in &levels {
+                let w = Q8Matrix::from_q8_0(&bytes, n, k, level).unwrap();
+                let mut got = vec![0f32; m * n];
+                w.matmul(&x, m, &mut got);
+                let a = QuantRows::new(&x, m, k, level);
+                let mut reference = vec![0f32; m * n];
+                for t in 0..w.tiles {
+                    unsafe { scalar_tile(&w, t, &a, reference.as_mut_ptr()) };
+                }
+                for i in 0..m * n {
+                    let tol = 1e-4 * want[i].abs().max(1.0);
+                    assert!(
+                        (got[i] - want[i]).abs() <= tol && (got[i] - reference[i]).abs() <= tol,
+                        "{level:?} ({n},{k}) m={m} [{i}]: {} vs candle {} / reference {}",
+                        got[i],
+                        want[i],
+                        reference[i]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn rows_are_the_dequantized_weights() {
+        let Some(level) = Level::detect() else {
+            return;
+        };
+        let (qt, _) = random_q8(21, 64, 5);
+        let deq: Vec<f32> = qt
+            .dequantize(&Device::Cpu)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let w = Q8Matrix::from_q8_0(&qt.data().unwrap(), 21, 64, level).unwrap();
+        let mut row = vec![0f32; 64];
+        for r in 0..21 {
+            w.row(r, &mut row);
+            assert_eq!(row.as_slice(), &deq[r * 64..(r + 1) * 64], "row {r}");
+        }
+    }
+
+    #[test]
+    fn bad_shapes_are_refused() {
+        let level = Level::Avx2;
+        assert!(Q8Matrix::from_q8_0(&[0; 34], 1, 48, level).is_err());
+        assert!(Q8Matrix::from_q8_0(&[0; 33], 1, 32, level).is_err());
+        assert!(Q8Matrix::from_q8_0(&[0; 34], 1, 32, level).is_ok());
+    }
+
+    #[test]
+    fn custom_op_keeps_leading_dims() {
+        let Some(level) = Level::detect() else {
+            return;
+        };
+        let (qt, _) = random_q8(32, 64, 9);
+        let w = Q8Matrix::from_q8_0(&qt.data().unwrap(), 32, 64, level).unwrap();
+        let x = Tensor::from_vec(input(6, 64), (2, 3, 64), &Device::Cpu).unwrap();
+        let y = x.apply_op1_no_bwd(&w).unwrap();
+        assert_eq!(y.dims(), &[2, 3, 32]);
+        let bad = Tensor::zeros((2, 48), candle_core::DType::F32, &Device::Cpu).unwrap();
+        assert!(bad.apply_op1_no_bwd(&w).is_err());
+    }
+}
