@@ -129,10 +129,10 @@ impl Gemma3 {
         let mut matmul = |name: &str,
                           t: &mut dyn FnMut(&str) -> Result<QTensor, ModelError>|
          -> Result<Linear, ModelError> {
-            let mut q = t(name)?;
+            let q = t(name)?;
             if opts.requantize && q.dtype() == GgmlDType::Q5_0 {
-                q = QTensor::quantize(&q.dequantize(&dev)?, GgmlDType::Q8_0)?;
                 requantized += 1;
+                return Ok(Linear::q8_0_from(&q.dequantize(&dev)?, opts.packed_q8)?);
             }
             Ok(Linear::new(q, opts.packed_q8)?)
         };

@@ -24,6 +24,22 @@ impl Linear {
         Ok(Linear::Candle(QMatMul::from_qtensor(q)?))
     }
 
+    /// `w (n, k)` quantized to Q8_0 (a re-quantization): packed straight from the values when
+    /// packing applies, else a candle Q8_0 `QMatMul`. Either way the Q8_0 bytes candle's
+    /// quantizer makes.
+    pub fn q8_0_from(w: &Tensor, packed_q8: bool) -> candle_core::Result<Self> {
+        let (n, k) = w.dims2()?;
+        if let (true, Some(level), true) = (packed_q8, Level::detect(), k.is_multiple_of(QK)) {
+            let v = w.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+            let p = Q8Matrix::from_f32(&v, n, k, level).map_err(candle_core::Error::Msg)?;
+            return Ok(Linear::Packed(p));
+        }
+        Ok(Linear::Candle(QMatMul::from_qtensor(QTensor::quantize(
+            w,
+            GgmlDType::Q8_0,
+        )?)?))
+    }
+
     /// Whether [`Linear::new`] would pack `q`, and how.
     fn packs(q: &QTensor, packed_q8: bool) -> Option<(Level, usize, usize)> {
         let (n, k) = q.shape().dims2().ok()?;

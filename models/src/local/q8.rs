@@ -121,20 +121,34 @@ impl Q8Matrix {
         let tiles = n.div_ceil(TILE);
         let mut lines = vec![Line([128; 64]); tiles * kb * GROUPS];
         let mut scales = vec![f16::ZERO; tiles * kb * TILE];
-        for r in 0..n {
-            let (t, lane) = (r / TILE, r % TILE);
-            for b in 0..kb {
-                let src = &bytes[(r * kb + b) * BLOCK_BYTES..][..BLOCK_BYTES];
-                let slot = t * kb + b;
-                scales[slot * TILE + lane] = f16::from_le_bytes([src[0], src[1]]);
-                for g in 0..GROUPS {
-                    let dst = &mut lines[slot * GROUPS + g].0[lane * 4..lane * 4 + 4];
-                    for (d, &q) in dst.iter_mut().zip(&src[2 + g * 4..2 + g * 4 + 4]) {
-                        *d = (q as i8 as i16 + 128) as u8;
+        // A few tiles per task, each task writing only its own tiles.
+        let per_task = tiles.div_ceil(candle_core::utils::get_num_threads().max(1));
+        std::thread::scope(|scope| {
+            let tasks = lines
+                .chunks_mut(per_task * kb * GROUPS)
+                .zip(scales.chunks_mut(per_task * kb * TILE))
+                .enumerate();
+            for (task, (lines, scales)) in tasks {
+                scope.spawn(move || {
+                    let first = task * per_task * TILE;
+                    let rows = first..(first + per_task * TILE).min(n);
+                    for r in rows {
+                        let (t, lane) = ((r - first) / TILE, r % TILE);
+                        for b in 0..kb {
+                            let src = &bytes[(r * kb + b) * BLOCK_BYTES..][..BLOCK_BYTES];
+                            let slot = t * kb + b;
+                            scales[slot * TILE + lane] = f16::from_le_bytes([src[0], src[1]]);
+                            for g in 0..GROUPS {
+                                let dst = &mut lines[slot * GROUPS + g].0[lane * 4..lane * 4 + 4];
+                                for (d, &q) in dst.iter_mut().zip(&src[2 + g * 4..2 + g * 4 + 4]) {
+                                    *d = (q as i8 as i16 + 128) as u8;
+                                }
+                            }
+                        }
                     }
-                }
+                });
             }
-        }
+        });
         Ok(Self {
             n,
             k,
@@ -144,6 +158,32 @@ impl Q8Matrix {
             scales,
             level,
         })
+    }
+
+    /// Quantizes `x` (`n` rows of `k` values) to Q8_0 exactly as candle's `QTensor::quantize`
+    /// does (ggml's rule, the same bytes) and packs it; without candle's scalar quantizer.
+    pub fn from_f32(x: &[f32], n: usize, k: usize, level: Level) -> Result<Self, String> {
+        if k == 0 || !k.is_multiple_of(QK) || x.len() != n * k {
+            return Err(format!(
+                "{} values are not {n} rows of {k} (a multiple of {QK})",
+                x.len()
+            ));
+        }
+        let mut bytes = vec![0u8; n * k / QK * BLOCK_BYTES];
+        let per_task = (n * k / QK).div_ceil(candle_core::utils::get_num_threads().max(1));
+        std::thread::scope(|scope| {
+            for (xs, out) in x
+                .chunks(per_task * QK)
+                .zip(bytes.chunks_mut(per_task * BLOCK_BYTES))
+            {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: a `Level` implies AVX2 and FMA.
+                scope.spawn(move || unsafe { x86::quantize_gguf(xs, out) });
+                #[cfg(not(target_arch = "x86_64"))]
+                scope.spawn(move || quantize_gguf_blocks(xs, out));
+            }
+        });
+        Self::from_q8_0(&bytes, n, k, level)
     }
 
     pub fn rows(&self) -> usize {
@@ -256,22 +296,42 @@ impl QuantRows {
     }
 }
 
-/// ggml's Q8_0 quantization of each 32-value block: `d = max|x| / 127`, `q = round(x / d)`,
-/// `d` kept as f16. With `correct`, also `c = 128·d·Σq`.
+/// ggml's Q8_0 quantization of one 32-value block: `d = max|x| / 127`, `q = round(x / d)`
+/// (halves away from zero), `d` kept as f16. Returns the f16 `d` and `Σq`.
+#[inline(always)]
+fn quantize_block(xs: &[f32], qs: &mut [i8]) -> (f16, i32) {
+    let amax = xs.iter().fold(0f32, |m, v| m.max(v.abs()));
+    let d = amax / 127.0;
+    let id = if d != 0.0 { 1.0 / d } else { 0.0 };
+    let mut sum = 0i32;
+    for (q, &v) in qs.iter_mut().zip(xs) {
+        *q = (v * id).round() as i8;
+        sum += *q as i32;
+    }
+    (f16::from_f32(d), sum)
+}
+
+/// Activation rows, block by block ([`quantize_block`]); with `correct`, also `c = 128·d·Σq`.
 #[inline(always)]
 pub(crate) fn quantize_blocks(x: &[f32], r: &mut QuantRows, correct: bool) {
     for (b, (xs, qs)) in x.chunks_exact(QK).zip(r.q.chunks_exact_mut(QK)).enumerate() {
-        let amax = xs.iter().fold(0f32, |m, v| m.max(v.abs()));
-        let d = amax / 127.0;
-        let id = if d != 0.0 { 1.0 / d } else { 0.0 };
-        let mut sum = 0i32;
-        for (q, &v) in qs.iter_mut().zip(xs) {
-            *q = (v * id).round() as i8;
-            sum += *q as i32;
-        }
-        let d = f16::from_f32(d).to_f32();
+        let (d, sum) = quantize_block(xs, qs);
+        let d = d.to_f32();
         r.d[b] = d;
         r.c[b] = if correct { 128.0 * d * sum as f32 } else { 0.0 };
+    }
+}
+
+/// Weight values to GGUF Q8_0 blocks (f16 `d` little-endian, 32 `i8`), [`quantize_block`] each.
+#[inline(always)]
+pub(crate) fn quantize_gguf_blocks(x: &[f32], out: &mut [u8]) {
+    let mut qs = [0i8; QK];
+    for (xs, block) in x.chunks_exact(QK).zip(out.chunks_exact_mut(BLOCK_BYTES)) {
+        let (d, _) = quantize_block(xs, &mut qs);
+        block[..2].copy_from_slice(&d.to_le_bytes());
+        for (b, q) in block[2..].iter_mut().zip(qs) {
+            *b = q as u8;
+        }
     }
 }
 
@@ -403,6 +463,26 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn quantizing_here_gives_candles_bytes() {
+        let Some(level) = Level::detect() else {
+            return;
+        };
+        // Ties (x·id exactly k + 0.5) and zero blocks included.
+        let mut v: Vec<f32> = input(40, 96);
+        v[..32].fill(0.0);
+        v[32] = 127.0;
+        v[33] = 0.5;
+        v[34] = -2.5;
+        let t = Tensor::from_vec(v.clone(), (40, 96), &Device::Cpu).unwrap();
+        let candle = QTensor::quantize(&t, GgmlDType::Q8_0).unwrap();
+        let a = Q8Matrix::from_q8_0(&candle.data().unwrap(), 40, 96, level).unwrap();
+        let b = Q8Matrix::from_f32(&v, 40, 96, level).unwrap();
+        assert!(a.lines.iter().zip(&b.lines).all(|(x, y)| x.0 == y.0));
+        assert_eq!(a.scales, b.scales);
+        assert!(Q8Matrix::from_f32(&v, 40, 95, level).is_err());
     }
 
     #[test]

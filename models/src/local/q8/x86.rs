@@ -7,7 +7,7 @@
 //! (module docs of [`super`]). `C` is as large as the registers allow: the weight line is loaded
 //! once for `C` rows.
 
-use super::{quantize_blocks, Level, Q8Matrix, QuantRows, GROUPS, QK, TILE};
+use super::{quantize_blocks, quantize_gguf_blocks, Level, Q8Matrix, QuantRows, GROUPS, QK, TILE};
 use std::arch::x86_64::*;
 
 type Kernel = unsafe fn(&Q8Matrix, usize, &QuantRows, usize, *mut f32);
@@ -45,6 +45,15 @@ pub(super) unsafe fn tile(w: &Q8Matrix, t: usize, a: &QuantRows, y: *mut f32) {
 #[target_feature(enable = "avx2,fma")]
 pub(super) unsafe fn quantize(x: &[f32], r: &mut QuantRows, correct: bool) {
     quantize_blocks(x, r, correct)
+}
+
+/// [`quantize_gguf_blocks`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn quantize_gguf(x: &[f32], out: &mut [u8]) {
+    quantize_gguf_blocks(x, out)
 }
 
 /// The activation's 4 bytes `4g..4g+4` of block `b` in row `i`, as one i32.
