@@ -6,5 +6,6 @@ pub mod align;
 pub mod parse;
 pub mod planner;
 pub mod prompt;
+pub mod route;
 
 pub use action::{NavAction, DOORWAY};

@@ -3,12 +3,14 @@
 //! implement it with a model; the two here need none:
 //!
 //! - [`HeuristicPlanner`]: instruction words and observed labels matched by keywords, synonyms and a
-//!   small table of what satisfies common needs; Explore otherwise. A real baseline and the fallback.
+//!   small table of what satisfies common needs; Explore otherwise; step-by-step instructions
+//!   followed as a route ([`super::route`]). A real baseline and the fallback.
 //! - [`OraclePlanner`]: simulator only, privileged — it is told the goal categories; an upper bound on
 //!   planning, labelled as such in every output.
 
 use super::align::{align, normalise};
 use super::prompt::DecisionRequest;
+use super::route::{next_answer, parse_route, RouteProgress, RouteStep};
 
 #[derive(Debug, thiserror::Error)]
 pub enum PlannerError {
@@ -134,6 +136,9 @@ pub struct HeuristicPlanner {
     targets: Vec<String>,
     exit_first: bool,
     decisions: usize,
+    /// A step-by-step instruction's route ([`super::route`]), followed instead of `targets`.
+    route: Option<Vec<RouteStep>>,
+    progress: RouteProgress,
     /// MiniLM similarity for labels the keyword and synonym tables do not know.
     pub embedder: Option<SharedEmbedder>,
 }
@@ -215,9 +220,20 @@ impl Planner for HeuristicPlanner {
     fn reset(&mut self, instruction: &str) {
         (self.targets, self.exit_first) = Self::targets_of(instruction);
         self.decisions = 0;
+        self.route = parse_route(instruction);
+        self.progress = RouteProgress::default();
     }
     fn answer(&mut self, req: &DecisionRequest, _prompt: &str) -> Result<String, PlannerError> {
         self.decisions += 1;
+        if let Some(route) = &self.route {
+            let sim = self.embedder.as_ref().map(similarity_fn);
+            let found = |name: &str| {
+                let s = sim.as_ref().map(|f| f as &dyn Fn(&str, &str) -> f32);
+                align(name, &req.observed, s, EMBED_THRESHOLD).map(str::to_string)
+            };
+            let (why, action, landmark, flag) = next_answer(route, &mut self.progress, found);
+            return Ok(answer_json(&why, action.name(), &landmark, flag));
+        }
         if self.exit_first && self.decisions == 1 {
             return Ok(answer_json(
                 "the instruction starts by leaving the room",

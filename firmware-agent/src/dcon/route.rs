@@ -1,0 +1,221 @@
+//! Step-by-step (VLN) instructions as a route the heuristic planner follows, one step per
+//! decision: the paper's Dynamic Chain-of-Navigation written out from the instruction's own
+//! clauses instead of by an LLM.
+//!
+//! "Turn left, exit the bedroom, walk through the hallway, walk past the plant, turn right and
+//! enter the office, walk past the bookshelf and stop next to the desk." becomes
+//! `Exit doorway - Approach plant - Enter doorway - Approach bookshelf - Approach desk (Flag)`.
+//! Why: answering "Approach desk" as soon as any desk is seen stopped the robot at a desk of the
+//! room it started in (a third of the heuristic's VLN failures ended after one or two decisions);
+//! following the rooms and landmarks in order leaves that room first, and the trajectory map then
+//! keeps it from going back. Discrete vln-val: SR 0.66 → 0.82 (seed 7: 0.56 → 0.72).
+//!
+//! The turns are read and dropped: answered as Turn Left / Right / Around steps they cost SR
+//! (0.76 with them; seed 7: 0.66): a turn's waypoint is a few metres into that sector, the next
+//! re-plan comes 3 m later, and the doorway the instruction meant is no nearer for it.
+
+use super::action::NavAction;
+use super::align::normalise;
+
+/// One step of a route.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RouteStep {
+    /// Exit / Enter: through the doorway into the next room.
+    Door(NavAction),
+    /// Walk past a landmark: approach it without stopping.
+    Pass(String),
+    /// The goal: approach it and stop.
+    Stop(String),
+}
+
+/// Decisions spent looking for a landmark to walk past before the step is skipped.
+pub const PASS_TRIES: usize = 2;
+
+/// The phrases that name the goal of a step-by-step instruction.
+pub const STOP_MARKERS: [&str; 4] = ["stop next to ", "stop at ", "stop by ", "stop near "];
+
+/// The route of a step-by-step instruction, or `None` for one that names no place to stop
+/// (object goals, needs).
+///
+/// Rooms: the first room clause names the start room ("exit the bedroom": through its doorway;
+/// "walk through the kitchen": already in it); after an exit, the next room clause names the room
+/// the exit led into; every later room clause ("walk through the next bedroom", "enter the
+/// office") is one more doorway.
+pub fn parse_route(instruction: &str) -> Option<Vec<RouteStep>> {
+    let lower = normalise(instruction).trim_end_matches('.').to_string();
+    STOP_MARKERS
+        .iter()
+        .any(|m| lower.contains(m))
+        .then_some(())?;
+    let mut steps = Vec::new();
+    let mut rooms = 0usize;
+    let mut just_exited = false;
+    let clauses = lower
+        .split(", ")
+        .flat_map(|c| c.split(" and "))
+        .map(str::trim);
+    for c in clauses {
+        let object = |prefix: &str| normalise(&c[prefix.len()..]);
+        if c.starts_with("turn ") {
+            continue; // see the module docs
+        }
+        if c.starts_with("exit ") {
+            steps.push(RouteStep::Door(NavAction::Exit));
+            rooms += 1;
+            just_exited = true;
+        } else if c.starts_with("walk through ") || c.starts_with("enter ") {
+            // The room an exit led into is not one more doorway; the start room is none.
+            if rooms > 0 && !just_exited {
+                steps.push(RouteStep::Door(NavAction::Enter));
+            }
+            rooms += 1;
+            just_exited = false;
+        } else if let Some(p) = ["walk past the ", "walk past "]
+            .iter()
+            .find(|p| c.starts_with(*p))
+        {
+            steps.push(RouteStep::Pass(object(p)));
+        } else if let Some(m) = STOP_MARKERS.iter().find(|m| c.starts_with(*m)) {
+            steps.push(RouteStep::Stop(object(m)));
+        }
+    }
+    matches!(steps.last(), Some(RouteStep::Stop(_))).then_some(steps)
+}
+
+/// Where a route stands: the current step and the decisions spent looking for its landmark.
+#[derive(Debug, Clone, Default)]
+pub struct RouteProgress {
+    pub step: usize,
+    pub tries: usize,
+}
+
+/// The answer for the current step: `(reason, action, landmark, flag)`. `found(name)` is the
+/// observed label a landmark name matches, if any. A step whose answer has been given is done
+/// (whatever the next decision's trigger: holding a doorway step across the 3 m re-plans sent the
+/// robot from one doorway to the next, VLN SR 0.76 → 0.70), except the goal (answered until the
+/// episode ends) and a landmark not seen yet (Explore for [`PASS_TRIES`] decisions, then skipped).
+pub fn next_answer(
+    route: &[RouteStep],
+    progress: &mut RouteProgress,
+    found: impl Fn(&str) -> Option<String>,
+) -> (String, NavAction, String, bool) {
+    loop {
+        let Some(step) = route.get(progress.step) else {
+            return (
+                "the route is done".into(),
+                NavAction::Explore,
+                String::new(),
+                false,
+            );
+        };
+        match step {
+            RouteStep::Door(a) => {
+                progress.step += 1;
+                let why = format!("step {} of the route: the next room", progress.step);
+                return (why, *a, super::action::DOORWAY.into(), false);
+            }
+            RouteStep::Pass(l) => {
+                if let Some(label) = found(l) {
+                    progress.step += 1;
+                    progress.tries = 0;
+                    let why = format!("walk past the {label}");
+                    return (why, NavAction::Approach, label, false);
+                }
+                if progress.tries < PASS_TRIES {
+                    progress.tries += 1;
+                    let why = format!("looking for the {l} to walk past");
+                    return (why, NavAction::Explore, String::new(), false);
+                }
+                progress.step += 1;
+                progress.tries = 0;
+            }
+            RouteStep::Stop(g) => {
+                return match found(g) {
+                    Some(label) => (
+                        format!("{label} is the end of the route"),
+                        NavAction::Approach,
+                        label,
+                        true,
+                    ),
+                    None => (
+                        format!("looking for the {g}"),
+                        NavAction::Explore,
+                        String::new(),
+                        false,
+                    ),
+                };
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use RouteStep::*;
+
+    #[test]
+    fn vln_instructions_become_routes() {
+        let r = parse_route(
+            "Turn left, exit the bedroom, walk through the hallway, walk past the plant, turn \
+             right and enter the office, walk past the bookshelf and stop next to the desk.",
+        )
+        .unwrap();
+        assert_eq!(
+            r,
+            [
+                Door(NavAction::Exit),
+                Pass("plant".into()),
+                Door(NavAction::Enter),
+                Pass("bookshelf".into()),
+                Stop("desk".into()),
+            ]
+        );
+        // Two rooms walked through after the exit: the second is one more doorway.
+        let r = parse_route(
+            "Exit the dining room, walk through the bedroom, walk past the wardrobe, turn left \
+             and walk through the next bedroom, enter the bathroom and stop next to the toilet.",
+        )
+        .unwrap();
+        let doors = r.iter().filter(|s| matches!(s, Door(_))).count();
+        assert_eq!(doors, 3, "{r:?}");
+        assert_eq!(r.last(), Some(&Stop("toilet".into())));
+        assert_eq!(parse_route("Find the sofa."), None);
+        assert_eq!(parse_route("I am thirsty."), None);
+    }
+
+    #[test]
+    fn the_goal_waits_for_the_route() {
+        let route =
+            parse_route("Exit the kitchen, walk past the sofa and stop next to the bed.").unwrap();
+        let mut p = RouteProgress::default();
+        let seen = |labels: &'static [&'static str]| {
+            move |l: &str| labels.iter().find(|x| **x == l).map(|x| x.to_string())
+        };
+        // A bed in the kitchen is in sight, but the route starts by leaving.
+        let a = next_answer(&route, &mut p, seen(&["bed"]));
+        assert_eq!(
+            (a.1, a.2.as_str(), a.3),
+            (NavAction::Exit, "doorway", false)
+        );
+        // No sofa yet: look for it, then give up on it.
+        for _ in 0..PASS_TRIES {
+            assert_eq!(
+                next_answer(&route, &mut p, seen(&["bed"])).1,
+                NavAction::Explore
+            );
+        }
+        let a = next_answer(&route, &mut p, seen(&["bed"]));
+        assert_eq!((a.1, a.2.as_str(), a.3), (NavAction::Approach, "bed", true));
+        // With the sofa seen, it comes first.
+        let mut p = RouteProgress::default();
+        next_answer(&route, &mut p, seen(&[]));
+        let a = next_answer(&route, &mut p, seen(&["sofa", "bed"]));
+        assert_eq!(
+            (a.1, a.2.as_str(), a.3),
+            (NavAction::Approach, "sofa", false)
+        );
+        let a = next_answer(&route, &mut p, seen(&["sofa"]));
+        assert_eq!(a.1, NavAction::Explore, "the goal is not seen yet");
+    }
+}
