@@ -122,3 +122,31 @@ pub fn build_backend(file: &Path) -> Result<Box<dyn TextBackend>, BackendError> 
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every backend file shipped in `config/backends/` parses, with the table its kind needs.
+    #[test]
+    fn shipped_backend_files_parse() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/backends");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let file = entry.unwrap().path();
+            if file.extension().is_none_or(|e| e != "toml") {
+                continue;
+            }
+            let cfg = BackendConfig::load(&file).unwrap_or_else(|e| panic!("{e}"));
+            let has_table = match cfg.kind {
+                Kind::Remote => cfg.remote.is_some(),
+                Kind::Cassette => cfg.cassette.is_some(),
+                Kind::Local => cfg.local.is_some(),
+                Kind::LocalVision => cfg.local_vision.is_some(),
+            };
+            assert!(has_table, "{}: no table for its kind", file.display());
+            n += 1;
+        }
+        assert!(n >= 7, "{n} backend files in {}", dir.display());
+    }
+}
