@@ -79,7 +79,6 @@ fn cassette_replay_is_byte_identical_and_matches_the_live_run() {
         d[0].get("latency_ms").is_none(),
         "wall-clock latency leaked into the outputs"
     );
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -135,7 +134,6 @@ fn frames_within_budget_and_commands_within_limits() {
         moving > 20,
         "the agent hardly drove: {moving} moving commands"
     );
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -175,7 +173,6 @@ fn commands_are_zero_within_half_a_second_of_a_gap() {
     assert!(cmds
         .iter()
         .any(|c| c.0 > t0 + gap1 + 1.0 && c.1.abs() > 0.01));
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -202,7 +199,6 @@ fn dropped_frames_are_simply_fewer_frames() {
     );
     assert!(s.session.errors.is_empty(), "{:?}", s.session.errors);
     assert!(s.session.decisions >= 1);
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -259,7 +255,6 @@ fn nan_depth_is_counted_invalid_not_mapped() {
     );
     assert!(s.session.observe.points_used < full.session.observe.points_used);
     assert!(s.session.errors.is_empty(), "{:?}", s.session.errors);
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -292,7 +287,6 @@ fn a_pose_jump_is_reported_and_replanned() {
         "{:?}",
         d.iter().map(|r| r["trigger"].clone()).collect::<Vec<_>>()
     );
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -317,7 +311,6 @@ fn out_of_order_and_duplicate_stamps_are_dropped_and_counted() {
     assert_eq!(i.frames_duplicate, 1, "{i:?}");
     assert!(i.frames_out_of_order >= 1, "{i:?}");
     assert!(s.session.frames_observed >= full.session.frames_observed - 2);
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -351,7 +344,6 @@ fn a_truncated_file_replays_up_to_its_last_complete_record() {
         .iter()
         .filter(|c| c.0 > cut + 0.55)
         .all(|c| c.1 == 0.0 && c.2 == 0.0));
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -374,7 +366,6 @@ fn a_corrupt_chunk_is_skipped_and_the_rest_replays() {
     assert_eq!(s.stream_end_s, full.stream_end_s);
     let (_, d) = read_all(&p);
     assert!(matches!(d[0], Damage::CorruptChunk { .. }));
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -439,7 +430,6 @@ fn bad_messages_name_their_topic_and_do_not_stop_the_replay() {
     assert!(e.iter().any(|m| m.contains("data bytes")));
     assert!(e.iter().any(|m| m.contains("std_msgs/msg/String")));
     assert_eq!(s.session.frames_observed, full.session.frames_observed - 3);
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -491,7 +481,6 @@ fn a_recording_with_other_topic_and_type_names_replays_through_the_topic_map() {
     );
     assert_eq!(b.session.frames_observed, a.session.frames_observed);
     assert_eq!(commands(&dir.join("a.mcap")), commands(&dir.join("b.mcap")));
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -532,7 +521,6 @@ fn outputs_are_standard_ros2_mcap() {
     );
     let n = mcap::MessageStream::new(&bytes).unwrap().count();
     assert_eq!(n as u64, summary.stats.unwrap().message_count);
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -586,7 +574,6 @@ fn pose_from_tf_and_stamped_commands_by_config() {
         .map(|c| (c.1, c.2))
         .collect();
     assert_eq!(stamped, plain);
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -615,5 +602,4 @@ fn replay_writes_each_decisions_value_maps_as_png() {
             assert_eq!(&b[..8], b"\x89PNG\r\n\x1a\n", "{}", f.display());
         }
     }
-    std::fs::remove_dir_all(&dir).ok();
 }
