@@ -22,28 +22,24 @@ pub fn fixture(name: &str) -> PathBuf {
         .join(name)
 }
 
-/// A scratch directory, removed when dropped (also when the test fails).
-pub struct Scratch(PathBuf);
+/// A scratch directory, removed when dropped (also after a failed assertion); it derefs to its
+/// path.
+pub struct Scratch(tempfile::TempDir);
 
 impl std::ops::Deref for Scratch {
     type Target = Path;
     fn deref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
+        self.0.path()
     }
 }
 
 /// A fresh scratch directory for one test.
 pub fn scratch(test: &str) -> Scratch {
-    let d = std::env::temp_dir().join(format!("instructnav-hil-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("temp dir");
-    Scratch(d)
+    let dir = tempfile::Builder::new()
+        .prefix(&format!("instructnav-hil-{test}-"))
+        .tempdir()
+        .expect("temp dir");
+    Scratch(dir)
 }
 
 /// Every message and every damage report of a recording.

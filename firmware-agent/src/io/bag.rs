@@ -587,7 +587,7 @@ mod tests {
     #[test]
     fn round_trip_with_ros2_schemas() {
         let dir = tempdir();
-        let p = dir.join("a.mcap");
+        let p = dir.path().join("a.mcap");
         sample(&p, 10);
         let bag = Bag::open(&p).unwrap();
         let (m, d) = messages(bag.bytes());
@@ -609,7 +609,7 @@ mod tests {
     #[test]
     fn truncated_file_keeps_complete_records() {
         let dir = tempdir();
-        let p = dir.join("a.mcap");
+        let p = dir.path().join("a.mcap");
         sample(&p, 200);
         let full = std::fs::read(&p).unwrap();
         let (all, d) = messages(&full);
@@ -632,7 +632,7 @@ mod tests {
     #[test]
     fn corrupt_chunk_is_skipped_and_reading_goes_on() {
         let dir = tempdir();
-        let p = dir.join("a.mcap");
+        let p = dir.path().join("a.mcap");
         sample(&p, 200);
         let mut bytes = std::fs::read(&p).unwrap();
         let (all, _) = messages(&bytes);
@@ -662,35 +662,16 @@ mod tests {
     #[test]
     fn not_mcap_is_named() {
         let dir = tempdir();
-        let p = dir.join("x.mcap");
+        let p = dir.path().join("x.mcap");
         std::fs::write(&p, b"hello world, not a bag").unwrap();
         let e = Bag::open(&p).err().unwrap().to_string();
         assert!(e.contains("x.mcap") && e.contains("not an MCAP"), "{e}");
     }
 
-    /// A directory removed when dropped.
-    struct TempDir(PathBuf);
-
-    impl std::ops::Deref for TempDir {
-        type Target = Path;
-        fn deref(&self) -> &Path {
-            &self.0
-        }
-    }
-
-    impl Drop for TempDir {
-        fn drop(&mut self) {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
-    }
-
-    fn tempdir() -> TempDir {
-        let d = std::env::temp_dir().join(format!(
-            "instructnav-bag-{}-{:?}",
-            std::process::id(),
-            std::thread::current().id()
-        ));
-        std::fs::create_dir_all(&d).unwrap();
-        TempDir(d)
+    fn tempdir() -> tempfile::TempDir {
+        tempfile::Builder::new()
+            .prefix("instructnav-bag-")
+            .tempdir()
+            .unwrap()
     }
 }
