@@ -136,17 +136,7 @@ impl Gemma3 {
             }
             Ok(Linear::new(q, opts.packed_q8)?)
         };
-        let embed_q = tensor("token_embd.weight")?;
-        let embed = EmbedOutput::new(
-            embed_q,
-            ct.tensor_infos
-                .contains_key("output.weight")
-                .then(|| tensor("output.weight"))
-                .transpose()?,
-            opts.packed_q8,
-            DType::F16,
-            &dev,
-        )?;
+        let embed = EmbedOutput::from_gguf(ct, &mut tensor, opts.packed_q8, DType::F16, &dev)?;
         let norm = RmsNorm::from_qtensor(tensor("output_norm.weight")?, eps)?;
         let mut layers = Vec::with_capacity(layers_n);
         for i in 0..layers_n {

@@ -2,8 +2,9 @@
 //! ([`super::q8`]) where that applies, candle's `QMatMul` otherwise; and the token embedding,
 //! which reads its rows from a packed tied output matrix instead of keeping a dense copy.
 
+use super::common::ModelError;
 use super::q8::{Level, Q8Matrix, QK};
-use candle_core::quantized::{GgmlDType, QMatMul, QTensor};
+use candle_core::quantized::{gguf_file, GgmlDType, QMatMul, QTensor};
 use candle_core::{DType, Device, Module, Tensor};
 
 /// `y = x · Wᵀ` for one weight `W (n, k)`.
@@ -112,6 +113,23 @@ impl EmbedOutput {
             output,
             vocab,
         })
+    }
+
+    /// `token_embd` and, when the file has it, `output` of an open GGUF, read with `tensor`.
+    pub fn from_gguf(
+        ct: &gguf_file::Content,
+        tensor: &mut dyn FnMut(&str) -> Result<QTensor, ModelError>,
+        packed_q8: bool,
+        dense_dtype: DType,
+        dev: &Device,
+    ) -> Result<Self, ModelError> {
+        let embed = tensor("token_embd.weight")?;
+        let output = ct
+            .tensor_infos
+            .contains_key("output.weight")
+            .then(|| tensor("output.weight"))
+            .transpose()?;
+        Ok(Self::new(embed, output, packed_q8, dense_dtype, dev)?)
     }
 
     /// Dense embedding `embed (vocab, hidden)` and a separate output projection (checkpoints

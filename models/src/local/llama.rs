@@ -176,17 +176,7 @@ impl Llama {
             Ok(t) => Some(t.dequantize(&dev)?.to_vec1::<f32>()?),
             Err(_) => None,
         };
-        let embed_q = tensor("token_embd.weight")?;
-        let embed = EmbedOutput::new(
-            embed_q,
-            ct.tensor_infos
-                .contains_key("output.weight")
-                .then(|| tensor("output.weight"))
-                .transpose()?,
-            opts.packed_q8,
-            DType::F32,
-            &dev,
-        )?;
+        let embed = EmbedOutput::from_gguf(ct, &mut tensor, opts.packed_q8, DType::F32, &dev)?;
         let mut norm_of = |name: &str| -> Result<RmsNorm, ModelError> {
             Ok(RmsNorm {
                 weight: tensor(name)?.dequantize(&dev)?,

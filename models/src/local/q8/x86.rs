@@ -118,14 +118,8 @@ unsafe fn avxvnni<const C: usize>(w: &Q8Matrix, t: usize, a: &QuantRows, i0: usi
     let kb = w.kb;
     let mut acc = [[_mm256_setzero_ps(); 2]; C];
     for b in 0..kb {
-        let slot = t * kb + b;
-        // SAFETY: as in `avx512`.
-        let (lines, scales) = unsafe {
-            (
-                w.lines.as_ptr().add(slot * GROUPS) as *const __m256i,
-                w.scales.as_ptr().add(slot * TILE) as *const __m128i,
-            )
-        };
+        // SAFETY: b < kb and t < tiles by the callers' loops.
+        let (lines, dw) = unsafe { block256(w, t, b) };
         let mut dot = [[_mm256_setzero_si256(); 2]; C];
         for g in 0..GROUPS {
             let (w0, w1) = unsafe {
@@ -140,12 +134,6 @@ unsafe fn avxvnni<const C: usize>(w: &Q8Matrix, t: usize, a: &QuantRows, i0: usi
                 d[1] = _mm256_dpbusd_avx_epi32(d[1], w1, av);
             }
         }
-        let dw = unsafe {
-            [
-                _mm256_cvtph_ps(_mm_loadu_si128(scales)),
-                _mm256_cvtph_ps(_mm_loadu_si128(scales.add(1))),
-            ]
-        };
         for (c, (s, d)) in acc.iter_mut().zip(dot).enumerate() {
             let j = (i0 + c) * kb + b;
             let (da, ca) = (_mm256_set1_ps(a.d[j]), _mm256_set1_ps(a.c[j]));
@@ -168,14 +156,8 @@ unsafe fn avx2<const C: usize>(w: &Q8Matrix, t: usize, a: &QuantRows, i0: usize,
     let ones = _mm256_set1_epi16(1);
     let mut acc = [[_mm256_setzero_ps(); 2]; C];
     for b in 0..kb {
-        let slot = t * kb + b;
-        // SAFETY: as in `avx512`.
-        let (lines, scales) = unsafe {
-            (
-                w.lines.as_ptr().add(slot * GROUPS) as *const __m256i,
-                w.scales.as_ptr().add(slot * TILE) as *const __m128i,
-            )
-        };
+        // SAFETY: b < kb and t < tiles by the callers' loops.
+        let (lines, dw) = unsafe { block256(w, t, b) };
         let mut dot = [[_mm256_setzero_si256(); 2]; C];
         for g in 0..GROUPS {
             let ws = unsafe {
@@ -193,12 +175,6 @@ unsafe fn avx2<const C: usize>(w: &Q8Matrix, t: usize, a: &QuantRows, i0: usize,
                 }
             }
         }
-        let dw = unsafe {
-            [
-                _mm256_cvtph_ps(_mm_loadu_si128(scales)),
-                _mm256_cvtph_ps(_mm_loadu_si128(scales.add(1))),
-            ]
-        };
         for (c, (s, d)) in acc.iter_mut().zip(dot).enumerate() {
             let da = _mm256_set1_ps(a.d[(i0 + c) * kb + b]);
             for h in 0..2 {
@@ -207,6 +183,28 @@ unsafe fn avx2<const C: usize>(w: &Q8Matrix, t: usize, a: &QuantRows, i0: usize,
         }
     }
     unsafe { store_halves(w, t, i0, &acc, y) };
+}
+
+/// Block `b` of tile `t` for the 256-bit kernels: its lines (two halves of 8 rows each) and its
+/// 16 scales as two vectors.
+///
+/// # Safety
+/// `t < tiles`, `b < kb`.
+#[target_feature(enable = "avx2,f16c")]
+#[inline]
+unsafe fn block256(w: &Q8Matrix, t: usize, b: usize) -> (*const __m256i, [__m256; 2]) {
+    let slot = t * w.kb + b;
+    // SAFETY: slot < tiles·kb, so its 8 lines and 16 scales are inside the matrix.
+    unsafe {
+        let scales = w.scales.as_ptr().add(slot * TILE) as *const __m128i;
+        (
+            w.lines.as_ptr().add(slot * GROUPS) as *const __m256i,
+            [
+                _mm256_cvtph_ps(_mm_loadu_si128(scales)),
+                _mm256_cvtph_ps(_mm_loadu_si128(scales.add(1))),
+            ],
+        )
+    }
 }
 
 /// # Safety
