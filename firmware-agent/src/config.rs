@@ -51,6 +51,9 @@ pub struct AgentConfig {
     /// Where each part came from, for error messages and the run log.
     pub agent_file: PathBuf,
     pub robot_file: PathBuf,
+    /// The DCoN and intuition prompt templates: the shipped `prompts/` compiled in, or a
+    /// directory's (`--prompts DIR`, [`crate::dcon::prompt::Templates::load`]).
+    pub prompts: crate::dcon::prompt::Templates,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -434,6 +437,7 @@ impl AgentConfig {
             ros: r.ros,
             agent_file: agent_file.to_path_buf(),
             robot_file: robot_file.to_path_buf(),
+            prompts: Default::default(),
         };
         cfg.validate()?;
         Ok(cfg)

@@ -22,6 +22,10 @@ struct Cli {
     /// Log filter (tracing EnvFilter syntax), e.g. `info` or `instructnav_agent=debug`.
     #[arg(long, global = true, default_value = "warn")]
     log: String,
+    /// Prompt templates: DIR/dcon.txt and DIR/intuition.txt (each optional; the shipped
+    /// `prompts/` otherwise). A file without its placeholders is an error naming it.
+    #[arg(long, global = true)]
+    prompts: Option<PathBuf>,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -243,6 +247,14 @@ enum DebugCmd {
 }
 
 fn load_config(cli: &Cli, robot: Option<&PathBuf>) -> Result<AgentConfig> {
+    let mut cfg = load_config_files(cli, robot)?;
+    if let Some(dir) = &cli.prompts {
+        cfg.prompts = instructnav_agent::dcon::prompt::Templates::load(dir)?;
+    }
+    Ok(cfg)
+}
+
+fn load_config_files(cli: &Cli, robot: Option<&PathBuf>) -> Result<AgentConfig> {
     Ok(match (&cli.config, robot) {
         (Some(a), r) => AgentConfig::load(a, r.map(|p| p.as_path()))?,
         (None, Some(r)) => {

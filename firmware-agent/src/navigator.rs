@@ -106,8 +106,8 @@ pub struct Navigator {
 impl Navigator {
     pub fn new(agent: Agent) -> Self {
         Navigator {
+            templates: agent.config().prompts.clone(),
             agent,
-            templates: Templates::default(),
             reuse_first_answer: false,
             episode: String::new(),
             instruction: String::new(),

@@ -164,3 +164,65 @@ fn a_closed_stdout_pipe_is_no_panic() {
     assert!(!stderr.contains("panicked"), "{stderr}");
     std::fs::remove_file(&out).ok();
 }
+
+/// `--prompts DIR` replaces the shipped DCoN prompt (what every decision records), and a template
+/// without its placeholders is refused with its file named.
+#[test]
+fn a_prompts_directory_replaces_the_dcon_prompt() {
+    let dir = tmp("prompts");
+    std::fs::create_dir_all(dir.join("good")).unwrap();
+    std::fs::create_dir_all(dir.join("bad")).unwrap();
+    let suite = dir.join("suite.json");
+    let small = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/sim/small.toml");
+    let o = run(&[
+        "sim",
+        "episodes",
+        "--suite",
+        "objnav-mini",
+        "--out",
+        suite.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&suite).unwrap()).unwrap();
+    s["episodes"].as_array_mut().unwrap().truncate(1);
+    std::fs::write(&suite, s.to_string()).unwrap();
+    std::fs::write(
+        dir.join("good/dcon.txt"),
+        "CUSTOM PROMPT. Do {instruction}; so far {previous_plan}; seen {observed}; one of {actions}.",
+    )
+    .unwrap();
+    std::fs::write(dir.join("bad/dcon.txt"), "no placeholders here").unwrap();
+    let sim = |prompts: &Path, out: &Path| {
+        run(&[
+            "sim",
+            "--sim-config",
+            small,
+            "run",
+            "--episodes",
+            suite.to_str().unwrap(),
+            "--dcon",
+            "heuristic",
+            "--maps",
+            "none",
+            "--prompts",
+            prompts.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let out = dir.join("out");
+    let o = sim(&dir.join("good"), &out);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let decisions = std::fs::read_to_string(out.join("decisions.jsonl")).unwrap();
+    let first: serde_json::Value = serde_json::from_str(decisions.lines().next().unwrap()).unwrap();
+    let prompt = first["prompt"].as_str().unwrap();
+    assert!(prompt.starts_with("CUSTOM PROMPT. Do Find the"), "{prompt}");
+    let o = sim(&dir.join("bad"), &dir.join("out-bad"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("bad/dcon.txt") && err.contains("{instruction}"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
