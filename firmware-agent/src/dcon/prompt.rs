@@ -169,5 +169,9 @@ mod tests {
         assert!(t.dcon.starts_with("{instruction}"));
         assert_eq!(t.intuition, DEFAULT_INTUITION);
         std::fs::remove_dir_all(&dir).ok();
+        // The shipped alternative set loads.
+        let few_shot = Path::new(env!("CARGO_MANIFEST_DIR")).join("../prompts/few-shot");
+        let t = Templates::load(&few_shot).unwrap();
+        assert!(t.dcon.contains("Answer:"));
     }
 }
