@@ -122,7 +122,9 @@ impl Q8Matrix {
         let mut lines = vec![Line([128; 64]); tiles * kb * GROUPS];
         let mut scales = vec![f16::ZERO; tiles * kb * TILE];
         // A few tiles per task, each task writing only its own tiles.
-        let per_task = tiles.div_ceil(candle_core::utils::get_num_threads().max(1));
+        let per_task = tiles
+            .div_ceil(candle_core::utils::get_num_threads().max(1))
+            .max(1);
         std::thread::scope(|scope| {
             let tasks = lines
                 .chunks_mut(per_task * kb * GROUPS)
@@ -170,7 +172,9 @@ impl Q8Matrix {
             ));
         }
         let mut bytes = vec![0u8; n * k / QK * BLOCK_BYTES];
-        let per_task = (n * k / QK).div_ceil(candle_core::utils::get_num_threads().max(1));
+        let per_task = (n * k / QK)
+            .div_ceil(candle_core::utils::get_num_threads().max(1))
+            .max(1);
         std::thread::scope(|scope| {
             for (xs, out) in x
                 .chunks(per_task * QK)
@@ -512,6 +516,12 @@ mod tests {
         assert!(Q8Matrix::from_q8_0(&[0; 34], 1, 48, level).is_err());
         assert!(Q8Matrix::from_q8_0(&[0; 33], 1, 32, level).is_err());
         assert!(Q8Matrix::from_q8_0(&[0; 34], 1, 32, level).is_ok());
+        // No rows: nothing to pack or multiply, and no panic.
+        if let Some(level) = Level::detect() {
+            let empty = Q8Matrix::from_q8_0(&[], 0, 32, level).unwrap();
+            empty.matmul(&[0.0; 64], 2, &mut []);
+            assert!(Q8Matrix::from_f32(&[], 0, 32, level).is_ok());
+        }
     }
 
     #[test]
