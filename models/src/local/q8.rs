@@ -80,6 +80,15 @@ impl Level {
         Vec::new()
     }
 
+    /// `Err` naming the level when this CPU does not run it.
+    fn check(self) -> Result<(), String> {
+        if Self::available().contains(&self) {
+            Ok(())
+        } else {
+            Err(format!("this CPU does not run the {} kernels", self.name()))
+        }
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Level::Avx512Vnni => "avx512-vnni",
@@ -106,7 +115,10 @@ pub struct Q8Matrix {
 impl Q8Matrix {
     /// Packs the raw bytes of a GGUF Q8_0 tensor of `n` rows of `k` values
     /// (`n·k/32` blocks of f16 `d` then 32 `i8`).
+    /// `level` must be one this CPU runs ([`Level::available`]); any other is refused, as its
+    /// kernel would execute instructions the CPU lacks.
     pub fn from_q8_0(bytes: &[u8], n: usize, k: usize, level: Level) -> Result<Self, String> {
+        level.check()?;
         if k == 0 || !k.is_multiple_of(QK) {
             return Err(format!("Q8_0 rows of {k} values (not a multiple of {QK})"));
         }
@@ -165,6 +177,7 @@ impl Q8Matrix {
     /// Quantizes `x` (`n` rows of `k` values) to Q8_0 exactly as candle's `QTensor::quantize`
     /// does (ggml's rule, the same bytes) and packs it; without candle's scalar quantizer.
     pub fn from_f32(x: &[f32], n: usize, k: usize, level: Level) -> Result<Self, String> {
+        level.check()?;
         if k == 0 || !k.is_multiple_of(QK) || x.len() != n * k {
             return Err(format!(
                 "{} values are not {n} rows of {k} (a multiple of {QK})",
@@ -512,16 +525,19 @@ mod tests {
 
     #[test]
     fn bad_shapes_are_refused() {
-        let level = Level::Avx2;
+        let Some(level) = Level::detect() else {
+            return;
+        };
         assert!(Q8Matrix::from_q8_0(&[0; 34], 1, 48, level).is_err());
         assert!(Q8Matrix::from_q8_0(&[0; 33], 1, 32, level).is_err());
         assert!(Q8Matrix::from_q8_0(&[0; 34], 1, 32, level).is_ok());
         // No rows: nothing to pack or multiply, and no panic.
-        if let Some(level) = Level::detect() {
-            let empty = Q8Matrix::from_q8_0(&[], 0, 32, level).unwrap();
-            empty.matmul(&[0.0; 64], 2, &mut []);
-            assert!(Q8Matrix::from_f32(&[], 0, 32, level).is_ok());
-        }
+        let empty = Q8Matrix::from_q8_0(&[], 0, 32, level).unwrap();
+        empty.matmul(&[0.0; 64], 2, &mut []);
+        assert!(Q8Matrix::from_f32(&[], 0, 32, level).is_ok());
+        // A level this CPU lacks is refused (all three exist on x86-64 only).
+        #[cfg(not(target_arch = "x86_64"))]
+        assert!(Q8Matrix::from_q8_0(&[0; 34], 1, 32, Level::Avx2).is_err());
     }
 
     #[test]
