@@ -44,7 +44,10 @@ impl Linear {
     /// Whether [`Linear::new`] would pack `q`, and how.
     fn packs(q: &QTensor, packed_q8: bool) -> Option<(Level, usize, usize)> {
         let (n, k) = q.shape().dims2().ok()?;
-        let fits = packed_q8 && q.dtype() == GgmlDType::Q8_0 && k.is_multiple_of(QK);
+        let fits = packed_q8
+            && q.dtype() == GgmlDType::Q8_0
+            && k.is_multiple_of(QK)
+            && q.device().is_cpu();
         fits.then_some(())?;
         Some((Level::detect()?, n, k))
     }
