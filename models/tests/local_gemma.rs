@@ -4,7 +4,7 @@
 
 mod support;
 
-use instructnav_models::local::common::LoadOptions;
+use instructnav_models::local::common::{Kernels, LoadOptions};
 use instructnav_models::local::gemma3::{argmax, Gemma3};
 use instructnav_models::local::tokenizer::GgufTokenizer;
 use instructnav_models::local::{LocalBackend, LocalConfig};
@@ -82,7 +82,7 @@ fn tokenizer_model_requantization_and_prefix_cache() {
     let (unpacked, _) = Gemma3::load(
         &gguf(),
         LoadOptions {
-            packed_q8: false,
+            kernels: Kernels::Candle,
             ..opts
         },
     )
@@ -116,7 +116,7 @@ fn backend(prefix_cache: bool) -> LocalBackend {
             template: "plain".into(),
             context: 1024,
             requantize: true,
-            packed_q8: true,
+            kernels: "auto".into(),
             prefix_cache,
             reason_tokens: 16,
         },

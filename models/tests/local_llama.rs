@@ -398,7 +398,7 @@ fn backend_gives_a_constrained_answer_with_the_llama3_template() {
             template: "llama3".into(),
             context: 512,
             requantize: true,
-            packed_q8: true,
+            kernels: "auto".into(),
             prefix_cache: true,
             reason_tokens: 8,
         },

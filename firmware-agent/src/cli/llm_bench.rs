@@ -95,6 +95,7 @@ pub fn llm_bench(
     let line = serde_json::json!({
         "backend": b.name(),
         "threads": b.threads(),
+        "kernels": b.kernels(),
         "load_s": b.load_s,
         "prompt_tokens": cold.prompt_tokens,
         "prompt_tok_s": cold.prompt_tokens as f64 / cold.prompt_s,

@@ -11,7 +11,7 @@
 //! - With a JSON schema in the request (the DCoN answer), decoding is grammar-constrained
 //!   ([`super::grammar`]) and always yields a parsable answer with allowed values.
 
-use super::common::{KvCache, LoadOptions};
+use super::common::{Kernels, KvCache, LoadOptions};
 use super::gemma3::argmax;
 use super::grammar::{free_string_token, segments, Segment, Trie};
 use super::model::LocalModel;
@@ -40,11 +40,11 @@ pub struct LocalConfig {
     /// Re-quantize Q5_0 tensors to Q8_0 at load (faster on CPU; same greedy output).
     #[serde(default = "yes")]
     pub requantize: bool,
-    /// Pack Q8_0 weights for this CPU's int8 dot-product instructions (AVX-512 VNNI, AVX-VNNI or
-    /// AVX2, chosen at run time; ~3x faster generation and ~10x faster prompts here). Off, or on
-    /// a CPU without them: candle's kernels.
-    #[serde(default = "yes")]
-    pub packed_q8: bool,
+    /// Kernels for Q8_0 weights: `auto` (ours at the best level this CPU runs: AVX-512 VNNI,
+    /// AVX-VNNI or AVX2, chosen at run time; candle's on other CPUs), a level by name
+    /// (`avx512-vnni`, `avx-vnni`, `avx2`; to compare levels on one machine), or `candle`.
+    #[serde(default = "default_kernels")]
+    pub kernels: String,
     #[serde(default = "yes")]
     pub prefix_cache: bool,
     /// Token budget of a constrained free-text field (the DCoN `Reason`).
@@ -60,6 +60,9 @@ fn default_context() -> usize {
 }
 fn yes() -> bool {
     true
+}
+fn default_kernels() -> String {
+    "auto".into()
 }
 fn default_reason_tokens() -> usize {
     32
@@ -112,7 +115,8 @@ impl LocalBackend {
             LoadOptions {
                 context: cfg.context,
                 requantize: cfg.requantize,
-                packed_q8: cfg.packed_q8,
+                kernels: Kernels::parse(&cfg.kernels)
+                    .map_err(|m| err(format!("[local] kernels = {m}")))?,
             },
         )
         .map_err(|e| err(e.to_string()))?;
@@ -142,6 +146,17 @@ impl LocalBackend {
 
     pub fn threads(&self) -> usize {
         candle_core::utils::get_num_threads()
+    }
+
+    /// The kernels Q8_0 weights run on: a level's name, or `candle`.
+    pub fn kernels(&self) -> &'static str {
+        match Kernels::parse(&self.cfg.kernels)
+            .ok()
+            .and_then(|k| k.level().ok())
+        {
+            Some(Some(level)) => level.name(),
+            _ => "candle",
+        }
     }
 
     fn err(&self, m: impl std::fmt::Display) -> BackendError {
@@ -480,6 +495,20 @@ pub fn render_prompt(template: &str, req: &ChatRequest) -> String {
 mod tests {
     use super::*;
     use crate::{ChatMessage, GenerateOptions};
+
+    #[test]
+    fn a_bad_kernels_value_names_the_key() {
+        let cfg: LocalConfig =
+            toml::from_str("model = \"/nonexistent/m.gguf\"\nkernels = \"avx9\"").unwrap();
+        let e = LocalBackend::load(cfg, Path::new("b.toml"))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("b.toml") && e.contains("[local] kernels") && e.contains("avx9"),
+            "{e}"
+        );
+    }
 
     fn req() -> ChatRequest {
         ChatRequest {

@@ -1,6 +1,7 @@
 //! What the local decoders share: the error type, the KV cache that can be cut back to a prefix,
 //! RoPE tables bounded by the configured context, the causal mask and GGUF metadata access.
 
+pub use super::q8::Kernels;
 use candle_core::quantized::gguf_file;
 use candle_core::{DType, Device, Tensor};
 use std::path::Path;
@@ -20,9 +21,9 @@ pub struct LoadOptions {
     pub context: usize,
     /// Gemma 3: re-quantize Q5_0 tensors to Q8_0 at load.
     pub requantize: bool,
-    /// Pack Q8_0 weights for this CPU's int8 dot-product instructions ([`super::q8`]); off:
-    /// candle's kernels for every weight.
-    pub packed_q8: bool,
+    /// Which kernels run Q8_0 weights ([`super::q8`]): ours at the best level this CPU has by
+    /// default; candle's for every weight with [`Kernels::Candle`].
+    pub kernels: Kernels,
 }
 
 impl LoadOptions {
@@ -31,7 +32,7 @@ impl LoadOptions {
         Self {
             context,
             requantize: true,
-            packed_q8: true,
+            kernels: Kernels::Auto,
         }
     }
 }

@@ -11,7 +11,7 @@
 //!
 //! Q5_0 tensors (this GGUF stores q/k/v and gate/up so, as 640 is not a multiple of 256) run on
 //! candle's scalar Q5_0 kernel; with `requantize` they are converted to Q8_0 at load, and Q8_0
-//! weights are packed for the CPU's int8 instructions ([`super::linear`]) with `packed_q8`.
+//! weights run on our int8 kernels ([`super::linear`]) at the level `kernels` names.
 
 use super::common::{attend, causal_mask, gguf_arch, rope_tables};
 pub use super::common::{KvCache, LoadOptions, ModelError};
@@ -85,6 +85,10 @@ impl Gemma3 {
         opts: LoadOptions,
     ) -> Result<Self, ModelError> {
         let context = opts.context;
+        let level = opts.kernels.level().map_err(|m| ModelError::File {
+            file: path.display().to_string(),
+            message: format!("kernels: {m}"),
+        })?;
         let file_err = |m: String| ModelError::File {
             file: path.display().to_string(),
             message: m,
@@ -132,11 +136,11 @@ impl Gemma3 {
             let q = t(name)?;
             if opts.requantize && q.dtype() == GgmlDType::Q5_0 {
                 requantized += 1;
-                return Ok(Linear::q8_0_from(&q.dequantize(&dev)?, opts.packed_q8)?);
+                return Ok(Linear::q8_0_from(&q.dequantize(&dev)?, level)?);
             }
-            Ok(Linear::new(q, opts.packed_q8)?)
+            Ok(Linear::new(q, level)?)
         };
-        let embed = EmbedOutput::from_gguf(ct, &mut tensor, opts.packed_q8, DType::F16, &dev)?;
+        let embed = EmbedOutput::from_gguf(ct, &mut tensor, level, DType::F16, &dev)?;
         let norm = RmsNorm::from_qtensor(tensor("output_norm.weight")?, eps)?;
         let mut layers = Vec::with_capacity(layers_n);
         for i in 0..layers_n {

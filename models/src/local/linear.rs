@@ -14,10 +14,10 @@ pub enum Linear {
 }
 
 impl Linear {
-    /// Packs `q` when `packed_q8` is on, it is a Q8_0 matrix with rows of whole blocks, and this
-    /// CPU has a [`Level`]; else candle's kernels.
-    pub fn new(q: QTensor, packed_q8: bool) -> candle_core::Result<Self> {
-        if let Some((level, n, k)) = Self::packs(&q, packed_q8) {
+    /// Packs `q` for `level` when one is given and `q` is a Q8_0 matrix on the CPU with rows of
+    /// whole blocks; else candle's kernels.
+    pub fn new(q: QTensor, level: Option<Level>) -> candle_core::Result<Self> {
+        if let Some((level, n, k)) = Self::packs(&q, level) {
             let p =
                 Q8Matrix::from_q8_0(&q.data()?, n, k, level).map_err(candle_core::Error::Msg)?;
             return Ok(Linear::Packed(p));
@@ -28,9 +28,9 @@ impl Linear {
     /// `w (n, k)` quantized to Q8_0 (a re-quantization): packed straight from the values when
     /// packing applies, else a candle Q8_0 `QMatMul`. Either way the Q8_0 bytes candle's
     /// quantizer makes.
-    pub fn q8_0_from(w: &Tensor, packed_q8: bool) -> candle_core::Result<Self> {
+    pub fn q8_0_from(w: &Tensor, level: Option<Level>) -> candle_core::Result<Self> {
         let (n, k) = w.dims2()?;
-        if let (true, Some(level), true) = (packed_q8, Level::detect(), k.is_multiple_of(QK)) {
+        if let (Some(level), true) = (level, k.is_multiple_of(QK)) {
             let v = w.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
             let p = Q8Matrix::from_f32(&v, n, k, level).map_err(candle_core::Error::Msg)?;
             return Ok(Linear::Packed(p));
@@ -42,14 +42,11 @@ impl Linear {
     }
 
     /// Whether [`Linear::new`] would pack `q`, and how.
-    fn packs(q: &QTensor, packed_q8: bool) -> Option<(Level, usize, usize)> {
+    fn packs(q: &QTensor, level: Option<Level>) -> Option<(Level, usize, usize)> {
         let (n, k) = q.shape().dims2().ok()?;
-        let fits = packed_q8
-            && q.dtype() == GgmlDType::Q8_0
-            && k.is_multiple_of(QK)
-            && q.device().is_cpu();
+        let fits = q.dtype() == GgmlDType::Q8_0 && k.is_multiple_of(QK) && q.device().is_cpu();
         fits.then_some(())?;
-        Some((Level::detect()?, n, k))
+        Some((level?, n, k))
     }
 
     pub fn packed(&self) -> Option<&Q8Matrix> {
@@ -90,7 +87,7 @@ impl EmbedOutput {
     pub fn new(
         embed: QTensor,
         output: Option<QTensor>,
-        packed_q8: bool,
+        level: Option<Level>,
         dense_dtype: DType,
         dev: &Device,
     ) -> candle_core::Result<Self> {
@@ -100,9 +97,9 @@ impl EmbedOutput {
             dt => q.dequantize(dev)?.to_dtype(dt),
         };
         let (dense, output) = match output {
-            Some(o) => (Some(dense_of(&embed)?), Linear::new(o, packed_q8)?),
+            Some(o) => (Some(dense_of(&embed)?), Linear::new(o, level)?),
             None => {
-                let tied = Linear::new(embed, packed_q8)?;
+                let tied = Linear::new(embed, level)?;
                 let dense = match &tied {
                     Linear::Packed(_) => None,
                     Linear::Candle(QMatMul::QTensor(q)) => Some(dense_of(q)?),
@@ -122,7 +119,7 @@ impl EmbedOutput {
     pub fn from_gguf(
         ct: &gguf_file::Content,
         tensor: &mut dyn FnMut(&str) -> Result<QTensor, ModelError>,
-        packed_q8: bool,
+        level: Option<Level>,
         dense_dtype: DType,
         dev: &Device,
     ) -> Result<Self, ModelError> {
@@ -132,7 +129,7 @@ impl EmbedOutput {
             .contains_key("output.weight")
             .then(|| tensor("output.weight"))
             .transpose()?;
-        Ok(Self::new(embed, output, packed_q8, dense_dtype, dev)?)
+        Ok(Self::new(embed, output, level, dense_dtype, dev)?)
     }
 
     /// Dense embedding `embed (vocab, hidden)` and a separate output projection (checkpoints

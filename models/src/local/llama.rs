@@ -143,6 +143,10 @@ impl Llama {
         opts: LoadOptions,
     ) -> Result<Self, ModelError> {
         let context = opts.context;
+        let level = opts.kernels.level().map_err(|m| ModelError::File {
+            file: path.display().to_string(),
+            message: format!("kernels: {m}"),
+        })?;
         let file_err = |m: String| ModelError::File {
             file: path.display().to_string(),
             message: m,
@@ -176,7 +180,7 @@ impl Llama {
             Ok(t) => Some(t.dequantize(&dev)?.to_vec1::<f32>()?),
             Err(_) => None,
         };
-        let embed = EmbedOutput::from_gguf(ct, &mut tensor, opts.packed_q8, DType::F32, &dev)?;
+        let embed = EmbedOutput::from_gguf(ct, &mut tensor, level, DType::F32, &dev)?;
         let mut norm_of = |name: &str| -> Result<RmsNorm, ModelError> {
             Ok(RmsNorm {
                 weight: tensor(name)?.dequantize(&dev)?,
@@ -188,10 +192,7 @@ impl Llama {
         for i in 0..layers_n {
             let p = format!("blk.{i}");
             let mut m = |s: &str| -> Result<Linear, ModelError> {
-                Ok(Linear::new(
-                    tensor(&format!("{p}.{s}.weight"))?,
-                    opts.packed_q8,
-                )?)
+                Ok(Linear::new(tensor(&format!("{p}.{s}.weight"))?, level)?)
             };
             let (wq, wk, wv, wo) = (m("attn_q")?, m("attn_k")?, m("attn_v")?, m("attn_output")?);
             let (gate, up, down) = (m("ffn_gate")?, m("ffn_up")?, m("ffn_down")?);

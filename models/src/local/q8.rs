@@ -80,6 +80,13 @@ impl Level {
         Vec::new()
     }
 
+    /// The level of a name ([`Level::name`]).
+    pub fn from_name(name: &str) -> Option<Level> {
+        [Level::Avx512Vnni, Level::AvxVnni, Level::Avx2]
+            .into_iter()
+            .find(|l| l.name() == name)
+    }
+
     /// `Err` naming the level when this CPU does not run it.
     fn check(self) -> Result<(), String> {
         if Self::available().contains(&self) {
@@ -94,6 +101,39 @@ impl Level {
             Level::Avx512Vnni => "avx512-vnni",
             Level::AvxVnni => "avx-vnni",
             Level::Avx2 => "avx2",
+        }
+    }
+}
+
+/// Which kernels multiply Q8_0 weights: the best level this CPU runs, a named one (to compare
+/// levels on one machine), or candle's own.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Kernels {
+    #[default]
+    Auto,
+    Level(Level),
+    Candle,
+}
+
+impl Kernels {
+    /// `auto`, `candle`, or a level name (`avx512-vnni`, `avx-vnni`, `avx2`).
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "auto" => Ok(Kernels::Auto),
+            "candle" => Ok(Kernels::Candle),
+            other => Level::from_name(other).map(Kernels::Level).ok_or_else(|| {
+                format!("{other:?}: expected \"auto\", \"candle\", \"avx512-vnni\", \"avx-vnni\" or \"avx2\"")
+            }),
+        }
+    }
+
+    /// The level to pack Q8_0 weights for; `None`: candle's kernels (asked for, or `auto` on a CPU
+    /// with no level). A named level this CPU lacks is an error.
+    pub fn level(self) -> Result<Option<Level>, String> {
+        match self {
+            Kernels::Auto => Ok(Level::detect()),
+            Kernels::Candle => Ok(None),
+            Kernels::Level(l) => l.check().map(|_| Some(l)),
         }
     }
 }
@@ -500,6 +540,25 @@ mod tests {
         assert!(a.lines.iter().zip(&b.lines).all(|(x, y)| x.0 == y.0));
         assert_eq!(a.scales, b.scales);
         assert!(Q8Matrix::from_f32(&v, 40, 95, level).is_err());
+    }
+
+    #[test]
+    fn kernels_parse_and_resolve() {
+        assert_eq!(
+            Kernels::parse("auto").unwrap().level().unwrap(),
+            Level::detect()
+        );
+        assert_eq!(Kernels::parse("candle").unwrap().level().unwrap(), None);
+        assert!(Kernels::parse("avx9").unwrap_err().contains("avx2"));
+        for l in Level::available() {
+            assert_eq!(Kernels::parse(l.name()).unwrap().level().unwrap(), Some(l));
+        }
+        for l in [Level::Avx512Vnni, Level::AvxVnni, Level::Avx2] {
+            if !Level::available().contains(&l) {
+                let e = Kernels::Level(l).level().unwrap_err();
+                assert!(e.contains(l.name()), "{e}");
+            }
+        }
     }
 
     #[test]
