@@ -18,7 +18,8 @@
 //! whole row, and a tile's block ends with one `fmsub` and one `fma` per activation row.
 //!
 //! Levels: AVX-512 VNNI (16 lanes), AVX-VNNI (two 8-lane halves) and AVX2 + FMA (`vpmaddubsw`
-//! on sign-adjusted operands, exact without the correction). Elsewhere [`Level::detect`] answers
+//! on sign-adjusted operands, exact without the correction; its weights are stored as `qw`
+//! itself, see [`Level::offset`]). Elsewhere [`Level::detect`] answers
 //! `None` and callers keep candle's kernels. The same binary picks its level on each machine.
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape};
@@ -78,6 +79,15 @@ impl Level {
         }
         #[cfg(not(target_arch = "x86_64"))]
         Vec::new()
+    }
+
+    /// What is added to a weight byte in storage: 128 for the `vpdpbusd` levels (unsigned
+    /// operand), 0 for AVX2, whose `vpmaddubsw` takes the signed weight directly.
+    pub fn offset(self) -> i32 {
+        match self {
+            Level::Avx512Vnni | Level::AvxVnni => 128,
+            Level::Avx2 => 0,
+        }
     }
 
     /// The level of a name ([`Level::name`]).
@@ -171,7 +181,8 @@ impl Q8Matrix {
             ));
         }
         let tiles = n.div_ceil(TILE);
-        let mut lines = vec![Line([128; 64]); tiles * kb * GROUPS];
+        let off = level.offset();
+        let mut lines = vec![Line([off as u8; 64]); tiles * kb * GROUPS];
         let mut scales = vec![f16::ZERO; tiles * kb * TILE];
         // A few tiles per task, each task writing only its own tiles.
         let per_task = tiles
@@ -195,7 +206,7 @@ impl Q8Matrix {
                             for g in 0..GROUPS {
                                 let dst = &mut lines[slot * GROUPS + g].0[lane * 4..lane * 4 + 4];
                                 for (d, &q) in dst.iter_mut().zip(&src[2 + g * 4..2 + g * 4 + 4]) {
-                                    *d = (q as i8 as i16 + 128) as u8;
+                                    *d = (q as i8 as i32 + off) as u8;
                                 }
                             }
                         }
@@ -260,6 +271,14 @@ impl Q8Matrix {
         self.lines.len() * 64 + self.scales.len() * 2
     }
 
+    /// The quantized weight a stored byte holds.
+    fn weight(&self, byte: u8) -> i32 {
+        match self.level.offset() {
+            0 => byte as i8 as i32,
+            off => byte as i32 - off,
+        }
+    }
+
     /// Row `r` as `d·q` values (an embedding lookup from a tied output matrix).
     pub fn row(&self, r: usize, out: &mut [f32]) {
         let (t, lane) = (r / TILE, r % TILE);
@@ -269,7 +288,7 @@ impl Q8Matrix {
             for g in 0..GROUPS {
                 let q = &self.lines[slot * GROUPS + g].0[lane * 4..lane * 4 + 4];
                 for (j, &v) in q.iter().enumerate() {
-                    out[b * QK + g * 4 + j] = d * (v as f32 - 128.0);
+                    out[b * QK + g * 4 + j] = d * self.weight(v) as f32;
                 }
             }
         }
@@ -409,7 +428,7 @@ pub(crate) unsafe fn scalar_tile(w: &Q8Matrix, t: usize, a: &QuantRows, y: *mut 
                     let q = &w.lines[slot * GROUPS + g].0[lane * 4..lane * 4 + 4];
                     let x = &a.q[i * a.k + b * QK + g * 4..][..4];
                     for j in 0..4 {
-                        dot += (q[j] as i32 - 128) * x[j] as i32;
+                        dot += w.weight(q[j]) * x[j] as i32;
                     }
                 }
                 acc += w.scales[slot * TILE + lane].to_f32() * a.d[i * w.kb + b] * dot as f32;
@@ -563,22 +582,21 @@ mod tests {
 
     #[test]
     fn rows_are_the_dequantized_weights() {
-        let Some(level) = Level::detect() else {
-            return;
-        };
-        let (qt, _) = random_q8(21, 64, 5);
-        let deq: Vec<f32> = qt
-            .dequantize(&Device::Cpu)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
-        let w = Q8Matrix::from_q8_0(&qt.data().unwrap(), 21, 64, level).unwrap();
-        let mut row = vec![0f32; 64];
-        for r in 0..21 {
-            w.row(r, &mut row);
-            assert_eq!(row.as_slice(), &deq[r * 64..(r + 1) * 64], "row {r}");
+        for level in Level::available() {
+            let (qt, _) = random_q8(21, 64, 5);
+            let deq: Vec<f32> = qt
+                .dequantize(&Device::Cpu)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            let w = Q8Matrix::from_q8_0(&qt.data().unwrap(), 21, 64, level).unwrap();
+            let mut row = vec![0f32; 64];
+            for r in 0..21 {
+                w.row(r, &mut row);
+                assert_eq!(row.as_slice(), &deq[r * 64..(r + 1) * 64], "row {r}");
+            }
         }
     }
 

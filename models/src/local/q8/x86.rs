@@ -146,13 +146,13 @@ unsafe fn avxvnni<const C: usize>(w: &Q8Matrix, t: usize, a: &QuantRows, i0: usi
     unsafe { store_halves(w, t, i0, &acc, y) };
 }
 
-/// AVX2 without VNNI: `vpmaddubsw` would overflow on the stored `q + 128`, so the weight's sign
-/// moves onto the activation (`|q| · (x·sign q)`), which gives the exact signed dot product; the
+/// AVX2 without VNNI: `vpmaddubsw` multiplies unsigned by signed bytes (and `q + 128` would
+/// overflow its 16-bit sums), so the weights are stored signed and the activation's sign moves
+/// onto them: `|x| · (q·sign x)`, the exact signed product, `|x|` once per broadcast. The
 /// activations are quantized without the correction (`ca = 0`).
 #[target_feature(enable = "avx2,fma,f16c")]
 unsafe fn avx2<const C: usize>(w: &Q8Matrix, t: usize, a: &QuantRows, i0: usize, y: *mut f32) {
     let kb = w.kb;
-    let bias = _mm256_set1_epi8(-128);
     let ones = _mm256_set1_epi16(1);
     let mut acc = [[_mm256_setzero_ps(); 2]; C];
     for b in 0..kb {
@@ -162,15 +162,15 @@ unsafe fn avx2<const C: usize>(w: &Q8Matrix, t: usize, a: &QuantRows, i0: usize,
         for g in 0..GROUPS {
             let ws = unsafe {
                 [
-                    _mm256_xor_si256(_mm256_load_si256(lines.add(2 * g)), bias),
-                    _mm256_xor_si256(_mm256_load_si256(lines.add(2 * g + 1)), bias),
+                    _mm256_load_si256(lines.add(2 * g)),
+                    _mm256_load_si256(lines.add(2 * g + 1)),
                 ]
             };
-            let wa = [_mm256_abs_epi8(ws[0]), _mm256_abs_epi8(ws[1])];
             for (c, d) in dot.iter_mut().enumerate() {
                 let av = _mm256_set1_epi32(unsafe { act4(a, i0 + c, b, g) });
+                let aa = _mm256_abs_epi8(av);
                 for h in 0..2 {
-                    let p = _mm256_maddubs_epi16(wa[h], _mm256_sign_epi8(av, ws[h]));
+                    let p = _mm256_maddubs_epi16(aa, _mm256_sign_epi8(ws[h], av));
                     d[h] = _mm256_add_epi32(d[h], _mm256_madd_epi16(p, ones));
                 }
             }
