@@ -528,7 +528,13 @@ fn run() -> Result<()> {
                 json,
                 gen_tokens,
                 prompt_out,
-            } => cli::llm_bench::llm_bench(backend, *json, *gen_tokens, prompt_out.as_deref())?,
+            } => cli::llm_bench::llm_bench(
+                backend,
+                &load_config(&cli, None)?.prompts,
+                *json,
+                *gen_tokens,
+                prompt_out.as_deref(),
+            )?,
             DebugCmd::Memory { robot } => {
                 let cfg = load_config(&cli, robot.as_ref())?;
                 let agent = Agent::new(&cfg)?;

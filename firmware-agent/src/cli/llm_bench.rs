@@ -40,6 +40,7 @@ fn sample_request(step: usize) -> DecisionRequest {
 
 pub fn llm_bench(
     file: &Path,
+    templates: &Templates,
     json: bool,
     gen_tokens: u32,
     prompt_out: Option<&Path>,
@@ -57,7 +58,6 @@ pub fn llm_bench(
         .with_context(|| format!("{}: kind = \"local\" needs a [local] table", file.display()))?;
     local.model = file.parent().unwrap_or(Path::new(".")).join(&local.model);
     let mut b = LocalBackend::load(local, file)?;
-    let templates = Templates::default();
     let ask = |step: usize, schema: bool, max_tokens: u32| {
         let req = sample_request(step);
         ChatRequest {

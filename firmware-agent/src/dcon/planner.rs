@@ -10,7 +10,7 @@
 
 use super::align::{align, normalise};
 use super::prompt::DecisionRequest;
-use super::route::{next_answer, parse_route, RouteProgress, RouteStep};
+use super::route::{next_answer, parse_route, RouteProgress, RouteStep, STOP_MARKERS};
 
 #[derive(Debug, thiserror::Error)]
 pub enum PlannerError {
@@ -170,7 +170,7 @@ impl HeuristicPlanner {
                 .split(',')
                 .next()
                 .is_some_and(|c| c.contains("exit the"));
-        for marker in ["stop next to ", "stop at ", "stop by ", "stop near "] {
+        for marker in STOP_MARKERS {
             if let Some(pos) = lower.rfind(marker) {
                 push(
                     &mut targets,

@@ -48,35 +48,27 @@ pub fn parse_route(instruction: &str) -> Option<Vec<RouteStep>> {
         .any(|m| lower.contains(m))
         .then_some(())?;
     let mut steps = Vec::new();
-    let mut rooms = 0usize;
+    let mut in_a_room = false;
     let mut just_exited = false;
     let clauses = lower
         .split(", ")
         .flat_map(|c| c.split(" and "))
         .map(str::trim);
+    // Turn clauses match nothing below and are dropped (see the module docs).
     for c in clauses {
-        let object = |prefix: &str| normalise(&c[prefix.len()..]);
-        if c.starts_with("turn ") {
-            continue; // see the module docs
-        }
         if c.starts_with("exit ") {
             steps.push(RouteStep::Door(NavAction::Exit));
-            rooms += 1;
-            just_exited = true;
+            (in_a_room, just_exited) = (true, true);
         } else if c.starts_with("walk through ") || c.starts_with("enter ") {
             // The room an exit led into is not one more doorway; the start room is none.
-            if rooms > 0 && !just_exited {
+            if in_a_room && !just_exited {
                 steps.push(RouteStep::Door(NavAction::Enter));
             }
-            rooms += 1;
-            just_exited = false;
-        } else if let Some(p) = ["walk past the ", "walk past "]
-            .iter()
-            .find(|p| c.starts_with(*p))
-        {
-            steps.push(RouteStep::Pass(object(p)));
-        } else if let Some(m) = STOP_MARKERS.iter().find(|m| c.starts_with(*m)) {
-            steps.push(RouteStep::Stop(object(m)));
+            (in_a_room, just_exited) = (true, false);
+        } else if let Some(o) = c.strip_prefix("walk past ") {
+            steps.push(RouteStep::Pass(normalise(o)));
+        } else if let Some(o) = STOP_MARKERS.iter().find_map(|m| c.strip_prefix(m)) {
+            steps.push(RouteStep::Stop(normalise(o)));
         }
     }
     matches!(steps.last(), Some(RouteStep::Stop(_))).then_some(steps)

@@ -92,6 +92,8 @@ pub struct LocalBackend {
     /// Vocabulary mask for free JSON string text: 0 allowed, -inf not.
     free_mask: Tensor,
     prefix: Option<(Vec<u32>, KvCache)>,
+    /// The kernels Q8_0 weights run on: a level's name, or `candle`.
+    kernels: &'static str,
     pub load_s: f64,
     pub last: GenStats,
 }
@@ -110,13 +112,14 @@ impl LocalBackend {
                 cfg.template
             )));
         }
+        let kernels =
+            Kernels::parse(&cfg.kernels).map_err(|m| err(format!("[local] kernels = {m}")))?;
         let (model, tok) = LocalModel::load(
             &cfg.model,
             LoadOptions {
                 context: cfg.context,
                 requantize: cfg.requantize,
-                kernels: Kernels::parse(&cfg.kernels)
-                    .map_err(|m| err(format!("[local] kernels = {m}")))?,
+                kernels,
             },
         )
         .map_err(|e| err(e.to_string()))?;
@@ -139,6 +142,12 @@ impl LocalBackend {
             cfg,
             free_mask,
             prefix: None,
+            // The model resolved the same value without an error.
+            kernels: kernels
+                .level()
+                .ok()
+                .flatten()
+                .map_or("candle", |l| l.name()),
             load_s: t0.elapsed().as_secs_f64(),
             last: GenStats::default(),
         })
@@ -150,13 +159,7 @@ impl LocalBackend {
 
     /// The kernels Q8_0 weights run on: a level's name, or `candle`.
     pub fn kernels(&self) -> &'static str {
-        match Kernels::parse(&self.cfg.kernels)
-            .ok()
-            .and_then(|k| k.level().ok())
-        {
-            Some(Some(level)) => level.name(),
-            _ => "candle",
-        }
+        self.kernels
     }
 
     fn err(&self, m: impl std::fmt::Display) -> BackendError {

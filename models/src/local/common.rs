@@ -35,6 +35,14 @@ impl LoadOptions {
             kernels: Kernels::Auto,
         }
     }
+
+    /// The level Q8_0 weights are packed for ([`Kernels::level`]); an error names `file`.
+    pub(crate) fn level(&self, file: &Path) -> Result<Option<super::q8::Level>, ModelError> {
+        self.kernels.level().map_err(|m| ModelError::File {
+            file: file.display().to_string(),
+            message: format!("kernels: {m}"),
+        })
+    }
 }
 
 /// Keys and values per layer, in buffers `(1, n_kv_head, capacity, head_dim)` that a forward

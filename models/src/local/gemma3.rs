@@ -85,10 +85,7 @@ impl Gemma3 {
         opts: LoadOptions,
     ) -> Result<Self, ModelError> {
         let context = opts.context;
-        let level = opts.kernels.level().map_err(|m| ModelError::File {
-            file: path.display().to_string(),
-            message: format!("kernels: {m}"),
-        })?;
+        let level = opts.level(path)?;
         let file_err = |m: String| ModelError::File {
             file: path.display().to_string(),
             message: m,

@@ -84,7 +84,7 @@ impl EmbedOutput {
     /// From a GGUF's `token_embd` and, when the file has one, `output` (else the embedding is
     /// the output projection too). Dense rows are kept as `dense_dtype` only where the tied
     /// output is not packed.
-    pub fn new(
+    fn new(
         embed: QTensor,
         output: Option<QTensor>,
         level: Option<Level>,
@@ -99,13 +99,9 @@ impl EmbedOutput {
         let (dense, output) = match output {
             Some(o) => (Some(dense_of(&embed)?), Linear::new(o, level)?),
             None => {
-                let tied = Linear::new(embed, level)?;
-                let dense = match &tied {
-                    Linear::Packed(_) => None,
-                    Linear::Candle(QMatMul::QTensor(q)) => Some(dense_of(q)?),
-                    Linear::Candle(m) => Some(m.dequantize_f16()?.to_dtype(dense_dtype)?),
-                };
-                (dense, tied)
+                let packed = Linear::packs(&embed, level).is_some();
+                let dense = (!packed).then(|| dense_of(&embed)).transpose()?;
+                (dense, Linear::new(embed, level)?)
             }
         };
         Ok(Self {

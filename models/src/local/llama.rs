@@ -143,10 +143,7 @@ impl Llama {
         opts: LoadOptions,
     ) -> Result<Self, ModelError> {
         let context = opts.context;
-        let level = opts.kernels.level().map_err(|m| ModelError::File {
-            file: path.display().to_string(),
-            message: format!("kernels: {m}"),
-        })?;
+        let level = opts.level(path)?;
         let file_err = |m: String| ModelError::File {
             file: path.display().to_string(),
             message: m,

@@ -254,21 +254,12 @@ impl Q8Matrix {
         Self::from_q8_0(&bytes, n, k, level)
     }
 
-    pub fn rows(&self) -> usize {
-        self.n
-    }
-
     pub fn cols(&self) -> usize {
         self.k
     }
 
     pub fn level(&self) -> Level {
         self.level
-    }
-
-    /// Bytes held (the packed weights and their scales).
-    pub fn size_in_bytes(&self) -> usize {
-        self.lines.len() * 64 + self.scales.len() * 2
     }
 
     /// The quantized weight a stored byte holds.
