@@ -99,93 +99,13 @@ enum Cmd {
         maps_which: String,
     },
     /// The simulator: procedural houses, episodes, baselines.
+    #[cfg(feature = "sim")]
     Sim {
         /// Simulator config (TOML); `config/sim/objectnav.toml`'s values when omitted.
         #[arg(long, global = true)]
         sim_config: Option<PathBuf>,
         #[command(subcommand)]
-        what: SimCmd,
-    },
-}
-
-// Parsed once per process; boxing the large variant would only add noise.
-#[allow(clippy::large_enum_variant)]
-#[derive(Subcommand)]
-enum SimCmd {
-    /// Renders one view of a house: rgb.png, depth.png (16-bit mm), labels.png, topdown.png.
-    Render {
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        #[arg(long)]
-        out: PathBuf,
-        /// Camera pose `x,y,yaw` (metres, radians); the living room's centre when omitted.
-        #[arg(long, value_delimiter = ',', num_args = 3)]
-        pose: Option<Vec<f32>>,
-    },
-    /// Generates a named suite (objnav-mini, vln-mini, ddn-mini, objnav-val, vln-val, ddn-val) as JSON.
-    Episodes {
-        #[arg(long)]
-        suite: String,
-        #[arg(long, default_value_t = 2024)]
-        seed: u64,
-        #[arg(long)]
-        out: PathBuf,
-    },
-    /// Runs a policy over a suite and writes per-episode JSON, top-down PNGs and summary.json.
-    Run {
-        #[arg(long)]
-        suite: Option<String>,
-        /// A suite file written by `sim episodes` (instead of --suite).
-        #[arg(long)]
-        episodes: Option<PathBuf>,
-        #[arg(long, default_value_t = 2024)]
-        seed: u64,
-        /// A baseline instead of the agent: shortest-path (privileged upper bound) or random.
-        #[arg(long)]
-        policy: Option<String>,
-        /// The agent's planner: heuristic (no model), oracle (privileged upper bound), remote or
-        /// cassette (both need --backend).
-        #[arg(long)]
-        dcon: Option<String>,
-        /// Backend config for --dcon remote / cassette (config/backends/*.toml).
-        #[arg(long)]
-        backend: Option<PathBuf>,
-        /// Sentence-embedding model directory for landmark alignment and the heuristic planner
-        /// (e.g. models/weights/all-minilm-l6-v2, installed by models/fetch-weights).
-        #[arg(long)]
-        embedder: Option<PathBuf>,
-        /// The agent's intuition source: none, oracle (privileged), or local / remote / cassette
-        /// (a multimodal model from --intuition-backend picks one of the look-around's views).
-        #[arg(long, default_value = "none")]
-        intuition: String,
-        /// Backend config for --intuition local / remote / cassette (e.g. a `local-vision` LLaVA
-        /// file or an OpenAI-compatible endpoint that takes images).
-        #[arg(long)]
-        intuition_backend: Option<PathBuf>,
-        /// How many of the 12 look-around views the model sees: 4, 6 or 12.
-        #[arg(long, default_value_t = 6)]
-        intuition_views: usize,
-        /// Ablations (paper Table 4): dcon, semantic, action, trajectory, intuition; comma-separated.
-        #[arg(long, value_delimiter = ',')]
-        without: Vec<String>,
-        /// Value-map pictures per decision: none, fused or all.
-        #[arg(long, default_value = "all")]
-        maps: String,
-        /// discrete (Habitat actions) or continuous (20 Hz unicycle).
-        #[arg(long, default_value = "discrete")]
-        robot: String,
-        #[arg(long)]
-        out: PathBuf,
-        /// Also export each episode as a ROS 2 MCAP on the robot file's topics (several
-        /// episodes: FILE-<episode>.mcap).
-        #[arg(long)]
-        record: Option<PathBuf>,
-        /// With --record: a camera frame every this many steps (2 at 20 Hz = 10 Hz frames).
-        #[arg(long, default_value_t = 1)]
-        record_every: usize,
-        /// With --record: leave the RGB images out (smaller files; the agent maps from depth).
-        #[arg(long)]
-        record_no_rgb: bool,
+        what: cli::sim::SimCmd,
     },
 }
 
@@ -345,97 +265,10 @@ fn run() -> Result<()> {
                 maps_which,
             )?;
         }
+        #[cfg(feature = "sim")]
         Cmd::Sim { sim_config, what } => {
             let cfg = cli::sim::load_sim_config(sim_config.as_deref())?;
-            match what {
-                SimCmd::Render { seed, out, pose } => {
-                    let pose = pose.as_ref().map(|p| [p[0], p[1], p[2]]);
-                    cli::sim::render_cmd(*seed, out, &cfg, pose)?;
-                }
-                SimCmd::Episodes { suite, seed, out } => {
-                    cli::sim::episodes_cmd(suite, *seed, out, &cfg)?
-                }
-                SimCmd::Run {
-                    suite,
-                    episodes,
-                    seed,
-                    policy,
-                    dcon,
-                    backend,
-                    embedder,
-                    intuition,
-                    intuition_backend,
-                    intuition_views,
-                    without,
-                    maps,
-                    robot,
-                    out,
-                    record,
-                    record_every,
-                    record_no_rgb,
-                } => {
-                    let s = match (suite, episodes) {
-                        (_, Some(f)) => instructnav_sim::Suite::load(f)?,
-                        (Some(name), None) => instructnav_sim::Suite::generate(name, *seed, &cfg)?,
-                        (None, None) => anyhow::bail!("give --suite NAME or --episodes FILE.json"),
-                    };
-                    let mode = cli::sim::parse_robot(robot)?;
-                    let (mut p, extra) = match (policy, dcon) {
-                        (Some(_), Some(_)) => anyhow::bail!(
-                            "give --policy (a baseline) or --dcon (the agent), not both"
-                        ),
-                        (Some(name), None) => (
-                            cli::sim::baseline_policy(name, *seed)?,
-                            serde_json::json!({}),
-                        ),
-                        (None, d) => {
-                            let d = d.as_deref().unwrap_or("heuristic");
-                            let agent_cfg = load_config(&cli, None)?;
-                            let extra = serde_json::json!({"dcon": d, "intuition": intuition, "without": without, "embedder": embedder});
-                            (
-                                cli::sim::agent_policy(
-                                    &agent_cfg,
-                                    &cfg,
-                                    d,
-                                    backend.as_deref(),
-                                    embedder.as_deref(),
-                                    intuition,
-                                    intuition_backend.as_deref(),
-                                    *intuition_views,
-                                    without,
-                                    maps,
-                                    out,
-                                )?,
-                                extra,
-                            )
-                        }
-                    };
-                    let rec_opts = record.as_ref().map(|f| cli::sim::RecordOptions {
-                        file: f.clone(),
-                        frame_every: (*record_every).max(1),
-                        rgb: !*record_no_rgb,
-                    });
-                    let rec_cfg = load_config(&cli, None)?;
-                    let rec = rec_opts.as_ref().map(|o| (o, &rec_cfg));
-                    let sum = cli::sim::run_cmd(&s, p.as_mut(), mode, &cfg, out, extra, rec)?;
-                    let f = |k: &str| sum[k].as_f64().unwrap_or(f64::NAN);
-                    println!(
-                        "{} ({} episodes, {}{}): SR {:.3}  SPL {:.3}  NE {:.2} m  TL {:.2} m  OSR {:.3}  ({} decisions, {} fallbacks)",
-                        sum["suite"].as_str().unwrap_or(""),
-                        sum["episodes"],
-                        sum["policy"].as_str().unwrap_or(""),
-                        if sum["privileged"] == true { ", privileged upper bound" } else { "" },
-                        f("sr"),
-                        f("spl"),
-                        f("ne"),
-                        f("tl"),
-                        f("osr"),
-                        sum["decisions"],
-                        sum["fallbacks"]
-                    );
-                    println!("wrote {0}/summary.json, {0}/decisions.jsonl, episodes/*.json, topdown/*.png, maps/", out.display());
-                }
-            }
+            cli::sim::sim_cmd(what, cfg, || load_config(&cli, None))?;
         }
         Cmd::Debug { what } => match what {
             DebugCmd::ValueMaps { scenario, out } => {

@@ -76,7 +76,9 @@ fn continuous_robot_driving_at_a_wall_stops_before_contact() {
         for tick in 0..400 {
             let t = tick as f64 / sim.robot.rate_hz as f64;
             render(&scene, &house, &sim.camera, state.pose(), tick, &mut view);
-            agent.observe(&frame(&view, &labels, &state, t)).unwrap();
+            agent
+                .observe(&frame(&view, &labels, &[], &state, t))
+                .unwrap();
             let out = agent.control(t);
             assert!(out.watchdog.is_none(), "{out:?}");
             v_max_seen = v_max_seen.max(out.twist.v);

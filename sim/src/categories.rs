@@ -2,7 +2,8 @@
 //!
 //! 32 categories, including the six HM3D ObjectNav goals (chair, bed, plant, toilet, tv_monitor, sofa)
 //! and the objects that demands point to. Sizes are (width, depth, height) in metres, jittered by
-//! ±15 % per instance. `support` categories carry small objects on their top surface.
+//! ±15 % per instance. `support` categories carry small objects on their top surface. What satisfies
+//! a demand is in [`crate::demands`].
 
 /// How a category is placed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -128,31 +129,6 @@ pub fn get(name: &str) -> &'static Category {
 /// The six HM3D ObjectNav goal categories.
 pub const OBJNAV_GOALS: [&str; 6] = ["chair", "bed", "plant", "toilet", "tv_monitor", "sofa"];
 
-/// Demands and the categories that satisfy them (DDN).
-pub const DEMANDS: &[(&str, &[&str])] = &[
-    (
-        "I am thirsty.",
-        &["bottle", "cup", "fridge", "sink", "kettle"],
-    ),
-    (
-        "I am hungry.",
-        &["fridge", "fruit_bowl", "oven", "microwave"],
-    ),
-    ("I want to watch a movie.", &["tv_monitor", "laptop"]),
-    ("I need to wash my hands.", &["sink"]),
-    ("I want to read something.", &["book", "bookshelf"]),
-    ("I am tired and want to lie down.", &["bed", "sofa"]),
-    ("I need to use the toilet.", &["toilet"]),
-    ("I have some work to do on a computer.", &["laptop", "desk"]),
-    ("I want to take a bath.", &["bathtub"]),
-    (
-        "I would like to sit down.",
-        &["chair", "sofa", "stool", "armchair"],
-    ),
-    ("I need to dry my hands.", &["towel"]),
-    ("I want to do the laundry.", &["washing_machine"]),
-];
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -162,11 +138,6 @@ mod tests {
         assert!(CATEGORIES.len() >= 30);
         for g in OBJNAV_GOALS {
             assert!(index_of(g).is_some(), "{g}");
-        }
-        for (_, cats) in DEMANDS {
-            for c in *cats {
-                assert!(index_of(c).is_some(), "{c}");
-            }
         }
         let mut names: Vec<_> = CATEGORIES.iter().map(|c| c.name).collect();
         names.sort();

@@ -14,10 +14,16 @@ pub enum SimConfigError {
     },
     #[error("invalid sim config {file}: {message}")]
     Parse { file: PathBuf, message: String },
+    #[error("{file}: key `{key}`: {message}")]
+    Invalid {
+        file: PathBuf,
+        key: String,
+        message: String,
+    },
     #[error("{file}: key `{key}` = {value} is out of range [{lo}, {hi}]")]
     OutOfRange {
         file: PathBuf,
-        key: &'static str,
+        key: String,
         value: f64,
         lo: f64,
         hi: f64,
@@ -29,7 +35,15 @@ pub enum SimConfigError {
 pub struct SimConfig {
     pub camera: CameraSpec,
     pub robot: RobotSpec,
+    /// Houses of the `*-mini` and `*-template` suites.
     pub house: HouseSpec,
+    /// Harder houses of the `*-train` and `*-val` suites: more rooms, distractors, objects out of
+    /// their usual room.
+    #[serde(default = "HouseSpec::hard")]
+    pub hard_house: HouseSpec,
+    /// What the agent perceives: ground-truth labels or a detector model.
+    #[serde(default)]
+    pub perception: crate::detector::PerceptionSpec,
 }
 
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
@@ -72,6 +86,26 @@ pub struct HouseSpec {
     pub max_size_m: [f32; 2],
     pub min_room_m: f32,
     pub rooms: [usize; 2],
+    /// Extra instances of look-alike categories per house, `[min, max]` (0 = none).
+    #[serde(default)]
+    pub distractors: [usize; 2],
+    /// Probability that an object is placed in another room than its type's usual one.
+    #[serde(default)]
+    pub misplaced_p: f32,
+}
+
+impl HouseSpec {
+    /// The shipped harder houses (`[hard_house]` in `config/sim/objectnav.toml`).
+    pub fn hard() -> Self {
+        HouseSpec {
+            min_size_m: [16.0, 11.0],
+            max_size_m: [22.0, 15.0],
+            min_room_m: 2.8,
+            rooms: [8, 12],
+            distractors: [4, 8],
+            misplaced_p: 0.2,
+        }
+    }
 }
 
 impl Default for SimConfig {
@@ -147,29 +181,52 @@ impl SimConfig {
         check(f, "robot.rate_hz", r.rate_hz as f64, 1.0, 1000.0)?;
         check(f, "robot.max_steps", r.max_steps as f64, 1.0, 1e6)?;
         check(f, "robot.max_seconds", r.max_seconds as f64, 1.0, 1e5)?;
-        let h = &c.house;
-        for (i, key) in [(0, "house.min_size_m[0]"), (1, "house.min_size_m[1]")] {
-            check(f, key, h.min_size_m[i] as f64, 4.0, 60.0)?;
-        }
-        for (i, key) in [(0, "house.max_size_m[0]"), (1, "house.max_size_m[1]")] {
-            check(f, key, h.max_size_m[i] as f64, h.min_size_m[i] as f64, 60.0)?;
-        }
-        check(f, "house.min_room_m", h.min_room_m as f64, 2.0, 10.0)?;
-        check(f, "house.rooms[0]", h.rooms[0] as f64, 4.0, 20.0)?;
-        check(
-            f,
-            "house.rooms[1]",
-            h.rooms[1] as f64,
-            h.rooms[0] as f64,
-            20.0,
-        )?;
+        check_house(f, "house", &c.house)?;
+        check_house(f, "hard_house", &c.hard_house)?;
+        c.perception.validate(f)?;
         Ok(c)
     }
 }
 
-fn check(
+fn check_house(file: &Path, section: &str, h: &HouseSpec) -> Result<(), SimConfigError> {
+    let key = |k: &str| format!("{section}.{k}");
+    for i in 0..2 {
+        let k = key(&format!("min_size_m[{i}]"));
+        check(file, &k, h.min_size_m[i] as f64, 4.0, 60.0)?;
+        let lo = h.min_size_m[i] as f64;
+        let k = key(&format!("max_size_m[{i}]"));
+        check(file, &k, h.max_size_m[i] as f64, lo, 60.0)?;
+    }
+    check(file, &key("min_room_m"), h.min_room_m as f64, 2.0, 10.0)?;
+    check(file, &key("rooms[0]"), h.rooms[0] as f64, 4.0, 20.0)?;
+    check(
+        file,
+        &key("rooms[1]"),
+        h.rooms[1] as f64,
+        h.rooms[0] as f64,
+        20.0,
+    )?;
+    check(
+        file,
+        &key("distractors[0]"),
+        h.distractors[0] as f64,
+        0.0,
+        50.0,
+    )?;
+    let lo = h.distractors[0] as f64;
+    check(
+        file,
+        &key("distractors[1]"),
+        h.distractors[1] as f64,
+        lo,
+        50.0,
+    )?;
+    check(file, &key("misplaced_p"), h.misplaced_p as f64, 0.0, 1.0)
+}
+
+pub(crate) fn check(
     file: &Path,
-    key: &'static str,
+    key: &str,
     value: f64,
     lo: f64,
     hi: f64,
@@ -179,7 +236,7 @@ fn check(
     } else {
         Err(SimConfigError::OutOfRange {
             file: file.to_path_buf(),
-            key,
+            key: key.to_string(),
             value,
             lo,
             hi,

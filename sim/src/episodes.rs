@@ -1,22 +1,34 @@
 //! Episodes for the three instruction types, generated from seeds and saved as JSON.
 //!
-//! - **ObjNav**: "Find the <category>." for one of the six HM3D goal categories present in the house;
-//!   success within 1.0 m of any instance.
+//! - **ObjNav**: one of the six HM3D goal categories present in the house, asked for in one of the
+//!   split's phrasings with one of the names people use for it ([`crate::phrasing`]: "Could you take
+//!   me to the couch?"); success within 1.0 m of any instance.
 //! - **VLN**: step-by-step instructions written from the shortest path between a start and a goal
 //!   point next to a piece of furniture in another room: the rooms left and entered, the turns at the
-//!   doors, landmarks passed within 1.2 m, and where to stop ("Exit the bedroom, turn left, walk past
-//!   the sofa and stop next to the fridge."); success within 3.0 m (geodesic) of the goal point.
-//! - **DDN**: a demand ("I am thirsty.") with every category in the house that satisfies it; success
-//!   within 1.5 m of any satisfying instance.
+//!   doors, landmarks passed within 1.2 m, and where to stop, in the split's vocabulary ("Leave the
+//!   bedroom, then bear left to go into the kitchen and wait by the fridge."); success within 3.0 m
+//!   (geodesic) of the goal point.
+//! - **DDN**: a demand from the split's bank ([`crate::demands`]: "My throat is parched.") with every
+//!   category in the house that satisfies it; success within 1.5 m of any satisfying instance.
 //!
 //! Start poses are free cells with a finite geodesic distance to the goal of at least 2 m, so every
-//! goal is reachable. Suites: `*-mini` (3 episodes in 3 houses, for CI) and `*-val` (50 episodes in
-//! 10 houses); the suite seed derives every house and episode, so another seed is a fresh held-out set.
+//! goal is reachable. Suites per task ([`SUITES`]):
+//!
+//! | suite | episodes | houses | phrasings | default perception |
+//! |---|---|---|---|---|
+//! | `*-mini` | 3 in 3 | standard (`[house]`) | train | gt |
+//! | `*-train` | 50 in 10 | harder (`[hard_house]`) | train | detector |
+//! | `*-val` | 50 in 10 | harder (`[hard_house]`), other seeds than train | val | detector |
+//! | `*-template` | 50 in 10 | standard | the one template of the first suites | gt |
+//!
+//! `*-template` is bit for bit the first suites' `*-val`. The suite seed derives every house and
+//! episode, so another seed is a fresh held-out set.
 
-use crate::categories::{self, Placement, CATEGORIES, DEMANDS, OBJNAV_GOALS};
+use crate::categories::{self, Placement, CATEGORIES, OBJNAV_GOALS};
 use crate::config::SimConfig;
 use crate::house::{House, WALL};
 use crate::navgrid::NavGrid;
+use crate::phrasing::{Clause, Split, Turn};
 use crate::{derive_seed, SimError};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -75,17 +87,39 @@ pub struct Episode {
 pub struct Suite {
     pub suite: String,
     pub seed: u64,
+    /// The phrasing family of its instructions (files from before the split: `template`).
+    #[serde(default)]
+    pub split: Split,
     pub episodes: Vec<Episode>,
 }
 
-pub const SUITES: [&str; 6] = [
+pub const SUITES: [&str; 12] = [
     "objnav-mini",
     "vln-mini",
     "ddn-mini",
+    "objnav-train",
+    "vln-train",
+    "ddn-train",
     "objnav-val",
     "vln-val",
     "ddn-val",
+    "objnav-template",
+    "vln-template",
+    "ddn-template",
 ];
+
+/// How a named suite is made.
+#[derive(Debug, Clone, Copy)]
+struct SuitePlan {
+    kind: EpisodeKind,
+    houses: usize,
+    per_house: usize,
+    split: Split,
+    /// `[hard_house]` instead of `[house]`.
+    hard: bool,
+    /// Keeps the house seeds of train, val and the rest apart.
+    salt: u64,
+}
 
 /// Geodesic distances to an episode's goal, and its success test.
 pub struct GoalField {
@@ -137,6 +171,43 @@ impl GoalField {
     pub fn distance(&self, nav: &NavGrid, x: f32, y: f32) -> f32 {
         nav.nearest_free(x, y, 0.3)
             .map_or(f32::INFINITY, |i| self.dist[i])
+    }
+
+    /// [`GoalField::distance`], or for a point off the grid (no free cell within 0.3 m that reaches
+    /// the goal) the least `geodesic(cell) + |cell − point|` over free cells within 2 m; the flag
+    /// says which. Infinite only when no reachable cell is that near.
+    pub fn distance_snapped(&self, nav: &NavGrid, x: f32, y: f32) -> (f32, bool) {
+        let d = self.distance(nav, x, y);
+        if d.is_finite() {
+            return (d, false);
+        }
+        let g = nav.grid;
+        let mut best = f32::INFINITY;
+        let k = (2.0 / g.res).ceil() as isize;
+        let Some((r0, c0)) = g.cell_of(
+            x.clamp(g.origin[0], g.origin[0] + g.cols as f32 * g.res - 1e-3),
+            y.clamp(g.origin[1], g.origin[1] + g.rows as f32 * g.res - 1e-3),
+        ) else {
+            return (best, true);
+        };
+        for dr in -k..=k {
+            for dc in -k..=k {
+                let (r, c) = (r0 as isize + dr, c0 as isize + dc);
+                if r < 0 || c < 0 || r >= g.rows as isize || c >= g.cols as isize {
+                    continue;
+                }
+                let i = g.index(r as usize, c as usize);
+                if !nav.free[i] || !self.dist[i].is_finite() {
+                    continue;
+                }
+                let [cx, cy] = g.center(r as usize, c as usize);
+                let off = (cx - x).hypot(cy - y);
+                if off <= 2.0 {
+                    best = best.min(self.dist[i] + off);
+                }
+            }
+        }
+        (best, true)
     }
 
     pub fn success(&self, nav: &NavGrid, x: f32, y: f32) -> bool {
@@ -193,46 +264,84 @@ pub fn view_cells(house: &House, o: &crate::house::Object, radius: f32) -> Vec<u
     out
 }
 
-fn readable(name: &str) -> String {
-    name.replace('_', " ")
-}
-
 fn salient(o: &crate::house::Object) -> bool {
     o.on.is_none() && CATEGORIES[o.category].placement != Placement::OnSupport
 }
 
 impl Suite {
-    /// Parses a suite name into (kind, houses, episodes per house).
-    fn plan(name: &str) -> Result<(EpisodeKind, usize, usize), SimError> {
-        Ok(match name {
-            "objnav-mini" => (EpisodeKind::Objnav, 3, 1),
-            "vln-mini" => (EpisodeKind::Vln, 3, 1),
-            "ddn-mini" => (EpisodeKind::Ddn, 3, 1),
-            "objnav-val" => (EpisodeKind::Objnav, 10, 5),
-            "vln-val" => (EpisodeKind::Vln, 10, 5),
-            "ddn-val" => (EpisodeKind::Ddn, 10, 5),
-            other => return Err(SimError::UnknownSuite(other.to_string())),
+    /// Parses a suite name.
+    fn plan(name: &str) -> Result<SuitePlan, SimError> {
+        let unknown = || SimError::UnknownSuite(name.to_string());
+        let (task, set) = name.split_once('-').ok_or_else(unknown)?;
+        let kind = match task {
+            "objnav" => EpisodeKind::Objnav,
+            "vln" => EpisodeKind::Vln,
+            "ddn" => EpisodeKind::Ddn,
+            _ => return Err(unknown()),
+        };
+        let (houses, per_house, split, hard, salt) = match set {
+            "mini" => (3, 1, Split::Train, false, 0),
+            "train" => (10, 5, Split::Train, true, 17_000_000_017),
+            "val" => (10, 5, Split::Val, true, 29_000_000_029),
+            "template" => (10, 5, Split::Template, false, 0),
+            _ => return Err(unknown()),
+        };
+        Ok(SuitePlan {
+            kind,
+            houses,
+            per_house,
+            split,
+            hard,
+            salt,
         })
+    }
+
+    /// The perception a run of this suite uses unless told otherwise: the detector model for the
+    /// train and val families, ground truth for `*-mini` and `*-template`.
+    pub fn default_perception(&self) -> crate::detector::PerceptionMode {
+        use crate::detector::PerceptionMode;
+        match (self.split, self.suite.ends_with("-mini")) {
+            (Split::Template, _) | (_, true) => PerceptionMode::Gt,
+            _ => PerceptionMode::Detector,
+        }
+    }
+
+    /// The house spec of a suite's houses (`[house]` or `[hard_house]`).
+    pub fn house_spec<'a>(name: &str, cfg: &'a SimConfig) -> &'a crate::config::HouseSpec {
+        match Self::plan(name) {
+            Ok(p) if p.hard => &cfg.hard_house,
+            _ => &cfg.house,
+        }
     }
 
     /// Generates the named suite from `seed`.
     pub fn generate(name: &str, seed: u64, cfg: &SimConfig) -> Result<Suite, SimError> {
-        let (kind, houses, per_house) = Self::plan(name)?;
+        let plan = Self::plan(name)?;
+        let (kind, houses, per_house) = (plan.kind, plan.houses, plan.per_house);
+        let spec = if plan.hard {
+            &cfg.hard_house
+        } else {
+            &cfg.house
+        };
         let mut episodes = Vec::new();
         let mut attempt = 0u64;
         let mut h = 0;
         while h < houses {
-            let house_seed = derive_seed(seed, (kind as u64 + 1) * 1_000_003 + attempt);
+            let house_seed = derive_seed(seed, plan.salt + (kind as u64 + 1) * 1_000_003 + attempt);
             attempt += 1;
-            let house = House::generate(house_seed, &cfg.house, cfg.robot.radius_m);
+            let house = House::generate(house_seed, spec, cfg.robot.radius_m);
             let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(house_seed, 0x45504953));
+            // Wording draws come from their own stream: the episodes of a house are the same
+            // whatever the phrasing.
+            let mut words = ChaCha8Rng::seed_from_u64(derive_seed(house_seed, 0x574f524453));
             let mut made = Vec::new();
             for _ in 0..per_house * 20 {
                 if made.len() == per_house {
                     break;
                 }
                 let id = format!("{name}-{:03}", episodes.len() + made.len());
-                if let Some(ep) = make_episode(&mut rng, &house, kind, &id) {
+                if let Some(ep) = make_episode(&mut rng, &mut words, &house, kind, plan.split, &id)
+                {
                     made.push(ep);
                 }
             }
@@ -247,31 +356,110 @@ impl Suite {
         Ok(Suite {
             suite: name.to_string(),
             seed,
+            split: plan.split,
             episodes,
         })
     }
 
+    /// Reads a suite file. Each episode is read on its own, so an error names the episode id and
+    /// the field; use [`Suite::validate`] for what needs the houses.
     pub fn load(file: &Path) -> Result<Suite, SimError> {
         let text = std::fs::read_to_string(file).map_err(|source| SimError::Io {
             file: file.to_path_buf(),
             reason: source,
         })?;
-        let s: Suite = serde_json::from_str(&text).map_err(|e| SimError::Malformed {
+        let malformed = |message: String| SimError::Malformed {
             file: file.to_path_buf(),
-            message: e.to_string(),
-        })?;
-        for ep in &s.episodes {
-            let ok = ep.start.iter().all(|v| v.is_finite())
-                && ep.goal.radius_m.is_finite()
-                && ep.goal.radius_m > 0.0;
-            if !ok {
-                return Err(SimError::Malformed {
-                    file: file.to_path_buf(),
-                    message: format!("episode {}: start and goal radius must be finite", ep.id),
-                });
+            message,
+        };
+        let mut v: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| malformed(e.to_string()))?;
+        let raw = match v.get_mut("episodes").map(serde_json::Value::take) {
+            Some(serde_json::Value::Array(a)) => a,
+            Some(_) => return Err(malformed("`episodes` is not an array".into())),
+            None => return Err(malformed("missing field `episodes`".into())),
+        };
+        v["episodes"] = serde_json::Value::Array(Vec::new());
+        let mut s: Suite = serde_json::from_value(v).map_err(|e| malformed(e.to_string()))?;
+        for (i, e) in raw.into_iter().enumerate() {
+            let id = e
+                .get("id")
+                .and_then(|x| x.as_str())
+                .map_or_else(|| format!("#{i}"), str::to_string);
+            let ep: Episode = serde_json::from_value(e)
+                .map_err(|err| malformed(format!("episode {id}: {err}")))?;
+            let finite = |field: &str, ok: bool| {
+                if ok {
+                    Ok(())
+                } else {
+                    Err(malformed(format!(
+                        "episode {id}: field `{field}` must be finite"
+                    )))
+                }
+            };
+            finite("start", ep.start.iter().all(|v| v.is_finite()))?;
+            finite(
+                "goal.radius_m",
+                ep.goal.radius_m.is_finite() && ep.goal.radius_m > 0.0,
+            )?;
+            finite("geodesic_m", ep.geodesic_m.is_finite())?;
+            if let Some(c) = ep.goal.categories.iter().find(|c| !category_known(c)) {
+                return Err(malformed(format!(
+                    "episode {id}: field `goal.categories`: unknown category `{c}`"
+                )));
             }
+            s.episodes.push(ep);
         }
         Ok(s)
+    }
+
+    /// Checks every episode against its house: goal instances exist and are of the goal
+    /// categories, the start is on free floor and the goal is reachable from it. Errors name the
+    /// episode id and the field.
+    pub fn validate(&self, cfg: &SimConfig) -> Result<(), SimError> {
+        let spec = Self::house_spec(&self.suite, cfg);
+        let mut houses: std::collections::HashMap<u64, House> = Default::default();
+        for ep in &self.episodes {
+            let bad = |m: String| SimError::BadEpisode {
+                id: ep.id.clone(),
+                message: m,
+            };
+            let house = houses
+                .entry(ep.house_seed)
+                .or_insert_with(|| House::generate(ep.house_seed, spec, cfg.robot.radius_m));
+            for &k in &ep.goal.instances {
+                let o = house.objects.get(k).ok_or_else(|| {
+                    bad(format!(
+                        "field `goal.instances`: house {} has no object {k}",
+                        ep.house_seed
+                    ))
+                })?;
+                if ep.kind != EpisodeKind::Vln && !ep.goal.categories.iter().any(|c| c == o.name())
+                {
+                    return Err(bad(format!(
+                        "field `goal.instances`: object {k} is a {}, not one of {:?}",
+                        o.name(),
+                        ep.goal.categories
+                    )));
+                }
+            }
+            if !house.nav.is_free_at(ep.start[0], ep.start[1]) {
+                return Err(bad(format!(
+                    "field `start`: ({:.2}, {:.2}) is not on free floor",
+                    ep.start[0], ep.start[1]
+                )));
+            }
+            let field = GoalField::new(ep, house)?;
+            if !field
+                .distance(&house.nav, ep.start[0], ep.start[1])
+                .is_finite()
+            {
+                return Err(bad(
+                    "field `goal`: the goal is unreachable from the start".into()
+                ));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -303,8 +491,10 @@ fn pick_start(
 
 fn make_episode(
     rng: &mut ChaCha8Rng,
+    words: &mut ChaCha8Rng,
     house: &House,
     kind: EpisodeKind,
+    split: Split,
     id: &str,
 ) -> Option<Episode> {
     let (instruction, categories_, instances, point) = match kind {
@@ -317,15 +507,17 @@ fn make_episode(
             let cat = *present.get(rng.random_range(0..present.len().max(1)))?;
             let inst: Vec<usize> = house.instances_of(cat).map(|o| o.id).collect();
             (
-                format!("Find the {}.", readable(cat)),
+                crate::phrasing::objnav_instruction(words, cat, split),
                 vec![cat.to_string()],
                 inst,
                 None,
             )
         }
         EpisodeKind::Ddn => {
-            let (demand, cats) = DEMANDS[rng.random_range(0..DEMANDS.len())];
-            let present: Vec<&str> = cats
+            let bank = crate::demands::bank(split);
+            let demand = bank[rng.random_range(0..bank.len())];
+            let present: Vec<&str> = demand
+                .satisfied_by
                 .iter()
                 .copied()
                 .filter(|c| house.instances_of(c).count() > 0)
@@ -340,13 +532,13 @@ fn make_episode(
                 .map(|o| o.id)
                 .collect();
             (
-                demand.to_string(),
+                demand.text.to_string(),
                 present.iter().map(|s| s.to_string()).collect(),
                 inst,
                 None,
             )
         }
-        EpisodeKind::Vln => return make_vln(rng, house, id),
+        EpisodeKind::Vln => return make_vln(rng, words, house, split, id),
     };
     let mut ep = Episode {
         id: id.to_string(),
@@ -373,20 +565,26 @@ fn angle_of(a: [f32; 2], b: [f32; 2]) -> f32 {
     (b[1] - a[1]).atan2(b[0] - a[0])
 }
 
-fn turn_phrase(delta: f32) -> Option<&'static str> {
+fn turn_of(delta: f32) -> Option<Turn> {
     let d = crate::wrap_angle(delta).to_degrees();
     if !(-135.0..=135.0).contains(&d) {
-        Some("turn around")
+        Some(Turn::Around)
     } else if d > 45.0 {
-        Some("turn left")
+        Some(Turn::Left)
     } else if d < -45.0 {
-        Some("turn right")
+        Some(Turn::Right)
     } else {
         None
     }
 }
 
-fn make_vln(rng: &mut ChaCha8Rng, house: &House, id: &str) -> Option<Episode> {
+fn make_vln(
+    rng: &mut ChaCha8Rng,
+    words: &mut ChaCha8Rng,
+    house: &House,
+    split: Split,
+    id: &str,
+) -> Option<Episode> {
     let goals: Vec<&crate::house::Object> = house.objects.iter().filter(|o| salient(o)).collect();
     let goal_obj = *goals.get(rng.random_range(0..goals.len().max(1)))?;
     // Goal point: the free, visible cell nearest the goal object.
@@ -434,18 +632,20 @@ fn make_vln(rng: &mut ChaCha8Rng, house: &House, id: &str) -> Option<Episode> {
     let (start, l) = start?;
     ep.start = start;
     ep.geodesic_m = l;
-    ep.instruction = describe_path(house, &field, start, goal_obj, goal_room)?;
+    let parts = describe_path(house, &field, start, goal_obj)?;
+    ep.instruction = crate::phrasing::vln_instruction(words, &parts, split)?;
+    let _ = goal_room;
     Some(ep)
 }
 
-/// Writes the step-by-step instruction for the shortest path from `start`.
+/// The clauses of the step-by-step instruction for the shortest path from `start`, grouped as they
+/// are said (a turn with the room clause that follows it).
 fn describe_path(
     house: &House,
     field: &GoalField,
     start: [f32; 3],
     goal: &crate::house::Object,
-    goal_room: usize,
-) -> Option<String> {
+) -> Option<Vec<Vec<Clause>>> {
     let g = house.grid;
     let si = house.nav.nearest_free(start[0], start[1], 0.3)?;
     let cells = house.nav.descend(&field.dist, si, 1000.0);
@@ -485,12 +685,13 @@ fn describe_path(
         }
         pts[j]
     };
-    let mut parts: Vec<String> = Vec::new();
-    if let Some(t) = turn_phrase(angle_of(pts[0], at(0, 1.0)) - start[2]) {
-        parts.push(t.to_string());
+    let mut parts: Vec<Vec<Clause>> = Vec::new();
+    if let Some(t) = turn_of(angle_of(pts[0], at(0, 1.0)) - start[2]) {
+        parts.push(vec![Clause::Turn(t)]);
     }
     if seq.len() > 1 {
-        parts.push(format!("exit the {}", house.rooms[seq[0].0].kind.name()));
+        let room = house.rooms[seq[0].0].kind.name().to_string();
+        parts.push(vec![Clause::Exit(room)]);
     }
     let mut used: Vec<usize> = vec![goal.id];
     for (n, &(room, k)) in seq.iter().enumerate().skip(1) {
@@ -499,18 +700,18 @@ fn describe_path(
         let last = n + 1 == seq.len();
         let kind = house.rooms[room].kind;
         // Two rooms of one type in a row: "the next bedroom".
-        let name = if house.rooms[seq[n - 1].0].kind == kind {
-            format!("next {}", kind.name())
+        let next = house.rooms[seq[n - 1].0].kind == kind;
+        let name = kind.name().to_string();
+        let mut part: Vec<Clause> = turn_of(after - before)
+            .map(Clause::Turn)
+            .into_iter()
+            .collect();
+        part.push(if last {
+            Clause::Enter { room: name, next }
         } else {
-            kind.name().to_string()
-        };
-        let turn = turn_phrase(after - before);
-        match (turn, last) {
-            (Some(t), true) => parts.push(format!("{t} and enter the {name}")),
-            (None, true) => parts.push(format!("enter the {name}")),
-            (Some(t), false) => parts.push(format!("{t} and walk through the {name}")),
-            (None, false) => parts.push(format!("walk through the {name}")),
-        }
+            Clause::Through { room: name, next }
+        });
+        parts.push(part);
         // A landmark passed in this room: the largest salient object within 1.2 m of the path.
         let end = seq.get(n + 1).map_or(pts.len(), |s| s.1);
         let lm = house
@@ -525,24 +726,13 @@ fn describe_path(
             });
         if let Some(o) = lm {
             if !(last && o.name() == goal.name()) {
-                parts.push(format!("walk past the {}", readable(o.name())));
+                parts.push(vec![Clause::Pass(o.name().to_string())]);
                 used.push(o.id);
             }
         }
     }
-    let _ = goal_room;
-    parts.push(format!("stop next to the {}", readable(goal.name())));
-    let n = parts.len();
-    let mut text = String::new();
-    for (i, p) in parts.iter().enumerate() {
-        if i > 0 {
-            text.push_str(if i + 1 == n { " and " } else { ", " });
-        }
-        text.push_str(p);
-    }
-    let mut chars = text.chars();
-    let first = chars.next()?.to_uppercase().collect::<String>();
-    Some(format!("{first}{}.", chars.as_str()))
+    parts.push(vec![Clause::Stop(goal.name().to_string())]);
+    Some(parts)
 }
 
 /// Every category name (for checks).
@@ -575,29 +765,123 @@ mod tests {
                     !field.success(&house.nav, ep.start[0], ep.start[1])
                         || ep.kind == EpisodeKind::Vln
                 );
-                assert!(ep.instruction.ends_with('.'), "{}", ep.instruction);
+                assert!(ep.instruction.ends_with(['.', '?']), "{}", ep.instruction);
                 for c in &ep.goal.categories {
                     assert!(category_known(c));
                 }
                 if ep.kind == EpisodeKind::Vln {
-                    assert!(
-                        ep.instruction.contains("stop next to the"),
-                        "{}",
-                        ep.instruction
-                    );
-                    assert!(
-                        ep.instruction.to_lowercase().contains("exit the"),
-                        "{}",
-                        ep.instruction
-                    );
+                    let goal = ep.goal.categories[0].replace('_', " ");
+                    assert!(ep.instruction.contains(&goal), "{}", ep.instruction);
                 }
             }
         }
+        let t = Suite::generate("vln-template", 7, &cfg).unwrap();
+        for ep in &t.episodes[..5] {
+            assert!(
+                ep.instruction.contains("stop next to the"),
+                "{}",
+                ep.instruction
+            );
+            assert!(
+                ep.instruction.to_lowercase().contains("exit the"),
+                "{}",
+                ep.instruction
+            );
+        }
         let other = Suite::generate("objnav-mini", 8, &cfg).unwrap();
         assert_ne!(other, Suite::generate("objnav-mini", 7, &cfg).unwrap());
-        assert!(matches!(
-            Suite::generate("objnav-huge", 1, &cfg),
-            Err(SimError::UnknownSuite(_))
-        ));
+        for bad in ["objnav-huge", "objnav", "walk-val"] {
+            assert!(matches!(
+                Suite::generate(bad, 1, &cfg),
+                Err(SimError::UnknownSuite(_))
+            ));
+        }
+    }
+
+    #[test]
+    fn train_and_val_share_no_house_and_no_phrasing() {
+        let cfg = SimConfig::default();
+        for task in ["objnav", "vln", "ddn"] {
+            let train = Suite::generate(&format!("{task}-train"), 2024, &cfg).unwrap();
+            let val = Suite::generate(&format!("{task}-val"), 2024, &cfg).unwrap();
+            assert_eq!(
+                (train.episodes.len(), val.episodes.len()),
+                (50, 50),
+                "{task}"
+            );
+            assert_eq!((train.split, val.split), (Split::Train, Split::Val));
+            for v in &val.episodes {
+                assert!(train.episodes.iter().all(|t| t.house_seed != v.house_seed));
+                assert!(
+                    train
+                        .episodes
+                        .iter()
+                        .all(|t| t.instruction != v.instruction),
+                    "{}",
+                    v.instruction
+                );
+            }
+            assert_eq!(
+                val.default_perception(),
+                crate::detector::PerceptionMode::Detector
+            );
+        }
+        for ep in &Suite::generate("ddn-val", 2024, &cfg).unwrap().episodes {
+            assert!(crate::demands::VAL.iter().any(|d| d.text == ep.instruction));
+        }
+    }
+
+    #[test]
+    fn harder_houses_have_more_rooms_and_distractors() {
+        let cfg = SimConfig::default();
+        let val = Suite::generate("objnav-val", 2024, &cfg).unwrap();
+        let mut seeds: Vec<u64> = val.episodes.iter().map(|e| e.house_seed).collect();
+        seeds.dedup();
+        let (mut misplaced, mut objects) = (0, 0);
+        for s in seeds {
+            let h = House::generate(s, &cfg.hard_house, cfg.robot.radius_m);
+            assert!((8..=12).contains(&h.rooms.len()), "{} rooms", h.rooms.len());
+            assert!(h.instances_of("chair").count() + h.instances_of("armchair").count() >= 2);
+            // An object is out of place when its room type's priors do not list it.
+            for o in &h.objects {
+                objects += 1;
+                misplaced += !h.rooms[o.room].kind.usually_has(o.name()) as usize;
+            }
+        }
+        assert!(
+            misplaced * 20 > objects,
+            "{misplaced} of {objects} objects out of place"
+        );
+    }
+
+    #[test]
+    fn suite_files_name_the_episode_and_field() {
+        let cfg = SimConfig::default();
+        let dir = std::env::temp_dir().join(format!("suite-files-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let s = Suite::generate("objnav-mini", 3, &cfg).unwrap();
+        let mut v = serde_json::to_value(&s).unwrap();
+        let write = |v: &serde_json::Value| {
+            let f = dir.join("s.json");
+            std::fs::write(&f, v.to_string()).unwrap();
+            f
+        };
+        let ok = Suite::load(&write(&v)).unwrap();
+        ok.validate(&cfg).unwrap();
+        v["episodes"][1]["goal"]["categories"][0] = "sofaa".into();
+        let e = Suite::load(&write(&v)).unwrap_err().to_string();
+        assert!(
+            e.contains("objnav-mini-001") && e.contains("goal.categories") && e.contains("sofaa"),
+            "{e}"
+        );
+        v["episodes"][1]["goal"]["categories"][0] = s.episodes[1].goal.categories[0].clone().into();
+        v["episodes"][2]["start"] = serde_json::json!([1.0, "x", 0.0]);
+        let e = Suite::load(&write(&v)).unwrap_err().to_string();
+        assert!(e.contains("objnav-mini-002"), "{e}");
+        v["episodes"][2]["start"] = serde_json::json!([-50.0, -50.0, 0.0]);
+        let bad = Suite::load(&write(&v)).unwrap();
+        let e = bad.validate(&cfg).unwrap_err().to_string();
+        assert!(e.contains("objnav-mini-002") && e.contains("start"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

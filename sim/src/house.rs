@@ -28,6 +28,26 @@ pub const DOOR_HEIGHT: f32 = 2.0;
 /// Robot height used to decide which objects block the floor.
 const MARGIN: f32 = 0.3;
 
+/// Categories added as distractors in harder houses: look-alikes of the ObjectNav goals and of
+/// common demand targets (a second sofa-like seat, another screen, more chairs and plants).
+const DISTRACTORS: &[&str] = &[
+    "chair",
+    "armchair",
+    "stool",
+    "sofa",
+    "bed",
+    "plant",
+    "tv_monitor",
+    "laptop",
+    "cabinet",
+    "wardrobe",
+    "desk",
+    "trash_can",
+    "lamp",
+    "bottle",
+    "cup",
+];
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RoomType {
@@ -63,6 +83,12 @@ impl RoomType {
             RoomType::Office => [228, 220, 236],
             RoomType::Hallway => [226, 226, 226],
         }
+    }
+
+    /// Whether `category` is among this room type's usual furniture and objects.
+    pub fn usually_has(self, category: &str) -> bool {
+        let (floor, small) = self.priors();
+        floor.iter().chain(small).any(|&(c, _, _)| c == category)
     }
 
     /// `(category, min, max)` furniture on the floor, then `(category, min, max)` small objects on
@@ -296,7 +322,7 @@ impl House {
             },
         };
         house.rasterise_structure();
-        house.furnish(&mut rng, robot_radius);
+        house.furnish(&mut rng, spec, robot_radius);
         house.nav = NavGrid::from_blocked(
             grid,
             &house.cells.iter().map(|&c| c != FREE).collect::<Vec<_>>(),
@@ -510,23 +536,52 @@ impl House {
         })
     }
 
-    fn furnish(&mut self, rng: &mut ChaCha8Rng, radius: f32) {
-        for k in 0..self.rooms.len() {
+    /// Furniture by the room types' priors; then, for harder houses ([`HouseSpec::misplaced_p`],
+    /// [`HouseSpec::distractors`]), objects moved to a room where they do not usually stand and extra
+    /// instances of look-alike categories. Neither draws a random number when it is off, so the
+    /// standard houses are unchanged.
+    fn furnish(&mut self, rng: &mut ChaCha8Rng, spec: &HouseSpec, radius: f32) {
+        let n_rooms = self.rooms.len();
+        for k in 0..n_rooms {
             let room = self.rooms[k].clone();
             let (floor, small) = room.kind.priors();
             for &(name, lo, hi) in floor {
                 let n = rng.random_range(lo..=hi);
                 for _ in 0..n {
-                    self.place_floor(rng, &room, name, radius);
+                    let target = self.misplaced_room(rng, spec, k);
+                    self.place_floor(rng, &target, name, radius);
                 }
             }
             for &(name, lo, hi) in small {
                 let n = rng.random_range(lo..=hi);
                 for _ in 0..n {
-                    self.place_small(rng, &room, name);
+                    let target = self.misplaced_room(rng, spec, k);
+                    self.place_small(rng, &target, name);
                 }
             }
         }
+        if spec.distractors[1] > 0 {
+            let n = rng.random_range(spec.distractors[0]..=spec.distractors[1]);
+            for _ in 0..n {
+                let name = DISTRACTORS[rng.random_range(0..DISTRACTORS.len())];
+                let room = self.rooms[rng.random_range(0..n_rooms)].clone();
+                if categories::get(name).placement == Placement::OnSupport {
+                    self.place_small(rng, &room, name);
+                } else {
+                    self.place_floor(rng, &room, name, radius);
+                }
+            }
+        }
+    }
+
+    /// Room `k`, or with probability `misplaced_p` another room of the house.
+    fn misplaced_room(&self, rng: &mut ChaCha8Rng, spec: &HouseSpec, k: usize) -> Room {
+        if spec.misplaced_p > 0.0 && self.rooms.len() > 1 && rng.random::<f32>() < spec.misplaced_p
+        {
+            let other = (k + rng.random_range(1..self.rooms.len())) % self.rooms.len();
+            return self.rooms[other].clone();
+        }
+        self.rooms[k].clone()
     }
 
     fn jittered(rng: &mut ChaCha8Rng, name: &str) -> [f32; 3] {

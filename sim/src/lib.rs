@@ -7,11 +7,13 @@
 
 pub mod categories;
 pub mod config;
+pub mod demands;
+pub mod detector;
 pub mod episodes;
 pub mod house;
-pub mod image;
 pub mod metrics;
 pub mod navgrid;
+pub mod phrasing;
 pub mod policy;
 pub mod render;
 pub mod robot;

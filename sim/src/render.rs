@@ -24,6 +24,9 @@ pub struct Frame {
     pub instance: Vec<u16>,
     pub category: Vec<u16>,
     pub rgb: Vec<u8>,
+    /// What the detector model reported for this frame ([`crate::detector`]); `None` when the run
+    /// uses ground-truth labels. An agent with detections must not read `instance` or `category`.
+    pub detections: Option<Vec<crate::detector::BoxDetection>>,
 }
 
 /// Category ids past the object categories.
@@ -41,6 +44,7 @@ impl Frame {
             instance: vec![0; width * height],
             category: vec![0; width * height],
             rgb: vec![0; width * height * 3],
+            detections: None,
         }
     }
 

@@ -2,14 +2,15 @@
 //! ends, and the metrics are computed from the trajectory.
 
 use crate::config::SimConfig;
+use crate::detector::{stereo_depth, Detector, PerceptionMode};
 use crate::episodes::{Episode, GoalField, Suite};
 use crate::house::House;
-use crate::metrics::{spl, summarize, EpisodeResult, Summary};
+use crate::metrics::{ndtw, resample, soft_spl, spl, summarize, EpisodeResult, Failure, Summary};
 use crate::policy::{Command, Policy, RobotMode, StepContext};
 use crate::render::{render, Frame};
 use crate::robot::{step_continuous, step_discrete, DiscreteAction, RobotState};
 use crate::scene::Scene;
-use crate::SimError;
+use crate::{derive_seed, SimError};
 use std::collections::HashMap;
 
 /// Houses and scenes by seed, so a suite builds each house once.
@@ -68,6 +69,26 @@ pub fn run_episode(
         RobotMode::Continuous => 1.0 / cfg.robot.rate_hz,
     };
     let mut frame = Frame::new(cfg.camera.width, cfg.camera.height);
+    let perception = match cfg.perception.mode {
+        PerceptionMode::Detector => PerceptionMode::Detector,
+        _ => PerceptionMode::Gt,
+    };
+    let mut detector =
+        (perception == PerceptionMode::Detector).then(|| Detector::new(&cfg.perception.detector));
+    let mut holes = Vec::new();
+    let ep_seed = derive_seed(
+        ep.house_seed,
+        ep.id
+            .bytes()
+            .fold(0u64, |h, b| h.wrapping_mul(131) ^ b as u64),
+    );
+    // Instance ids of the goal (object k renders as k + 1) and the pixels that count as seen.
+    let goal_ids: Vec<u16> = ep.goal.instances.iter().map(|&k| k as u16 + 1).collect();
+    let seen_px = ((cfg.perception.detector.min_area
+        * (cfg.camera.width * cfg.camera.height) as f32)
+        .ceil() as usize)
+        .max(1);
+    let mut goal_seen = false;
     let mut path = vec![[state.x, state.y]];
     let mut osr = field.success(nav, state.x, state.y) && ep.kind != crate::EpisodeKind::Vln
         || field.distance(nav, state.x, state.y) <= ep.goal.radius_m
@@ -85,6 +106,23 @@ pub fn run_episode(
                 steps as u32,
                 &mut frame,
             );
+            if !goal_seen {
+                let n = frame
+                    .instance
+                    .iter()
+                    .filter(|k| goal_ids.contains(k))
+                    .count();
+                goal_seen = n >= seen_px;
+            }
+            if let Some(det) = detector.as_mut() {
+                let seed = derive_seed(ep_seed, steps as u64);
+                let (w, h) = (frame.width, frame.height);
+                let depth = &cfg.perception.depth;
+                stereo_depth(&mut frame.depth, w, h, depth, &cfg.camera, seed, &mut holes);
+                let mut out = frame.detections.take().unwrap_or_default();
+                det.detect(&frame, house, &cfg.camera, state.pose(), seed, &mut out);
+                frame.detections = Some(out);
+            }
         }
         observer.step(ep, &state, wants.then_some(&frame), steps as f32 * dt);
         let ctx = StepContext {
@@ -136,7 +174,27 @@ pub fn run_episode(
         osr |= field.success(nav, state.x, state.y);
     }
     let success = stop_called && field.success(nav, state.x, state.y);
-    let ne = field.distance(nav, state.x, state.y);
+    let (ne, ne_snapped) = field.distance_snapped(nav, state.x, state.y);
+    let goal_seen = policy.wants_frames().then_some(goal_seen);
+    let (ndtw, sdtw) = if ep.kind == crate::EpisodeKind::Vln {
+        let g = house.grid;
+        let reference: Vec<[f32; 2]> = nav
+            .nearest_free(ep.start[0], ep.start[1], 0.3)
+            .map(|i| nav.descend(&field.dist, i, 1000.0))
+            .unwrap_or_default()
+            .into_iter()
+            .map(|i| {
+                let (r, c) = g.cell(i);
+                g.center(r, c)
+            })
+            .collect();
+        let d_th = crate::EpisodeKind::Vln.success_radius();
+        let v = ndtw(&resample(&reference, 0.25), &resample(&path, 0.25), d_th);
+        (Some(v), Some(if success { v } else { 0.0 }))
+    } else {
+        (None, None)
+    };
+    let failure = (!success).then(|| Failure::classify(stop_called, &path, goal_seen, osr));
     Ok(EpisodeResult {
         id: ep.id.clone(),
         kind: ep.kind,
@@ -151,6 +209,13 @@ pub fn run_episode(
         steps,
         stop_called,
         collisions: state.collisions,
+        soft_spl: soft_spl(ne, ep.geodesic_m, state.path_length),
+        ndtw,
+        sdtw,
+        ne_snapped,
+        goal_seen,
+        failure,
+        perception,
         path,
     })
 }

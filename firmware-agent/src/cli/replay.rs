@@ -24,7 +24,7 @@ pub fn replay_cmd(
         anyhow::bail!("--dcon oracle needs the simulator's ground truth; a recording has none");
     }
     let cfg = camera_from_recording(cfg, input)?;
-    let (mut planner, embedder) = crate::cli::sim::build_planner(dcon, backend, embedder)?;
+    let (mut planner, embedder) = crate::cli::planner::build_planner(dcon, backend, embedder)?;
     let pb = indicatif::ProgressBar::new_spinner();
     pb.set_style(
         indicatif::ProgressStyle::with_template("{spinner} {pos} messages  {msg}  {elapsed}")

@@ -32,7 +32,7 @@ pub fn run_cmd(
     }
     let dcon = dcon.to_string();
     let factory = Box::new(move || {
-        crate::cli::sim::build_planner(&dcon, backend.as_deref(), embedder.as_deref())
+        crate::cli::planner::build_planner(&dcon, backend.as_deref(), embedder.as_deref())
             .map(|(p, _)| p)
             .map_err(|e| format!("{e:#}"))
     });

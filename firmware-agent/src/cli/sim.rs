@@ -1,15 +1,17 @@
 //! `instructnav sim ...`: render a house, write a suite, run a policy over a suite.
 
+pub use super::planner::build_planner;
 use anyhow::{Context, Result};
+use clap::Subcommand;
 use indicatif::{ProgressBar, ProgressStyle};
 use instructnav_agent::config::AgentConfig;
-use instructnav_agent::dcon::planner::{HeuristicPlanner, OraclePlanner, Planner, SharedEmbedder};
 use instructnav_agent::io::bag::BagWriter;
 use instructnav_agent::io::record::SimRecorder;
 use instructnav_agent::io::sim_agent::{Ablation, AgentPolicy, IntuitionSource, MapPictures};
+use instructnav_agent::viz::{write_gray16_png, write_rgb_png};
 use instructnav_sim::categories::CATEGORIES;
+use instructnav_sim::detector::PerceptionMode;
 use instructnav_sim::house::House;
-use instructnav_sim::image::{write_gray16_png, write_rgb_png};
 use instructnav_sim::metrics::EpisodeResult;
 use instructnav_sim::policy::{Policy, RandomPolicy, RobotMode, ShortestPath};
 use instructnav_sim::render::{render, Frame, CAT_CEILING, CAT_DOORWAY, CAT_FLOOR, CAT_WALL};
@@ -312,33 +314,6 @@ pub fn run_cmd(
     Ok(value)
 }
 
-/// The planner for `--dcon` (and the embedder it and alignment share, when given).
-pub fn build_planner(
-    dcon: &str,
-    backend: Option<&Path>,
-    embedder: Option<&Path>,
-) -> Result<(Box<dyn Planner>, Option<SharedEmbedder>)> {
-    let embedder = match embedder {
-        Some(dir) => Some(std::rc::Rc::new(std::cell::RefCell::new(
-            instructnav_models::embed::Embedder::load(dir)?,
-        ))),
-        None => None,
-    };
-    let planner: Box<dyn Planner> = match dcon {
-        "heuristic" => Box::new(HeuristicPlanner::with_embedder(embedder.clone())),
-        "oracle" => Box::new(OraclePlanner::default()),
-        "remote" | "cassette" | "local" => {
-            let file = backend.with_context(|| format!("--dcon {dcon} needs --backend FILE.toml (see config/backends/; local: gemma3-270m.toml)"))?;
-            let b = instructnav_models::build_backend(file)?;
-            Box::new(instructnav_agent::dcon::planner::LlmPlanner::new(b, dcon))
-        }
-        other => anyhow::bail!(
-            "unknown --dcon `{other}` (expected heuristic, oracle, remote, cassette or local)"
-        ),
-    };
-    Ok((planner, embedder))
-}
-
 /// Where and how `sim run --record` writes MCAP.
 pub struct RecordOptions {
     pub file: PathBuf,
@@ -426,4 +401,202 @@ pub fn agent_policy(
         None => policy,
     };
     Ok(Box::new(policy))
+}
+
+// Parsed once per process; boxing the large variant would only add noise.
+#[allow(clippy::large_enum_variant)]
+#[derive(Subcommand)]
+pub enum SimCmd {
+    /// Renders one view of a house: rgb.png, depth.png (16-bit mm), labels.png, topdown.png.
+    Render {
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        out: PathBuf,
+        /// Camera pose `x,y,yaw` (metres, radians); the living room's centre when omitted.
+        #[arg(long, value_delimiter = ',', num_args = 3)]
+        pose: Option<Vec<f32>>,
+    },
+    /// Generates a named suite (objnav-mini, vln-mini, ddn-mini, objnav-val, vln-val, ddn-val) as JSON.
+    Episodes {
+        #[arg(long)]
+        suite: String,
+        #[arg(long, default_value_t = 2024)]
+        seed: u64,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Runs a policy over a suite and writes per-episode JSON, top-down PNGs and summary.json.
+    Run {
+        #[arg(long)]
+        suite: Option<String>,
+        /// A suite file written by `sim episodes` (instead of --suite).
+        #[arg(long)]
+        episodes: Option<PathBuf>,
+        #[arg(long, default_value_t = 2024)]
+        seed: u64,
+        /// A baseline instead of the agent: shortest-path (privileged upper bound) or random.
+        #[arg(long)]
+        policy: Option<String>,
+        /// The agent's planner: heuristic (no model), oracle (privileged upper bound), remote or
+        /// cassette (both need --backend).
+        #[arg(long)]
+        dcon: Option<String>,
+        /// Backend config for --dcon remote / cassette (config/backends/*.toml).
+        #[arg(long)]
+        backend: Option<PathBuf>,
+        /// Sentence-embedding model directory for landmark alignment and the heuristic planner
+        /// (e.g. models/weights/all-minilm-l6-v2, installed by models/fetch-weights).
+        #[arg(long)]
+        embedder: Option<PathBuf>,
+        /// The agent's intuition source: none, oracle (privileged), or local / remote / cassette
+        /// (a multimodal model from --intuition-backend picks one of the look-around's views).
+        #[arg(long, default_value = "none")]
+        intuition: String,
+        /// Backend config for --intuition local / remote / cassette (e.g. a `local-vision` LLaVA
+        /// file or an OpenAI-compatible endpoint that takes images).
+        #[arg(long)]
+        intuition_backend: Option<PathBuf>,
+        /// How many of the 12 look-around views the model sees: 4, 6 or 12.
+        #[arg(long, default_value_t = 6)]
+        intuition_views: usize,
+        /// Ablations (paper Table 4): dcon, semantic, action, trajectory, intuition; comma-separated.
+        #[arg(long, value_delimiter = ',')]
+        without: Vec<String>,
+        /// Value-map pictures per decision: none, fused or all.
+        #[arg(long, default_value = "all")]
+        maps: String,
+        /// discrete (Habitat actions) or continuous (20 Hz unicycle).
+        #[arg(long, default_value = "discrete")]
+        robot: String,
+        /// What the agent perceives: detector (the sim config's detector model through the robot's
+        /// detections input, with stereo depth noise), gt (ground-truth labels: the oracle-perception
+        /// ablation) or auto (detector for *-train / *-val, gt for *-mini / *-template).
+        #[arg(long)]
+        perception: Option<String>,
+        #[arg(long)]
+        out: PathBuf,
+        /// Also export each episode as a ROS 2 MCAP on the robot file's topics (several
+        /// episodes: FILE-<episode>.mcap).
+        #[arg(long)]
+        record: Option<PathBuf>,
+        /// With --record: a camera frame every this many steps (2 at 20 Hz = 10 Hz frames).
+        #[arg(long, default_value_t = 1)]
+        record_every: usize,
+        /// With --record: leave the RGB images out (smaller files; the agent maps from depth).
+        #[arg(long)]
+        record_no_rgb: bool,
+    },
+}
+
+/// `instructnav sim ...`; `agent_cfg` loads the agent config (with `--config` / `--prompts`).
+pub fn sim_cmd(
+    what: &SimCmd,
+    mut cfg: SimConfig,
+    agent_cfg: impl Fn() -> Result<AgentConfig>,
+) -> Result<()> {
+    match what {
+        SimCmd::Render { seed, out, pose } => {
+            let pose = pose.as_ref().map(|p| [p[0], p[1], p[2]]);
+            render_cmd(*seed, out, &cfg, pose)?;
+        }
+        SimCmd::Episodes { suite, seed, out } => episodes_cmd(suite, *seed, out, &cfg)?,
+        SimCmd::Run {
+            suite,
+            episodes,
+            seed,
+            policy,
+            dcon,
+            backend,
+            embedder,
+            intuition,
+            intuition_backend,
+            intuition_views,
+            without,
+            maps,
+            robot,
+            perception,
+            out,
+            record,
+            record_every,
+            record_no_rgb,
+        } => {
+            let s = match (suite, episodes) {
+                (_, Some(f)) => instructnav_sim::Suite::load(f)?,
+                (Some(name), None) => instructnav_sim::Suite::generate(name, *seed, &cfg)?,
+                (None, None) => anyhow::bail!("give --suite NAME or --episodes FILE.json"),
+            };
+            s.validate(&cfg)?;
+            let asked = match perception.as_deref() {
+                None => cfg.perception.mode,
+                Some(p) => PerceptionMode::parse(p).with_context(|| {
+                    format!("unknown --perception `{p}` (expected gt, detector or auto)")
+                })?,
+            };
+            cfg.perception.mode = match asked {
+                PerceptionMode::Auto => s.default_perception(),
+                m => m,
+            };
+            let mode = parse_robot(robot)?;
+            let (mut p, extra) = match (policy, dcon) {
+                (Some(_), Some(_)) => {
+                    anyhow::bail!("give --policy (a baseline) or --dcon (the agent), not both")
+                }
+                (Some(name), None) => (baseline_policy(name, *seed)?, serde_json::json!({})),
+                (None, d) => {
+                    let d = d.as_deref().unwrap_or("heuristic");
+                    let agent_cfg = agent_cfg()?;
+                    let extra = serde_json::json!({"dcon": d, "intuition": intuition, "without": without, "embedder": embedder, "baseline": d == "heuristic"});
+                    (
+                        agent_policy(
+                            &agent_cfg,
+                            &cfg,
+                            d,
+                            backend.as_deref(),
+                            embedder.as_deref(),
+                            intuition,
+                            intuition_backend.as_deref(),
+                            *intuition_views,
+                            without,
+                            maps,
+                            out,
+                        )?,
+                        extra,
+                    )
+                }
+            };
+            let rec_opts = record.as_ref().map(|f| RecordOptions {
+                file: f.clone(),
+                frame_every: (*record_every).max(1),
+                rgb: !*record_no_rgb,
+            });
+            let rec_cfg = agent_cfg()?;
+            let rec = rec_opts.as_ref().map(|o| (o, &rec_cfg));
+            let sum = run_cmd(&s, p.as_mut(), mode, &cfg, out, extra, rec)?;
+            let f = |k: &str| sum[k].as_f64().unwrap_or(f64::NAN);
+            println!(
+                "{} ({} episodes, {}{}, perception {}): SR {:.3}  SPL {:.3}  NE {:.2} m  TL {:.2} m  OSR {:.3}  ({} decisions, {} fallbacks)",
+                sum["suite"].as_str().unwrap_or(""),
+                sum["episodes"],
+                sum["policy"].as_str().unwrap_or(""),
+                if sum["privileged"] == true {
+                    ", privileged upper bound"
+                } else if sum["baseline"] == true {
+                    ", no-model baseline"
+                } else {
+                    ""
+                },
+                cfg.perception.mode.name(),
+                f("sr"),
+                f("spl"),
+                f("ne"),
+                f("tl"),
+                f("osr"),
+                sum["decisions"],
+                sum["fallbacks"]
+            );
+            println!("wrote {0}/summary.json, {0}/decisions.jsonl, episodes/*.json, topdown/*.png, maps/", out.display());
+        }
+    }
+    Ok(())
 }

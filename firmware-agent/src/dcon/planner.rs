@@ -2,15 +2,18 @@
 //! answer with text that [`super::parse::parse_dcon`] reads. LLM backends (local, remote, cassette)
 //! implement it with a model; the two here need none:
 //!
-//! - [`HeuristicPlanner`]: instruction words and observed labels matched by keywords, synonyms and a
-//!   small table of what satisfies common needs; Explore otherwise; step-by-step instructions
-//!   followed as a route ([`super::route`]). A real baseline and the fallback.
+//! - [`HeuristicPlanner`]: the no-model baseline and the fallback, with general knowledge only: the
+//!   object an instruction names ([`super::request`]) matched to observed labels by name, synonym or
+//!   MiniLM similarity; a need matched to what home objects are for ([`super::affordances`]) by
+//!   shared words or MiniLM similarity; step-by-step instructions followed as a route
+//!   ([`super::route`]); Explore otherwise. It never sees a benchmark's phrasing or demand tables.
 //! - [`OraclePlanner`]: simulator only, privileged — it is told the goal categories; an upper bound on
 //!   planning, labelled as such in every output.
 
-use super::align::{align, normalise};
+use super::affordances::{self, Affordance};
+use super::align::align;
 use super::prompt::DecisionRequest;
-use super::route::{next_answer, parse_route, RouteProgress, RouteStep, STOP_MARKERS};
+use super::route::{next_answer, parse_route, RouteProgress, RouteStep};
 
 #[derive(Debug, thiserror::Error)]
 pub enum PlannerError {
@@ -28,67 +31,6 @@ pub trait Planner {
     fn reset(&mut self, instruction: &str);
     fn answer(&mut self, req: &DecisionRequest, prompt: &str) -> Result<String, PlannerError>;
 }
-
-/// Human needs and the objects that usually satisfy them, in a normal home.
-const NEEDS: &[(&[&str], &[&str])] = &[
-    (
-        &["thirsty", "drink", "water"],
-        &["bottle", "cup", "fridge", "kettle", "sink"],
-    ),
-    (
-        &["hungry", "eat", "snack", "food"],
-        &["fruit bowl", "fridge", "microwave", "oven"],
-    ),
-    (&["movie", "watch", "tv", "film"], &["tv monitor", "laptop"]),
-    (&["wash my hands", "wash hands"], &["sink"]),
-    (&["read"], &["book", "bookshelf"]),
-    (
-        &["tired", "lie down", "sleep", "nap", "rest"],
-        &["bed", "sofa"],
-    ),
-    (&["toilet", "bathroom", "pee"], &["toilet"]),
-    (&["work", "computer", "email"], &["laptop", "desk"]),
-    (&["bath", "shower"], &["bathtub"]),
-    (&["sit"], &["sofa", "chair", "armchair", "stool"]),
-    (&["dry my hands", "towel"], &["towel"]),
-    (&["laundry", "wash my clothes"], &["washing machine"]),
-];
-
-/// Objects the heuristic recognises when an instruction names them.
-const OBJECTS: &[&str] = &[
-    "chair",
-    "bed",
-    "plant",
-    "toilet",
-    "tv monitor",
-    "sofa",
-    "bottle",
-    "cup",
-    "fridge",
-    "sink",
-    "book",
-    "laptop",
-    "lamp",
-    "oven",
-    "dining table",
-    "bathtub",
-    "wardrobe",
-    "nightstand",
-    "desk",
-    "bookshelf",
-    "cabinet",
-    "coffee table",
-    "microwave",
-    "kettle",
-    "towel",
-    "washing machine",
-    "trash can",
-    "counter",
-    "stool",
-    "fruit bowl",
-    "pillow",
-    "armchair",
-];
 
 fn answer_json(reason: &str, action: &str, landmark: &str, flag: bool) -> String {
     serde_json::json!({"Reason": reason, "Action": action, "Landmark": landmark, "Flag": flag})
@@ -131,16 +73,41 @@ fn target_or_explore(
     answer_json("no goal object observed yet", "Explore", "", false)
 }
 
+/// MiniLM similarity of a need to a use phrase above which the use counts (cosine; tuned on the
+/// train demands: direct needs score 0.5-0.8 with their uses, unrelated ones below 0.3).
+pub const NEED_THRESHOLD: f32 = 0.42;
+/// Uses within this much of the best-scoring object's also count (a thirst is served by several).
+pub const NEED_MARGIN: f32 = 0.12;
+
+/// What the instruction asks for, worked out once per episode.
+#[derive(Debug, Clone, Default)]
+struct Goal {
+    /// Object phrases the instruction names, best first.
+    objects: Vec<String>,
+    /// Whether one of them is a known object (then needs are not consulted).
+    names_object: bool,
+    /// Home objects that serve the instruction's need, with their scores, best first.
+    needs: Vec<(&'static Affordance, f32)>,
+}
+
 #[derive(Default)]
 pub struct HeuristicPlanner {
-    targets: Vec<String>,
+    goal: Goal,
     exit_first: bool,
     decisions: usize,
-    /// A step-by-step instruction's route ([`super::route`]), followed instead of `targets`.
+    /// A step-by-step instruction's route ([`super::route`]), followed instead of `goal`.
     route: Option<Vec<RouteStep>>,
     progress: RouteProgress,
     /// MiniLM similarity for labels the keyword and synonym tables do not know.
     pub embedder: Option<SharedEmbedder>,
+    /// Embeddings of the affordance uses, computed once.
+    use_vectors: Option<Vec<Vec<f32>>>,
+}
+
+fn cosine(a: &[f32], b: &[f32]) -> f32 {
+    let dot: f32 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+    let n = |v: &[f32]| v.iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-9);
+    dot / (n(a) * n(b))
 }
 
 impl HeuristicPlanner {
@@ -151,66 +118,94 @@ impl HeuristicPlanner {
         }
     }
 
-    /// The objects an instruction points to, in priority order. An object named after "find",
-    /// "go to" or "look for" is the only goal (the "tv" of "find the tv monitor" once added the
-    /// movie-watching need's laptop, and the robot stopped at one); needs match whole words
-    /// ("eat" is not in "seat").
+    /// The phrases an instruction names as goals, in priority order: a route's goal, else the
+    /// object phrases ([`super::request::object_phrases`]). Landmark candidates for LLM schemas.
     pub fn targets_of(instruction: &str) -> (Vec<String>, bool) {
-        let lower = normalise(instruction).trim_end_matches('.').to_string();
-        let mut targets: Vec<String> = Vec::new();
-        let push = |targets: &mut Vec<String>, t: &str| {
-            if !targets.iter().any(|x| x == t) {
-                targets.push(t.to_string());
-            }
-        };
-        // Step-by-step instructions end where to stop; that object is the goal, and the landmarks
-        // passed on the way are not.
-        let exit_first = lower.starts_with("exit")
-            || lower
-                .split(',')
-                .next()
-                .is_some_and(|c| c.contains("exit the"));
-        for marker in STOP_MARKERS {
-            if let Some(pos) = lower.rfind(marker) {
-                push(
-                    &mut targets,
-                    normalise(&lower[pos + marker.len()..]).as_str(),
-                );
-                return (targets, exit_first);
+        let exit_first = first_clause_exits(instruction);
+        if let Some(r) = parse_route(instruction) {
+            if let Some(RouteStep::Stop(g)) = r.last() {
+                return (vec![g.clone()], exit_first);
             }
         }
-        for marker in ["find ", "go to ", "look for "] {
-            if let Some(pos) = lower.find(marker) {
-                let rest = normalise(&lower[pos + marker.len()..]);
-                let obj = rest
-                    .split([',', '.'])
-                    .next()
-                    .unwrap_or("")
-                    .trim()
-                    .to_string();
-                if !obj.is_empty() {
-                    push(&mut targets, &obj);
-                }
-            }
-        }
-        if targets.iter().any(|t| OBJECTS.contains(&t.as_str())) {
-            return (targets, exit_first);
-        }
-        let padded = format!(" {} ", lower.replace([',', '.', '!', '?'], " "));
-        for (words, objects) in NEEDS {
-            if words.iter().any(|w| padded.contains(&format!(" {w} "))) {
-                for o in *objects {
-                    push(&mut targets, o);
-                }
-            }
-        }
-        for o in OBJECTS {
-            if lower.contains(o) {
-                push(&mut targets, o);
-            }
-        }
-        (targets, exit_first)
+        (super::request::object_phrases(instruction), exit_first)
     }
+
+    /// Whether `phrase` names a kind of object this planner knows (by name or synonym, or by
+    /// MiniLM similarity to one of the names).
+    fn is_object(&self, phrase: &str) -> bool {
+        let names: Vec<String> = affordances::HOME
+            .iter()
+            .flat_map(|e| e.names.iter().map(|n| n.to_string()))
+            .collect();
+        if align(phrase, &names, None, 1.0).is_some() {
+            return true;
+        }
+        let Some(e) = &self.embedder else {
+            return false;
+        };
+        let sim = similarity_fn(e);
+        let s = &sim as &dyn Fn(&str, &str) -> f32;
+        align(phrase, &names, Some(s), EMBED_THRESHOLD).is_some()
+    }
+
+    /// Scores every home object's uses against the instruction: shared content words, and with an
+    /// embedder the best cosine over its use phrases; keeps those at or above
+    /// `max(NEED_THRESHOLD, best − NEED_MARGIN)`.
+    fn needs_of(&mut self, instruction: &str) -> Vec<(&'static Affordance, f32)> {
+        let words = affordances::content_stems(instruction);
+        let mut scores: Vec<f32> = affordances::HOME
+            .iter()
+            .map(|e| affordances::keyword_score(&words, e))
+            .collect();
+        if let Some(e) = self.embedder.clone() {
+            let mut e = e.borrow_mut();
+            if self.use_vectors.is_none() {
+                let uses: Vec<&str> = affordances::HOME
+                    .iter()
+                    .flat_map(|a| a.uses.iter().copied())
+                    .collect();
+                self.use_vectors = e.embed(&uses).ok();
+            }
+            if let (Some(uv), Ok(iv)) = (&self.use_vectors, e.embed(&[instruction])) {
+                let mut k = 0;
+                for (i, a) in affordances::HOME.iter().enumerate() {
+                    for _ in a.uses {
+                        scores[i] = scores[i].max(cosine(&iv[0], &uv[k]));
+                        k += 1;
+                    }
+                }
+            }
+        }
+        let best = scores.iter().copied().fold(0.0f32, f32::max);
+        let floor = NEED_THRESHOLD.max(best - NEED_MARGIN);
+        let mut out: Vec<(&'static Affordance, f32)> = affordances::HOME
+            .iter()
+            .zip(scores)
+            .filter(|&(_, s)| s >= floor)
+            .collect();
+        out.sort_by(|a, b| b.1.total_cmp(&a.1));
+        out
+    }
+
+    /// The observed label that serves a need best, if any.
+    fn serving_label<'a>(&self, observed: &'a [String]) -> Option<(&'a str, f32)> {
+        observed
+            .iter()
+            .filter_map(|l| {
+                let e = affordances::entry_of(l)?;
+                let s = self.goal.needs.iter().find(|(n, _)| std::ptr::eq(*n, e))?.1;
+                Some((l.as_str(), s))
+            })
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+    }
+}
+
+/// "Exit the kitchen, ...": the first clause leaves the room.
+fn first_clause_exits(instruction: &str) -> bool {
+    matches!(
+        parse_route(instruction).as_deref(),
+        Some([RouteStep::Door(super::NavAction::Exit), ..])
+    )
 }
 
 impl Planner for HeuristicPlanner {
@@ -218,34 +213,57 @@ impl Planner for HeuristicPlanner {
         "heuristic".into()
     }
     fn reset(&mut self, instruction: &str) {
-        (self.targets, self.exit_first) = Self::targets_of(instruction);
         self.decisions = 0;
         self.route = parse_route(instruction);
         self.progress = RouteProgress::default();
+        self.exit_first = first_clause_exits(instruction);
+        let objects = super::request::object_phrases(instruction);
+        let names_object = objects.iter().any(|o| self.is_object(o));
+        let needs = if names_object {
+            Vec::new()
+        } else {
+            self.needs_of(instruction)
+        };
+        self.goal = Goal {
+            objects,
+            names_object,
+            needs,
+        };
     }
     fn answer(&mut self, req: &DecisionRequest, _prompt: &str) -> Result<String, PlannerError> {
         self.decisions += 1;
+        let sim = self.embedder.as_ref().map(similarity_fn);
+        let found = |name: &str| {
+            let s = sim.as_ref().map(|f| f as &dyn Fn(&str, &str) -> f32);
+            align(name, &req.observed, s, EMBED_THRESHOLD)
+                .or_else(|| {
+                    // Word by word, by name and synonym only: "the tv screen" is a tv.
+                    name.split_whitespace()
+                        .find_map(|w| align(w, &req.observed, None, 1.0))
+                })
+                .map(str::to_string)
+        };
         if let Some(route) = &self.route {
-            let sim = self.embedder.as_ref().map(similarity_fn);
-            let found = |name: &str| {
-                let s = sim.as_ref().map(|f| f as &dyn Fn(&str, &str) -> f32);
-                align(name, &req.observed, s, EMBED_THRESHOLD).map(str::to_string)
-            };
             let (why, action, landmark, flag) = next_answer(route, &mut self.progress, found);
             return Ok(answer_json(&why, action.name(), &landmark, flag));
         }
-        if self.exit_first && self.decisions == 1 {
-            return Ok(answer_json(
-                "the instruction starts by leaving the room",
-                "Exit",
-                "doorway",
-                false,
-            ));
+        for o in &self.goal.objects {
+            if let Some(label) = found(o) {
+                let why = format!("{label} is observed and is the {o} asked for");
+                return Ok(answer_json(&why, "Approach", &label, true));
+            }
         }
-        Ok(target_or_explore(
-            &self.targets,
-            req,
-            self.embedder.as_ref(),
+        if !self.goal.names_object {
+            if let Some((label, score)) = self.serving_label(&req.observed) {
+                let why = format!("{label} serves the need (score {score:.2})");
+                return Ok(answer_json(&why, "Approach", label, true));
+            }
+        }
+        Ok(answer_json(
+            "no goal object observed yet",
+            "Explore",
+            "",
+            false,
         ))
     }
 }
@@ -373,23 +391,35 @@ mod tests {
     fn heuristic_targets_for_the_three_instruction_types() {
         assert_eq!(
             HeuristicPlanner::targets_of("Find the tv monitor.").0,
-            ["tv monitor"],
-            "a named object is the only goal"
+            ["tv monitor"]
         );
-        let (t, _) = HeuristicPlanner::targets_of("I would like to sit on a seat.");
-        assert!(!t.iter().any(|o| o == "fridge"), "{t:?}");
         assert_eq!(
-            HeuristicPlanner::targets_of("I want to watch a movie.").0,
-            ["tv monitor", "laptop"]
+            HeuristicPlanner::targets_of("Could you take me to the couch, please?").0,
+            ["couch"]
         );
         let (t, exit) = HeuristicPlanner::targets_of(
             "Exit the bedroom, turn left, walk past the sofa and stop next to the fridge.",
         );
         assert_eq!(t, ["fridge"], "landmarks passed on the way are not goals");
         assert!(exit);
-        let (t, exit) = HeuristicPlanner::targets_of("I am thirsty.");
-        assert_eq!(&t[..2], ["bottle", "cup"]);
-        assert!(!exit);
+        assert!(!HeuristicPlanner::targets_of("I am thirsty.").1);
+    }
+
+    #[test]
+    fn needs_are_served_by_what_objects_are_for() {
+        let mut p = HeuristicPlanner::default();
+        p.reset("My clothes are filthy and need washing.");
+        let a = parse_dcon(&p.answer(&req(&["sofa", "washing_machine"]), "").unwrap()).unwrap();
+        assert_eq!(a.landmark.as_deref(), Some("washing_machine"));
+        p.reset("I would like to sit on a seat.");
+        let a = parse_dcon(&p.answer(&req(&["fridge"]), "").unwrap()).unwrap();
+        assert_eq!(a.action, NavAction::Explore, "a fridge is not a seat");
+        // A named object is the only goal, even when something else serves the same need.
+        p.reset("Please find a chair.");
+        let a = parse_dcon(&p.answer(&req(&["sofa"]), "").unwrap()).unwrap();
+        assert_eq!(a.action, NavAction::Explore);
+        let a = parse_dcon(&p.answer(&req(&["sofa", "chair"]), "").unwrap()).unwrap();
+        assert_eq!(a.landmark.as_deref(), Some("chair"));
     }
 
     #[test]

@@ -31,44 +31,172 @@ pub enum RouteStep {
 /// Decisions spent looking for a landmark to walk past before the step is skipped.
 pub const PASS_TRIES: usize = 2;
 
-/// The phrases that name the goal of a step-by-step instruction.
-pub const STOP_MARKERS: [&str; 4] = ["stop next to ", "stop at ", "stop by ", "stop near "];
+/// Words that end a route at an object ("stop next to the sofa", "wait by the bed").
+const STOP_VERBS: &[&str] = &[
+    "stop", "halt", "wait", "stay", "end", "finish", "park", "stand", "pause", "remain",
+];
 
-/// The route of a step-by-step instruction, or `None` for one that names no place to stop
+/// Phrases that leave the current room.
+const EXIT_WORDS: &[&str] = &["exit", "leave", "out of", "get out", "outside the"];
+
+/// Phrases that pass a landmark without stopping.
+const PASS_WORDS: &[&str] = &["past", "pass", " by ", "alongside", "beside", "around the"];
+
+/// Rooms of an ordinary home, by the names people use.
+pub const ROOM_WORDS: &[&str] = &[
+    "living room",
+    "lounge",
+    "sitting room",
+    "family room",
+    "front room",
+    "kitchen",
+    "bedroom",
+    "bathroom",
+    "washroom",
+    "restroom",
+    "dining room",
+    "office",
+    "study",
+    "hallway",
+    "hall",
+    "corridor",
+    "foyer",
+    "entryway",
+    "landing",
+    "den",
+    "laundry room",
+    "utility room",
+    "nursery",
+    "guest room",
+    "playroom",
+    "pantry",
+    "garage",
+    "library",
+    "master bedroom",
+];
+
+/// Words before a clause's verb that only join it to the last ("then", "after that").
+const LEADS: &[&str] = &[
+    "and then ",
+    "then ",
+    "after that ",
+    "afterwards ",
+    "next ",
+    "finally ",
+    "once there ",
+    "and ",
+    "now ",
+    "lastly ",
+];
+
+fn has_word(clause: &str, w: &str) -> bool {
+    clause
+        .split(|c: char| !c.is_alphanumeric() && c != '-')
+        .any(|x| x == w)
+}
+
+/// The object a clause names: the words after its last article ("pause beside the lamp" →
+/// "lamp"), or a pronoun (`it`, `them`, `there`) for the caller to resolve.
+fn object_of(clause: &str) -> Option<String> {
+    let c = format!(" {clause}");
+    let pos = [" the ", " a ", " an "]
+        .iter()
+        .filter_map(|m| c.rfind(m).map(|p| p + m.len()))
+        .max();
+    if let Some(p) = pos {
+        let o = normalise(&c[p..]);
+        // "the sofa on your left": the object, not where it is.
+        let o = o
+            .split(" on your ")
+            .next()
+            .unwrap_or("")
+            .split(" to your ")
+            .next()
+            .unwrap_or("")
+            .trim()
+            .to_string();
+        return (!o.is_empty()).then_some(o);
+    }
+    let last = clause.split_whitespace().last()?;
+    ["it", "them", "there", "one"]
+        .contains(&last)
+        .then(|| "it".to_string())
+}
+
+/// The clauses of an instruction: split at sentence and clause punctuation and at "and" /
+/// "then", without their leading connectors.
+fn clauses(lower: &str) -> Vec<String> {
+    lower
+        .split([',', ';', '.', '!', '?', ':'])
+        .flat_map(|c| c.split(" and "))
+        .flat_map(|c| c.split(" then "))
+        .map(|c| {
+            let mut c = c.trim();
+            while let Some(l) = LEADS.iter().find(|l| c.starts_with(*l)) {
+                c = c[l.len()..].trim_start();
+            }
+            c.to_string()
+        })
+        .filter(|c| !c.is_empty())
+        .collect()
+}
+
+/// The route of a step-by-step instruction, or `None` for one that names no object to stop at
 /// (object goals, needs).
+///
+/// Each clause is read by what it does, in this order: a stop verb with an object (the goal;
+/// "it" is the last object named before), leaving a room, a room named (walked through or
+/// entered), a landmark passed; other clauses (turns) are dropped.
 ///
 /// Rooms: the first room clause names the start room ("exit the bedroom": through its doorway;
 /// "walk through the kitchen": already in it); after an exit, the next room clause names the room
 /// the exit led into; every later room clause ("walk through the next bedroom", "enter the
 /// office") is one more doorway.
 pub fn parse_route(instruction: &str) -> Option<Vec<RouteStep>> {
-    let lower = normalise(instruction).trim_end_matches('.').to_string();
-    STOP_MARKERS
-        .iter()
-        .any(|m| lower.contains(m))
-        .then_some(())?;
+    let lower = normalise(instruction);
     let mut steps = Vec::new();
     let mut in_a_room = false;
     let mut just_exited = false;
-    let clauses = lower
-        .split(", ")
-        .flat_map(|c| c.split(" and "))
-        .map(str::trim);
-    // Turn clauses match nothing below and are dropped (see the module docs).
-    for c in clauses {
-        if c.starts_with("exit ") {
+    let mut last_object: Option<String> = None;
+    for c in clauses(&lower) {
+        let is_stop = STOP_VERBS.iter().any(|v| has_word(&c, v)) || c.contains("come to a stop");
+        let object = object_of(&c);
+        if is_stop {
+            let o = match object.as_deref() {
+                Some("it") => last_object.clone(),
+                Some(o) if ROOM_WORDS.contains(&o) => None,
+                o => o.map(str::to_string),
+            };
+            if let Some(o) = o {
+                steps.push(RouteStep::Stop(o));
+            }
+            continue;
+        }
+        let room = ROOM_WORDS.iter().any(|r| c.contains(r));
+        if EXIT_WORDS.iter().any(|w| c.contains(w)) && (room || c.starts_with("exit")) {
             steps.push(RouteStep::Door(NavAction::Exit));
             (in_a_room, just_exited) = (true, true);
-        } else if c.starts_with("walk through ") || c.starts_with("enter ") {
+        } else if room {
             // The room an exit led into is not one more doorway; the start room is none.
             if in_a_room && !just_exited {
                 steps.push(RouteStep::Door(NavAction::Enter));
             }
             (in_a_room, just_exited) = (true, false);
-        } else if let Some(o) = c.strip_prefix("walk past ") {
-            steps.push(RouteStep::Pass(normalise(o)));
-        } else if let Some(o) = STOP_MARKERS.iter().find_map(|m| c.strip_prefix(m)) {
-            steps.push(RouteStep::Stop(normalise(o)));
+        } else if PASS_WORDS.iter().any(|w| format!(" {c} ").contains(w)) {
+            if let Some(o) = object.clone().filter(|o| o != "it") {
+                steps.push(RouteStep::Pass(o));
+            }
+        }
+        if let Some(o) = object.filter(|o| o != "it" && !ROOM_WORDS.contains(&o.as_str())) {
+            last_object = Some(o);
+        }
+    }
+    while matches!(steps.last(), Some(RouteStep::Stop(_))) && steps.len() >= 2 {
+        // Two stops in a row ("stop at the bed and wait there"): the first is the goal.
+        if let Some(RouteStep::Stop(_)) = steps.get(steps.len() - 2) {
+            steps.pop();
+        } else {
+            break;
         }
     }
     matches!(steps.last(), Some(RouteStep::Stop(_))).then_some(steps)
@@ -174,6 +302,40 @@ mod tests {
         assert_eq!(r.last(), Some(&Stop("toilet".into())));
         assert_eq!(parse_route("Find the sofa."), None);
         assert_eq!(parse_route("I am thirsty."), None);
+    }
+
+    #[test]
+    fn ordinary_english_routes() {
+        let r = parse_route(
+            "Leave the bedroom. Then bear left to go into the kitchen, go by the fridge and wait \
+             by the sink.",
+        )
+        .unwrap();
+        assert_eq!(
+            r,
+            [
+                Door(NavAction::Exit),
+                Pass("fridge".into()),
+                Stop("sink".into())
+            ]
+        );
+        let r = parse_route(
+            "Walk out of the office; cut across the hall, and then hook right as you go into \
+             the living room. There, pause beside the sofa.",
+        )
+        .unwrap();
+        assert_eq!(
+            r,
+            [
+                Door(NavAction::Exit),
+                Door(NavAction::Enter),
+                Stop("sofa".into())
+            ]
+        );
+        // The goal named by a pronoun is the last object named.
+        let r = parse_route("Go looking for a plant, then wait right beside it.").unwrap();
+        assert_eq!(r, [Stop("plant".into())]);
+        assert_eq!(parse_route("Turn around and stop."), None);
     }
 
     #[test]

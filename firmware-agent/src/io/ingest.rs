@@ -264,13 +264,7 @@ pub enum DepthBuf {
     Millimetres(Vec<u16>),
 }
 
-#[derive(Debug, Clone, PartialEq)]
-pub struct OwnedDetection {
-    pub label: String,
-    pub score: f32,
-    pub mask: Vec<u8>,
-    pub bbox: [u32; 4],
-}
+pub use crate::perception::boxes::OwnedDetection;
 
 #[derive(Debug, Clone, PartialEq)]
 enum SemBuf {
@@ -296,16 +290,7 @@ impl OwnedFrame {
     /// Calls `f` with a borrowed [`Frame`] over this frame's buffers.
     pub fn with_view<R>(&self, f: impl FnOnce(&Frame) -> R) -> R {
         let names: Vec<&str> = self.label_names.iter().map(String::as_str).collect();
-        let dets: Vec<Detection> = self
-            .detections
-            .iter()
-            .map(|d| Detection {
-                label: &d.label,
-                score: d.score,
-                mask: &d.mask,
-                bbox: d.bbox,
-            })
-            .collect();
+        let dets: Vec<Detection> = self.detections.iter().map(OwnedDetection::view).collect();
         let semantics = match (&self.labels, dets.is_empty()) {
             (Some(ids), _) => Semantics::LabelImage {
                 ids,
@@ -792,7 +777,6 @@ impl Ingest {
 
     /// Each detection's box (pixels, centre and size) becomes a full-box mask.
     fn detections(&self, d: &Detection2DArray) -> Vec<OwnedDetection> {
-        let (w, h) = (self.width, self.height);
         d.detections
             .iter()
             .filter_map(|det| {
@@ -801,24 +785,14 @@ impl Ingest {
                     .iter()
                     .max_by(|a, b| a.hypothesis.score.total_cmp(&b.hypothesis.score))?;
                 let b = &det.bbox;
-                let clip = |v: f64, hi: u32| (v.round().max(0.0) as u32).min(hi);
-                let u0 = clip(b.center.position.x - b.size_x / 2.0, w);
-                let u1 = clip(b.center.position.x + b.size_x / 2.0, w);
-                let v0 = clip(b.center.position.y - b.size_y / 2.0, h);
-                let v1 = clip(b.center.position.y + b.size_y / 2.0, h);
-                if u1 <= u0 || v1 <= v0 || best.hypothesis.class_id.is_empty() {
-                    return None;
-                }
-                let mut mask = vec![0u8; (w * h) as usize];
-                for v in v0..v1 {
-                    mask[(v * w + u0) as usize..(v * w + u1) as usize].fill(1);
-                }
-                Some(OwnedDetection {
-                    label: best.hypothesis.class_id.clone(),
-                    score: best.hypothesis.score as f32,
-                    mask,
-                    bbox: [u0, v0, u1, v1],
-                })
+                OwnedDetection::from_box(
+                    &best.hypothesis.class_id,
+                    best.hypothesis.score as f32,
+                    [b.center.position.x, b.center.position.y],
+                    [b.size_x, b.size_y],
+                    self.width as usize,
+                    self.height as usize,
+                )
             })
             .collect()
     }

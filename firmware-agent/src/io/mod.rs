@@ -5,10 +5,13 @@ pub mod bag;
 pub mod cdr;
 pub mod ingest;
 pub mod msgs;
+#[cfg(feature = "sim")]
 pub mod record;
 pub mod replay;
 #[cfg(feature = "ros2")]
 pub mod ros2;
 pub mod session;
+#[cfg(feature = "sim")]
 pub mod sim;
+#[cfg(feature = "sim")]
 pub mod sim_agent;

@@ -2,11 +2,14 @@
 //!
 //! The sim's pinhole camera (focal `f`, principal point at the image centre, `height_m` above the
 //! floor, looking along the robot heading) becomes the agent's camera config; a rendered frame becomes
-//! a borrowed [`Frame`] with f32 depth and the instance label image (one label per object instance,
-//! `doorway` for door frames) — no copies.
+//! a borrowed [`Frame`] with f32 depth and either the instance label image (one label per object
+//! instance, `doorway` for door frames; `--perception gt`) or, when the run uses the simulator's
+//! detector model, its boxes turned into masks by the same code as the robot's
+//! `Detection2DArray` ingest ([`crate::perception::boxes`]).
 
 use crate::config::AgentConfig;
-use crate::frame::{DepthView, Frame, Semantics};
+use crate::frame::{DepthView, Detection, Frame, Semantics};
+use crate::perception::boxes::OwnedDetection;
 use crate::values::Pose2;
 use instructnav_sim::render::Frame as SimFrame;
 use instructnav_sim::robot::RobotState;
@@ -42,14 +45,38 @@ pub fn pose_of(state: &RobotState) -> Pose2 {
     }
 }
 
-/// A borrowed agent frame over a rendered sim frame; `labels` from
+/// The detector's boxes of `f` as the robot's ingest makes them (into `out`, cleared first);
+/// nothing for a frame without detections.
+pub fn detections(f: &SimFrame, out: &mut Vec<OwnedDetection>) {
+    out.clear();
+    for b in f.detections.iter().flatten() {
+        let [u0, v0, u1, v1] = b.bbox.map(|x| x as f64);
+        let center = [(u0 + u1) / 2.0, (v0 + v1) / 2.0];
+        let size = [u1 - u0, v1 - v0];
+        out.extend(OwnedDetection::from_box(
+            b.label, b.score, center, size, f.width, f.height,
+        ));
+    }
+}
+
+/// A borrowed agent frame over a rendered sim frame: `dets` (views of [`detections`]) when the
+/// frame has detections, else the label image with `labels` from
 /// [`instructnav_sim::render::instance_labels`].
 pub fn frame<'a>(
     f: &'a SimFrame,
     labels: &'a [&'a str],
+    dets: &'a [Detection<'a>],
     state: &RobotState,
     stamp: f64,
 ) -> Frame<'a> {
+    let semantics = if f.detections.is_some() {
+        Semantics::Masks(dets)
+    } else {
+        Semantics::LabelImage {
+            ids: &f.instance,
+            labels,
+        }
+    };
     Frame {
         stamp,
         pose: pose_of(state),
@@ -57,9 +84,6 @@ pub fn frame<'a>(
         height: f.height,
         depth: DepthView::Metres(&f.depth),
         rgb: Some(&f.rgb),
-        semantics: Semantics::LabelImage {
-            ids: &f.instance,
-            labels,
-        },
+        semantics,
     }
 }

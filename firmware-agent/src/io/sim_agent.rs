@@ -14,15 +14,17 @@
 use crate::config::AgentConfig;
 use crate::dcon::planner::{OraclePlanner, Planner};
 use crate::dcon::prompt::Templates;
-use crate::io::sim::{frame, pose_of};
+use crate::frame::Detection;
+use crate::io::sim::{detections, frame, pose_of};
 pub use crate::navigator::DecisionRecord;
 use crate::navigator::Navigator;
+use crate::perception::boxes::OwnedDetection;
 use crate::values::Weights;
 use crate::viz::write_decision_maps;
 use crate::Agent;
 use instructnav_sim::policy::{Command, Policy, RobotMode, StepContext};
 use instructnav_sim::render::instance_labels;
-use instructnav_sim::robot::DiscreteAction;
+use instructnav_sim::robot::{DiscreteAction, RobotState};
 use instructnav_sim::{Episode, House};
 use std::path::PathBuf;
 
@@ -72,6 +74,8 @@ pub struct AgentPolicy {
     vlm: Option<crate::intuition::VlmIntuition>,
     /// A decision waiting for the look-around it needs.
     pending: Option<&'static str>,
+    /// The current frame's detections (simulator detector mode), reused across frames.
+    detections: Vec<OwnedDetection>,
 }
 
 impl AgentPolicy {
@@ -122,7 +126,21 @@ impl AgentPolicy {
             waypoints: Vec::new(),
             vlm: None,
             pending: None,
+            detections: Vec::new(),
         })
+    }
+
+    /// Maps one rendered frame: the detector's boxes when the run has them, else the labels.
+    fn observe(&mut self, f: &instructnav_sim::render::Frame, s: &RobotState, t: f64) {
+        detections(f, &mut self.detections);
+        let views: Vec<Detection> = self.detections.iter().map(|d| d.view()).collect();
+        if let Err(e) = self
+            .nav
+            .agent
+            .observe(&frame(f, &self.labels, &views, s, t))
+        {
+            tracing::warn!("{}: frame rejected: {e}", self.nav.episode);
+        }
     }
 
     /// The multimodal model behind `IntuitionSource::Vlm`.
@@ -322,9 +340,7 @@ impl AgentPolicy {
         let s = ctx.state;
         let t = ctx.time as f64;
         if let Some(f) = ctx.frame {
-            if let Err(e) = self.nav.agent.observe(&frame(f, &self.labels, s, t)) {
-                tracing::warn!("{}: frame rejected: {e}", self.nav.episode);
-            }
+            self.observe(f, s, t);
         }
         let limits = *self.nav.agent.controller.limits();
         let last = self.nav.agent.controller.last_command();
@@ -484,13 +500,7 @@ impl Policy for AgentPolicy {
         }
         let s = ctx.state;
         if let Some(f) = ctx.frame {
-            if let Err(e) = self
-                .nav
-                .agent
-                .observe(&frame(f, &self.labels, s, ctx.time as f64))
-            {
-                tracing::warn!("{}: frame rejected: {e}", self.nav.episode);
-            }
+            self.observe(f, s, ctx.time as f64);
         } else {
             self.nav.agent.update_pose(pose_of(s), ctx.time as f64);
         }

@@ -9,6 +9,7 @@
 //! (Bresenham), obstacle hits add evidence. Invalid depth (NaN, inf, 0) and depth outside the
 //! camera's range are skipped and counted.
 
+pub mod boxes;
 pub mod objects;
 pub mod projector;
 pub mod synthetic;

@@ -3,6 +3,7 @@
 pub mod colormap;
 pub mod decision_maps;
 pub mod npy;
+pub mod png_file;
 pub mod png_out;
 
 pub use colormap::jet;

@@ -1,8 +1,8 @@
-//! PNG rendering of value maps; files are written with the simulator crate's PNG writer.
+//! PNG rendering of value maps.
 
 use super::jet;
+pub use super::png_file::{write_gray16_png, write_rgb_png, PngError};
 use crate::map::{Cell, CellClass, GridSpec, Window, WorldMap};
-pub use instructnav_sim::image::{write_gray16_png, write_rgb_png, PngError};
 
 /// A value map drawn over the map classes: navigable cells in jet colours (value / max), obstacles
 /// dark grey, unknown black; the path white, the robot green, the waypoint magenta.
