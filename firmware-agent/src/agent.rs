@@ -49,6 +49,8 @@ struct Scratch {
     /// Per grid cell: the frame number that last listed it (de-duplicates endpoints without clearing).
     stamp: Vec<u32>,
     objects: ObjectScratch,
+    /// Depths of one detection box's points (capacity: every ray).
+    box_depths: Vec<f32>,
 }
 
 /// Why an agent could not be built.
@@ -146,6 +148,7 @@ impl Agent {
             ),
             scratch: Scratch {
                 point_cell: vec![u32::MAX; projector.rays().len()],
+                box_depths: Vec::with_capacity(projector.rays().len()),
                 floor_cells: Vec::with_capacity(points),
                 obstacle_cells: Vec::with_capacity(points),
                 stamp: vec![0; spec.len()],
@@ -234,6 +237,7 @@ impl Agent {
                 + (self.scratch.floor_cells.capacity() + self.scratch.obstacle_cells.capacity())
                     * 4
                 + self.scratch.stamp.capacity() * 4
+                + self.scratch.box_depths.capacity() * 4
                 + self.scratch.objects.bytes(),
         ));
         MemoryReport { arenas }
@@ -391,6 +395,7 @@ impl Agent {
         let Scratch {
             point_cell,
             objects,
+            box_depths,
             ..
         } = &mut self.scratch;
         objects.clear();
@@ -428,27 +433,46 @@ impl Agent {
                 let w = self.projector.width;
                 let h = self.projector.height;
                 let per_row = w.div_ceil(s);
+                let p = &self.cfg.perception;
                 for (di, d) in dets.iter().take(cap).enumerate() {
                     let [u0, v0, u1, v1] = d.bbox.map(|x| x as usize);
                     let (u1, v1) = (u1.min(w), v1.min(h));
                     // First strided row / column at or after the box corner.
                     let (ku0, kv0) = (u0.div_ceil(s), v0.div_ceil(s));
-                    for kv in kv0.. {
-                        let v = kv * s;
-                        if v >= v1 {
-                            break;
-                        }
-                        for ku in ku0.. {
-                            let u = ku * s;
-                            if u >= u1 {
+                    // The box's points: strided pixels in the mask that hit the obstacle band.
+                    let points = |each: &mut dyn FnMut(usize, f32)| {
+                        for kv in kv0.. {
+                            let v = kv * s;
+                            if v >= v1 {
                                 break;
                             }
-                            let k = kv * per_row + ku;
-                            if d.mask[v * w + u] != 0 && point_cell[k] != u32::MAX {
-                                objects.pairs.push((di as u16, point_cell[k]));
+                            for ku in ku0.. {
+                                let u = ku * s;
+                                if u >= u1 {
+                                    break;
+                                }
+                                let k = kv * per_row + ku;
+                                if d.mask[v * w + u] != 0 && point_cell[k] != u32::MAX {
+                                    each(k, f.depth.metres(rays[k].0 as usize));
+                                }
                             }
                         }
+                    };
+                    // A box is a box, not the object: keep the points near the depth of its
+                    // nearer part (a depth quantile), not the wall seen past a chair's legs.
+                    box_depths.clear();
+                    points(&mut |_, z| box_depths.push(z));
+                    if box_depths.is_empty() {
+                        continue;
                     }
+                    let q = ((box_depths.len() - 1) as f32 * p.box_depth_quantile) as usize;
+                    let (_, &mut zq, _) = box_depths.select_nth_unstable_by(q, f32::total_cmp);
+                    let (lo, hi) = (zq - p.box_depth_band_m[0], zq + p.box_depth_band_m[1]);
+                    points(&mut |k, z| {
+                        if (lo..=hi).contains(&z) {
+                            objects.pairs.push((di as u16, point_cell[k]));
+                        }
+                    });
                 }
             }
         }

@@ -103,6 +103,21 @@ pub struct PerceptionConfig {
     pub pixel_stride: usize,
     pub object_min_cells: usize,
     pub association_overlap: f32,
+    /// A detection box marks only its points within `[z_q − band[0], z_q + band[1]]` of the
+    /// box's depth quantile `z_q` (the object, not the wall behind it). Label images and masks
+    /// narrower than their box are unaffected.
+    #[serde(default = "default_box_depth_quantile")]
+    pub box_depth_quantile: f32,
+    #[serde(default = "default_box_depth_band")]
+    pub box_depth_band_m: [f32; 2],
+}
+
+fn default_box_depth_quantile() -> f32 {
+    0.25
+}
+
+fn default_box_depth_band() -> [f32; 2] {
+    [0.3, 0.8]
 }
 
 /// Capacities of every arena allocated in `Agent::new`.
@@ -481,6 +496,10 @@ impl AgentConfig {
             0.0,
             1.0,
         )?;
+        let p = &self.perception;
+        check(af, "perception.box_depth_quantile", p.box_depth_quantile, 0.0, 1.0)?;
+        check(af, "perception.box_depth_band_m[0]", p.box_depth_band_m[0], 0.0, 100.0)?;
+        check(af, "perception.box_depth_band_m[1]", p.box_depth_band_m[1], 0.0, 100.0)?;
         let ar = &self.arena;
         check(
             af,

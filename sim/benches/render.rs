@@ -55,10 +55,10 @@ fn main() {
             println!("render {w}x{h} depth+labels+rgb, {threads} thread(s): median {med:.1} ms/frame = {:.1} fps (n={})", 1e3 / med, ms.len());
         }
     }
-    let suite = Suite::generate("objnav-val", 2024, &cfg).unwrap();
+    let suite = Suite::generate("objnav-template", 2024, &cfg).unwrap();
     let mut cache = HouseCache::default();
     for ep in &suite.episodes {
-        cache.get(ep.house_seed, &cfg);
+        cache.get(ep.house_seed, &suite, &cfg);
     }
     let t = Instant::now();
     let (_, s) = run_suite(

@@ -90,6 +90,9 @@ pub struct Suite {
     /// The phrasing family of its instructions (files from before the split: `template`).
     #[serde(default)]
     pub split: Split,
+    /// Which house spec its house seeds are generated with (files from before: `standard`).
+    #[serde(default)]
+    pub houses: Houses,
     pub episodes: Vec<Episode>,
 }
 
@@ -107,6 +110,17 @@ pub const SUITES: [&str; 12] = [
     "vln-template",
     "ddn-template",
 ];
+
+/// The house spec of a suite's houses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Houses {
+    /// `[house]`.
+    #[default]
+    Standard,
+    /// `[hard_house]`.
+    Hard,
+}
 
 /// How a named suite is made.
 #[derive(Debug, Clone, Copy)]
@@ -306,11 +320,11 @@ impl Suite {
         }
     }
 
-    /// The house spec of a suite's houses (`[house]` or `[hard_house]`).
-    pub fn house_spec<'a>(name: &str, cfg: &'a SimConfig) -> &'a crate::config::HouseSpec {
-        match Self::plan(name) {
-            Ok(p) if p.hard => &cfg.hard_house,
-            _ => &cfg.house,
+    /// The house spec of this suite's houses (`[house]` or `[hard_house]`).
+    pub fn house_spec<'a>(&self, cfg: &'a SimConfig) -> &'a crate::config::HouseSpec {
+        match self.houses {
+            Houses::Standard => &cfg.house,
+            Houses::Hard => &cfg.hard_house,
         }
     }
 
@@ -357,6 +371,11 @@ impl Suite {
             suite: name.to_string(),
             seed,
             split: plan.split,
+            houses: if plan.hard {
+                Houses::Hard
+            } else {
+                Houses::Standard
+            },
             episodes,
         })
     }
@@ -417,7 +436,7 @@ impl Suite {
     /// categories, the start is on free floor and the goal is reachable from it. Errors name the
     /// episode id and the field.
     pub fn validate(&self, cfg: &SimConfig) -> Result<(), SimError> {
-        let spec = Self::house_spec(&self.suite, cfg);
+        let spec = self.house_spec(cfg);
         let mut houses: std::collections::HashMap<u64, House> = Default::default();
         for ep in &self.episodes {
             let bad = |m: String| SimError::BadEpisode {

@@ -20,9 +20,11 @@ pub struct HouseCache {
 }
 
 impl HouseCache {
-    pub fn get(&mut self, seed: u64, cfg: &SimConfig) -> &(House, Scene) {
+    /// The house of `seed` in `suite` (its house spec from `cfg`).
+    pub fn get(&mut self, seed: u64, suite: &Suite, cfg: &SimConfig) -> &(House, Scene) {
+        let spec = *suite.house_spec(cfg);
         self.houses.entry(seed).or_insert_with(|| {
-            let h = House::generate(seed, &cfg.house, cfg.robot.radius_m);
+            let h = House::generate(seed, &spec, cfg.robot.radius_m);
             let s = Scene::new(&h);
             (h, s)
         })
@@ -231,7 +233,7 @@ pub fn run_suite(
 ) -> Result<(Vec<EpisodeResult>, Summary), SimError> {
     let mut results = Vec::new();
     for ep in &suite.episodes {
-        let (house, scene) = cache.get(ep.house_seed, cfg);
+        let (house, scene) = cache.get(ep.house_seed, suite, cfg);
         let r = run_episode(ep, house, scene, policy, mode, cfg, &mut ())?;
         progress(&r);
         results.push(r);

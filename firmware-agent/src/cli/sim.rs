@@ -229,7 +229,7 @@ pub fn run_cmd(
     let (mut decisions, mut fallbacks, mut latencies) = (0usize, 0usize, Vec::new());
     let mut overflowed = 0usize;
     for ep in &suite.episodes {
-        let (house, scene) = cache.get(ep.house_seed, cfg);
+        let (house, scene) = cache.get(ep.house_seed, suite, cfg);
         let r = match record {
             None => run_episode(ep, house, scene, policy, mode, cfg, &mut ())?,
             Some((opts, agent_cfg)) => {
@@ -298,6 +298,7 @@ pub fn run_cmd(
     latencies.sort_by(f64::total_cmp);
     let obj = value.as_object_mut().expect("summary is an object");
     obj.insert("robot".into(), serde_json::to_value(mode)?);
+    obj.insert("perception".into(), cfg.perception.mode.name().into());
     obj.insert("decisions".into(), decisions.into());
     obj.insert("fallbacks".into(), fallbacks.into());
     obj.insert("episodes_with_full_map_arenas".into(), overflowed.into());
