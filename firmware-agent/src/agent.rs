@@ -124,7 +124,7 @@ impl Agent {
         let projector = Projector::new(&cfg.camera, cfg.perception.pixel_stride);
         let points = projector.rays().len().min(cfg.arena.max_points_per_frame);
         let v = &cfg.values;
-        let agent = Self {
+        let mut agent = Self {
             controller: Controller::new(cfg)?,
             last_stamp: None,
             last_frame_stamp: None,
@@ -167,6 +167,9 @@ impl Agent {
             outcome: None,
             cfg: cfg.clone(),
         };
+        agent
+            .map
+            .set_min_object_frames(cfg.perception.object_min_frames);
         tracing::info!(
             "agent arenas ({}x{} cells at {} m):\n{}",
             spec.rows,

@@ -110,6 +110,13 @@ pub struct PerceptionConfig {
     pub box_depth_quantile: f32,
     #[serde(default = "default_box_depth_band")]
     pub box_depth_band_m: [f32; 2],
+    /// Distinct frames an object instance needs before it counts as observed (1: at once).
+    #[serde(default = "default_object_min_frames")]
+    pub object_min_frames: u32,
+}
+
+fn default_object_min_frames() -> u32 {
+    3
 }
 
 fn default_box_depth_quantile() -> f32 {
@@ -497,9 +504,34 @@ impl AgentConfig {
             1.0,
         )?;
         let p = &self.perception;
-        check(af, "perception.box_depth_quantile", p.box_depth_quantile, 0.0, 1.0)?;
-        check(af, "perception.box_depth_band_m[0]", p.box_depth_band_m[0], 0.0, 100.0)?;
-        check(af, "perception.box_depth_band_m[1]", p.box_depth_band_m[1], 0.0, 100.0)?;
+        check(
+            af,
+            "perception.box_depth_quantile",
+            p.box_depth_quantile,
+            0.0,
+            1.0,
+        )?;
+        check(
+            af,
+            "perception.object_min_frames",
+            p.object_min_frames as f32,
+            1.0,
+            1000.0,
+        )?;
+        check(
+            af,
+            "perception.box_depth_band_m[0]",
+            p.box_depth_band_m[0],
+            0.0,
+            100.0,
+        )?;
+        check(
+            af,
+            "perception.box_depth_band_m[1]",
+            p.box_depth_band_m[1],
+            0.0,
+            100.0,
+        )?;
         let ar = &self.arena;
         check(
             af,

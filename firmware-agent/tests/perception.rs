@@ -225,3 +225,89 @@ fn detections_with_masks_give_the_same_objects_as_the_label_image() {
         assert_eq!(a, b, "cell {i}");
     }
 }
+
+/// A detector's box around a near chair also covers the wall behind it: only the chair's points
+/// become the chair (the box's depth band), unless the band is opened wide.
+#[test]
+fn a_box_over_a_near_object_does_not_paint_the_wall_behind() {
+    use instructnav_agent::perception::boxes::OwnedDetection;
+    use instructnav_agent::perception::synthetic::{BoxRoom, LabelledBox};
+    let chair = LabelledBox {
+        min: [2.0, -0.25, 0.0],
+        max: [2.5, 0.25, 0.9],
+        label: 1,
+    };
+    let room = BoxRoom {
+        min: [-1.0, -2.5],
+        max: [5.0, 2.5],
+        height: 2.5,
+        boxes: vec![chair],
+    };
+    let chair_cells = |band: [f32; 2]| {
+        let mut cfg = AgentConfig::embedded();
+        cfg.perception.box_depth_band_m = band;
+        let c = &cfg.camera;
+        let (w, h) = (c.width, c.height);
+        let mut depth = vec![0.0; w * h];
+        let mut ids = vec![0u16; w * h];
+        let pose = Pose2 {
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        };
+        room.render(c, pose, &mut depth, &mut ids);
+        // The chair's pixel box, widened by half its width on each side (a loose detector box).
+        let (mut u0, mut v0, mut u1, mut v1) = (w, h, 0, 0);
+        for v in 0..h {
+            for u in 0..w {
+                if ids[v * w + u] == 1 {
+                    (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u + 1), v1.max(v + 1));
+                }
+            }
+        }
+        let bw = (u1 - u0) as f64;
+        let det = OwnedDetection::from_box(
+            "chair",
+            0.9,
+            [(u0 + u1) as f64 / 2.0, (v0 + v1) as f64 / 2.0],
+            [2.0 * bw, (v1 - v0) as f64],
+            w,
+            h,
+        )
+        .unwrap();
+        let dets = [det.view()];
+        let mut agent = Agent::new(&cfg).unwrap();
+        agent
+            .observe(&Frame {
+                stamp: 0.0,
+                pose,
+                width: w,
+                height: h,
+                depth: DepthView::Metres(&depth),
+                rgb: None,
+                semantics: Semantics::Masks(&dets),
+            })
+            .unwrap();
+        let label = agent.map.labels.find("chair").unwrap();
+        let s = agent.map.spec;
+        let mut xs = Vec::new();
+        for i in 0..s.rows * s.cols {
+            if agent.map.object_label(i) == Some(label) {
+                let (r, c) = s.cell_of_index(i);
+                xs.push(s.center(r, c)[0]);
+            }
+        }
+        xs
+    };
+    let banded = chair_cells([0.3, 0.8]);
+    assert!(!banded.is_empty());
+    assert!(
+        banded.iter().all(|&x| (1.8..=2.8).contains(&x)),
+        "{banded:?}"
+    );
+    let open = chair_cells([100.0, 100.0]);
+    assert!(
+        open.iter().any(|&x| x > 4.5),
+        "the whole box paints the wall"
+    );
+}

@@ -27,6 +27,7 @@ pub static HOME: &[Affordance] = &[
         &[
             "get a cold drink",
             "find something to eat",
+            "something to eat when I am hungry",
             "keep food cold",
             "keep drinks cool",
             "get milk or juice",
@@ -190,7 +191,7 @@ pub static HOME: &[Affordance] = &[
         ],
     ),
     a(
-        &["book", "books", "novel"],
+        &["book", "books", "novel", "dictionary", "magazine"],
         &["read a book", "read something", "learn something"],
     ),
     a(
@@ -198,7 +199,7 @@ pub static HOME: &[Affordance] = &[
         &["find a book to read", "read something", "put books away"],
     ),
     a(
-        &["toilet", "wc", "lavatory"],
+        &["toilet", "wc", "loo", "lavatory"],
         &[
             "use the toilet",
             "go to the bathroom",
@@ -384,23 +385,25 @@ pub fn content_stems(text: &str) -> Vec<String> {
         .collect()
 }
 
-/// Shared content words between the instruction's stems and an entry's uses: 0 for none, else
-/// `0.6 + 0.05 · (hits − 1)`, at most 0.8.
-pub fn keyword_score(instruction: &[String], entry: &Affordance) -> f32 {
-    let mut hits = 0usize;
+/// Content words an entry's uses share with the instruction's stems (each counted once).
+pub fn keyword_hits(instruction: &[String], entry: &Affordance) -> usize {
     let mut seen: Vec<String> = Vec::new();
     for u in entry.uses {
         for s in content_stems(u) {
             if instruction.contains(&s) && !seen.contains(&s) {
-                hits += 1;
                 seen.push(s);
             }
         }
     }
-    if hits == 0 {
-        0.0
-    } else {
-        (0.6 + 0.05 * (hits - 1) as f32).min(0.8)
+    seen.len()
+}
+
+/// The score of shared words alone (no embedding model): 0 for none, else
+/// `0.6 + 0.05 · (hits − 1)`, at most 0.8.
+pub fn keyword_score(instruction: &[String], entry: &Affordance) -> f32 {
+    match keyword_hits(instruction, entry) {
+        0 => 0.0,
+        h => (0.6 + 0.05 * (h - 1) as f32).min(0.8),
     }
 }
 

@@ -130,26 +130,21 @@ impl HeuristicPlanner {
         (super::request::object_phrases(instruction), exit_first)
     }
 
-    /// Whether `phrase` names a kind of object this planner knows (by name or synonym, or by
-    /// MiniLM similarity to one of the names).
-    fn is_object(&self, phrase: &str) -> bool {
+    /// Whether `phrase` names a kind of object this planner knows, by name or synonym (not by
+    /// embedding similarity: MiniLM puts "clothes" next to "wardrobe", and a need would be read
+    /// as an object).
+    fn is_object(phrase: &str) -> bool {
         let names: Vec<String> = affordances::HOME
             .iter()
             .flat_map(|e| e.names.iter().map(|n| n.to_string()))
             .collect();
-        if align(phrase, &names, None, 1.0).is_some() {
-            return true;
-        }
-        let Some(e) = &self.embedder else {
-            return false;
-        };
-        let sim = similarity_fn(e);
-        let s = &sim as &dyn Fn(&str, &str) -> f32;
-        align(phrase, &names, Some(s), EMBED_THRESHOLD).is_some()
+        align(phrase, &names, None, 1.0).is_some()
     }
 
-    /// Scores every home object's uses against the instruction: shared content words, and with an
-    /// embedder the best cosine over its use phrases; keeps those at or above
+    /// Scores every home object's uses against the instruction: without an embedder by shared
+    /// content words ([`affordances::keyword_score`]); with one, the best cosine over its use
+    /// phrases plus 0.1 per shared content word (at most 3), so that one shared generic word ("by
+    /// hand" and "wash my hands") does not outweigh the meaning. Keeps those at or above
     /// `max(NEED_THRESHOLD, best − NEED_MARGIN)`.
     fn needs_of(&mut self, instruction: &str) -> Vec<(&'static Affordance, f32)> {
         let words = affordances::content_stems(instruction);
@@ -169,10 +164,13 @@ impl HeuristicPlanner {
             if let (Some(uv), Ok(iv)) = (&self.use_vectors, e.embed(&[instruction])) {
                 let mut k = 0;
                 for (i, a) in affordances::HOME.iter().enumerate() {
+                    let mut best = f32::MIN;
                     for _ in a.uses {
-                        scores[i] = scores[i].max(cosine(&iv[0], &uv[k]));
+                        best = best.max(cosine(&iv[0], &uv[k]));
                         k += 1;
                     }
+                    let hits = affordances::keyword_hits(&words, a).min(3);
+                    scores[i] = best + 0.1 * hits as f32;
                 }
             }
         }
@@ -217,8 +215,12 @@ impl Planner for HeuristicPlanner {
         self.route = parse_route(instruction);
         self.progress = RouteProgress::default();
         self.exit_first = first_clause_exits(instruction);
-        let objects = super::request::object_phrases(instruction);
-        let names_object = objects.iter().any(|o| self.is_object(o));
+        let mut objects = super::request::object_phrases(instruction);
+        let names_object = objects.iter().any(|o| Self::is_object(o));
+        if names_object {
+            // "I want to water the flowers": the object is the flowers, not the water.
+            objects.retain(|o| Self::is_object(o));
+        }
         let needs = if names_object {
             Vec::new()
         } else {
@@ -234,6 +236,19 @@ impl Planner for HeuristicPlanner {
         self.decisions += 1;
         let sim = self.embedder.as_ref().map(similarity_fn);
         let found = |name: &str| {
+            if let Some(l) = align(name, &req.observed, None, 1.0) {
+                return Some(l.to_string());
+            }
+            // A kind of object this planner knows matches labels of the same kind only ("the loo"
+            // is the toilet), never a different known object that merely embeds close to it
+            // (MiniLM puts "toilet" near "stool" and "dining chair" near "dining table").
+            if let Some(kind) = affordances::entry_of(name) {
+                return req
+                    .observed
+                    .iter()
+                    .find(|l| affordances::entry_of(l).is_some_and(|k| std::ptr::eq(k, kind)))
+                    .cloned();
+            }
             let s = sim.as_ref().map(|f| f as &dyn Fn(&str, &str) -> f32);
             align(name, &req.observed, s, EMBED_THRESHOLD)
                 .or_else(|| {

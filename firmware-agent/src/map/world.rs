@@ -27,6 +27,8 @@ pub struct ObjectInstance {
     pub cells: u32,
     /// Frame counter of the last detection merged into it.
     pub last_seen: u32,
+    /// Frames in which a detection was merged into it.
+    pub frames: u32,
 }
 
 /// Counted capacity events (never a reallocation, never a panic).
@@ -80,6 +82,8 @@ pub struct WorldMap {
     epoch: u64,
     objects: Vec<ObjectInstance>,
     max_objects: usize,
+    /// Frames an instance needs before it counts as observed ([`Self::set_min_object_frames`]).
+    min_object_frames: u32,
     pub labels: LabelTable,
     trajectory: Vec<[f32; 3]>,
     traj_head: usize,
@@ -102,6 +106,7 @@ impl Clone for WorldMap {
             epoch: next_epoch(),
             objects: same_capacity(&self.objects),
             max_objects: self.max_objects,
+            min_object_frames: self.min_object_frames,
             labels: self.labels.clone(),
             trajectory: same_capacity(&self.trajectory),
             traj_head: self.traj_head,
@@ -129,6 +134,7 @@ impl WorldMap {
             epoch: next_epoch(),
             objects: Vec::with_capacity(max_objects),
             max_objects,
+            min_object_frames: 1,
             labels: LabelTable::new(max_labels),
             trajectory: Vec::with_capacity(max_trajectory),
             traj_head: 0,
@@ -238,13 +244,31 @@ impl WorldMap {
         self.visited[i]
     }
 
-    /// Label of the object owning cell `i`, if any.
+    /// Label of the confirmed object owning cell `i`, if any.
     #[inline]
     pub fn object_label(&self, i: usize) -> Option<LabelId> {
         match self.object[i] {
             0 => None,
-            k => Some(self.objects[k as usize - 1].label),
+            k => {
+                let o = &self.objects[k as usize - 1];
+                (o.frames >= self.min_object_frames).then_some(o.label)
+            }
         }
+    }
+
+    /// An instance counts as observed (for the planner, the semantic map and the stop test) once
+    /// detections in `n` distinct frames were merged into it: a detector's false positive or
+    /// confusion of one frame is then never a goal. 1 (the default) counts every instance.
+    pub fn set_min_object_frames(&mut self, n: u32) {
+        self.min_object_frames = n.max(1);
+    }
+
+    /// Whether instance `id` has been seen in enough frames ([`Self::set_min_object_frames`]).
+    #[inline]
+    pub fn is_confirmed(&self, id: usize) -> bool {
+        self.objects
+            .get(id)
+            .is_some_and(|o| o.frames >= self.min_object_frames)
     }
 
     /// A floor ray passed through the cell.
@@ -305,6 +329,7 @@ impl WorldMap {
             label,
             cells: 0,
             last_seen: frame,
+            frames: 1,
         };
         if self.objects.len() < self.max_objects {
             self.objects.push(fresh);
@@ -336,6 +361,9 @@ impl WorldMap {
     pub fn assign_object(&mut self, cell: Cell, id: usize, frame: u32) {
         let i = self.spec.index(cell.0, cell.1);
         let prev = self.object[i];
+        if self.objects[id].last_seen != frame {
+            self.objects[id].frames += 1;
+        }
         if prev as usize == id + 1 {
             self.objects[id].last_seen = frame;
             return;
@@ -405,7 +433,11 @@ impl WorldMap {
     /// iterator over the label table).
     pub fn observed_labels(&self) -> impl Iterator<Item = (LabelId, &str)> + '_ {
         (0..self.labels.len() as LabelId)
-            .filter(|&l| self.objects.iter().any(|o| o.label == l && o.cells > 0))
+            .filter(|&l| {
+                self.objects
+                    .iter()
+                    .any(|o| o.label == l && o.cells > 0 && o.frames >= self.min_object_frames)
+            })
             .map(|l| (l, self.labels.name(l)))
     }
 }
