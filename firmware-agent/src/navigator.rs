@@ -402,7 +402,8 @@ mod tests {
 
     /// A free corridor along x from the robot at the origin, with a sofa 9.5 m ahead.
     fn corridor() -> Navigator {
-        let cfg = AgentConfig::embedded();
+        let mut cfg = AgentConfig::embedded();
+        cfg.perception.object_min_frames = 1;
         let mut nav = Navigator::new(Agent::new(&cfg).unwrap());
         nav.reset("corridor", "Find the sofa.", Pose2::default());
         let m = &mut nav.agent.map;

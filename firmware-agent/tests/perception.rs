@@ -162,7 +162,9 @@ fn memory_report_lists_every_arena() {
 #[test]
 fn detections_with_masks_give_the_same_objects_as_the_label_image() {
     use instructnav_agent::frame::Detection;
-    let cfg = AgentConfig::embedded();
+    let mut cfg = AgentConfig::embedded();
+    // Each object is in view for a frame or two: count it at once.
+    cfg.perception.object_min_frames = 1;
     let (w, h) = (cfg.camera.width, cfg.camera.height);
     let mut by_image = Agent::new(&cfg).unwrap();
     let mut by_masks = Agent::new(&cfg).unwrap();
@@ -246,6 +248,7 @@ fn a_box_over_a_near_object_does_not_paint_the_wall_behind() {
     let chair_cells = |band: [f32; 2]| {
         let mut cfg = AgentConfig::embedded();
         cfg.perception.box_depth_band_m = band;
+        cfg.perception.object_min_frames = 1;
         let c = &cfg.camera;
         let (w, h) = (c.width, c.height);
         let mut depth = vec![0.0; w * h];

@@ -262,7 +262,7 @@ pub static HOME: &[Affordance] = &[
         ],
     ),
     a(
-        &["cabinet", "cupboard", "dresser", "chest of drawers"],
+        &["cabinet", "cupboard", "chest of drawers"],
         &[
             "put things away",
             "store dishes",

@@ -435,6 +435,18 @@ mod tests {
         assert_eq!(a.action, NavAction::Explore);
         let a = parse_dcon(&p.answer(&req(&["sofa", "chair"]), "").unwrap()).unwrap();
         assert_eq!(a.landmark.as_deref(), Some("chair"));
+        // The object of "water the flowers" is the flowers, and a known object is matched to its
+        // own kind only ("the loo" is the toilet, never the stool beside it).
+        p.reset("I want to water the flowers.");
+        let a = parse_dcon(&p.answer(&req(&["bottle"]), "").unwrap()).unwrap();
+        assert_eq!(a.action, NavAction::Explore);
+        let a = parse_dcon(&p.answer(&req(&["bottle", "plant"]), "").unwrap()).unwrap();
+        assert_eq!(a.landmark.as_deref(), Some("plant"));
+        p.reset("Head over to the loo.");
+        let a = parse_dcon(&p.answer(&req(&["stool"]), "").unwrap()).unwrap();
+        assert_eq!(a.action, NavAction::Explore);
+        let a = parse_dcon(&p.answer(&req(&["stool", "toilet"]), "").unwrap()).unwrap();
+        assert_eq!(a.landmark.as_deref(), Some("toilet"));
     }
 
     #[test]

@@ -456,6 +456,28 @@ mod tests {
     }
 
     #[test]
+    fn an_instance_counts_once_seen_in_enough_frames() {
+        let mut m = WorldMap::new(spec(), 4, 4, 4);
+        m.set_min_object_frames(3);
+        let chair = m.labels.intern("chair").unwrap();
+        let id = m.new_object(chair, 1).unwrap();
+        // One frame, several cells: still a single sighting.
+        m.assign_object((2, 2), id, 1);
+        m.assign_object((2, 3), id, 1);
+        assert_eq!(m.object_label(m.spec.index(2, 2)), None);
+        assert_eq!(m.observed_labels().count(), 0);
+        m.assign_object((2, 2), id, 2);
+        assert!(!m.is_confirmed(id));
+        m.assign_object((2, 3), id, 3);
+        assert!(m.is_confirmed(id));
+        assert_eq!(m.object_label(m.spec.index(2, 2)), Some(chair));
+        assert_eq!(
+            m.observed_labels().map(|(_, n)| n).collect::<Vec<_>>(),
+            ["chair"]
+        );
+    }
+
+    #[test]
     fn evidence_needs_several_free_rays_to_clear_an_obstacle() {
         let mut m = WorldMap::new(spec(), 4, 4, 4);
         let i = m.spec.index(3, 3);
