@@ -298,7 +298,13 @@ pub fn run_cmd(
     latencies.sort_by(f64::total_cmp);
     let obj = value.as_object_mut().expect("summary is an object");
     obj.insert("robot".into(), serde_json::to_value(mode)?);
-    obj.insert("perception".into(), cfg.perception.mode.name().into());
+    // A policy that takes no frames perceives nothing.
+    let perception = if policy.wants_frames() {
+        cfg.perception.mode.name()
+    } else {
+        "none"
+    };
+    obj.insert("perception".into(), perception.into());
     obj.insert("decisions".into(), decisions.into());
     obj.insert("fallbacks".into(), fallbacks.into());
     obj.insert("episodes_with_full_map_arenas".into(), overflowed.into());
@@ -587,7 +593,7 @@ pub fn sim_cmd(
                 } else {
                     ""
                 },
-                cfg.perception.mode.name(),
+                sum["perception"].as_str().unwrap_or(""),
                 f("sr"),
                 f("spl"),
                 f("ne"),
