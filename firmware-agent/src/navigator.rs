@@ -405,7 +405,7 @@ mod tests {
         let mut cfg = AgentConfig::embedded();
         cfg.perception.object_min_frames = 1;
         let mut nav = Navigator::new(Agent::new(&cfg).unwrap());
-        nav.reset("corridor", "Find the sofa.", Pose2::default());
+        nav.reset("corridor", "Get me to a sofa quickly.", Pose2::default());
         let m = &mut nav.agent.map;
         let spec = m.spec;
         let sofa = m.labels.intern("sofa").unwrap();

@@ -112,3 +112,58 @@ fn planner_and_intuition_code_do_not_name_the_simulator() {
         }
     }
 }
+
+/// Every sentence the simulator says whole: the demands of every split and the ObjectNav requests
+/// of every split (all templates with all names, drawn until none is new).
+fn generated_sentences() -> Vec<String> {
+    use rand::SeedableRng;
+    let mut out: Vec<String> = demands::TEMPLATE
+        .iter()
+        .chain(demands::TRAIN)
+        .chain(demands::VAL)
+        .map(|d| d.text.to_string())
+        .collect();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    for cat in instructnav_sim::categories::OBJNAV_GOALS {
+        for split in [
+            phrasing::Split::Template,
+            phrasing::Split::Train,
+            phrasing::Split::Val,
+        ] {
+            for _ in 0..400 {
+                out.push(phrasing::objnav_instruction(&mut rng, cat, split));
+            }
+        }
+    }
+    out.sort();
+    out.dedup();
+    out.into_iter().map(|s| s.to_lowercase()).collect()
+}
+
+#[test]
+fn planner_code_holds_no_sentence_the_simulator_says() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut files = Vec::new();
+    for dir in ["dcon", "intuition"] {
+        sources(&src.join(dir), &mut files);
+    }
+    let nav = src.join("navigator.rs");
+    let text = std::fs::read_to_string(&nav).unwrap().to_lowercase();
+    files.push((
+        nav.display().to_string(),
+        text.split_whitespace().collect::<Vec<_>>().join(" "),
+    ));
+    let sentences = generated_sentences();
+    assert!(sentences.len() > 150, "{}", sentences.len());
+    let mut found = Vec::new();
+    for (file, text) in &files {
+        for s in &sentences {
+            // Also without its final stop ("Find the sofa" in a comment).
+            let bare = s.trim_end_matches(['.', '?', '!']);
+            if text.contains(bare) {
+                found.push(format!("{file} holds the simulator's sentence `{s}`"));
+            }
+        }
+    }
+    assert!(found.is_empty(), "{}", found.join("\n"));
+}

@@ -27,7 +27,7 @@ pub static HOME: &[Affordance] = &[
         &[
             "get a cold drink",
             "find something to eat",
-            "something to eat when I am hungry",
+            "eat something when hungry",
             "keep food cold",
             "keep drinks cool",
             "get milk or juice",

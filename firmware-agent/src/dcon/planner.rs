@@ -218,7 +218,7 @@ impl Planner for HeuristicPlanner {
         let mut objects = super::request::object_phrases(instruction);
         let names_object = objects.iter().any(|o| Self::is_object(o));
         if names_object {
-            // "I want to water the flowers": the object is the flowers, not the water.
+            // "The flowers need watering": the object is the flowers, not the water.
             objects.retain(|o| Self::is_object(o));
         }
         let needs = if names_object {
@@ -405,11 +405,11 @@ mod tests {
     #[test]
     fn heuristic_targets_for_the_three_instruction_types() {
         assert_eq!(
-            HeuristicPlanner::targets_of("Find the tv monitor.").0,
+            HeuristicPlanner::targets_of("Drive to a tv monitor.").0,
             ["tv monitor"]
         );
         assert_eq!(
-            HeuristicPlanner::targets_of("Could you take me to the couch, please?").0,
+            HeuristicPlanner::targets_of("Would you walk me over to the couch, please?").0,
             ["couch"]
         );
         let (t, exit) = HeuristicPlanner::targets_of(
@@ -417,7 +417,7 @@ mod tests {
         );
         assert_eq!(t, ["fridge"], "landmarks passed on the way are not goals");
         assert!(exit);
-        assert!(!HeuristicPlanner::targets_of("I am thirsty.").1);
+        assert!(!HeuristicPlanner::targets_of("Water would be nice right now.").1);
     }
 
     #[test]
@@ -435,14 +435,14 @@ mod tests {
         assert_eq!(a.action, NavAction::Explore);
         let a = parse_dcon(&p.answer(&req(&["sofa", "chair"]), "").unwrap()).unwrap();
         assert_eq!(a.landmark.as_deref(), Some("chair"));
-        // The object of "water the flowers" is the flowers, and a known object is matched to its
+        // The object of "the flowers need watering" is the flowers, and a known object is matched to its
         // own kind only ("the loo" is the toilet, never the stool beside it).
-        p.reset("I want to water the flowers.");
+        p.reset("The flowers need watering today.");
         let a = parse_dcon(&p.answer(&req(&["bottle"]), "").unwrap()).unwrap();
         assert_eq!(a.action, NavAction::Explore);
         let a = parse_dcon(&p.answer(&req(&["bottle", "plant"]), "").unwrap()).unwrap();
         assert_eq!(a.landmark.as_deref(), Some("plant"));
-        p.reset("Head over to the loo.");
+        p.reset("Drive to the loo.");
         let a = parse_dcon(&p.answer(&req(&["stool"]), "").unwrap()).unwrap();
         assert_eq!(a.action, NavAction::Explore);
         let a = parse_dcon(&p.answer(&req(&["stool", "toilet"]), "").unwrap()).unwrap();
@@ -452,7 +452,7 @@ mod tests {
     #[test]
     fn heuristic_explores_until_the_goal_is_observed() {
         let mut p = HeuristicPlanner::default();
-        p.reset("Find the sofa.");
+        p.reset("Get me to a sofa quickly.");
         let a = parse_dcon(&p.answer(&req(&["plant"]), "").unwrap()).unwrap();
         assert_eq!(a.action, NavAction::Explore);
         let a = parse_dcon(&p.answer(&req(&["plant", "sofa"]), "").unwrap()).unwrap();

@@ -124,7 +124,7 @@ mod tests {
     #[test]
     fn prompt_has_the_four_parts_and_the_episode_information() {
         let req = DecisionRequest {
-            instruction: "Find the sofa.".into(),
+            instruction: "Get me to a sofa quickly.".into(),
             previous: vec![
                 (NavAction::Explore, None),
                 (NavAction::Approach, Some("tv_monitor".into())),
@@ -140,7 +140,7 @@ mod tests {
         ] {
             assert!(p.contains(part), "{part}");
         }
-        assert!(p.contains("Instruction: Find the sofa."));
+        assert!(p.contains("Instruction: Get me to a sofa quickly."));
         assert!(p.contains("Previous plan: Explore - Approach tv_monitor"));
         assert!(p.contains("Observed objects: tv_monitor, plant"));
         assert!(p.contains("Move Forward, Turn Left"));

@@ -2,9 +2,9 @@
 //!
 //! A phrase is a run of words that are not request words ("could you take me to"), function words
 //! or generic place words ("the nearest", "in the house"), split at punctuation; runs that follow
-//! an article ("the couch", "a tv screen") come first. "Could you take me to the couch?" →
-//! `["couch"]`; "Point me to the TV screen." → `["tv screen"]`; "I have a report to write." →
-//! `["report", "write"]` (no object: the planner then reads it as a need).
+//! an article ("the couch", "a tv screen") come first. "Would you walk me over to the couch?" →
+//! `["couch"]`; "Point me to the TV screen." → `["tv screen"]`; "I have an essay to write." →
+//! `["essay", "have", "write"]` (no object it knows: the planner then reads it as a need).
 
 /// Words that are never part of an object's name in a request.
 const FILLER: &[&str] = &[
@@ -225,15 +225,19 @@ mod tests {
 
     #[test]
     fn requests_name_their_object() {
-        assert_eq!(object_phrases("Could you take me to the couch?"), ["couch"]);
+        assert_eq!(
+            object_phrases("Would you walk me over to the couch?"),
+            ["couch"]
+        );
         assert_eq!(object_phrases("Point me to the TV screen."), ["tv screen"]);
         assert_eq!(object_phrases("Walk up to the closest chair."), ["chair"]);
-        assert_eq!(
-            object_phrases("I'm looking for a potted plant."),
-            ["potted plant"]
-        );
-        assert_eq!(object_phrases("Find the tv_monitor"), ["tv monitor"]);
-        assert_eq!(object_phrases("Where is the bed? Take me there."), ["bed"]);
+        assert_eq!(object_phrases("Where's a potted plant?"), ["potted plant"]);
+        assert_eq!(object_phrases("Drive to the tv_monitor"), ["tv monitor"]);
+        assert_eq!(object_phrases("Where is the bed? Drive me there."), ["bed"]);
         assert!(object_phrases("Please go.").is_empty());
+        assert_eq!(
+            object_phrases("I have an essay to write."),
+            ["essay", "have", "write"]
+        );
     }
 }

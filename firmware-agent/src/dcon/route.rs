@@ -300,8 +300,8 @@ mod tests {
         let doors = r.iter().filter(|s| matches!(s, Door(_))).count();
         assert_eq!(doors, 3, "{r:?}");
         assert_eq!(r.last(), Some(&Stop("toilet".into())));
-        assert_eq!(parse_route("Find the sofa."), None);
-        assert_eq!(parse_route("I am thirsty."), None);
+        assert_eq!(parse_route("Get me to a sofa quickly."), None);
+        assert_eq!(parse_route("Water would be nice right now."), None);
     }
 
     #[test]
