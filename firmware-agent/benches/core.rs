@@ -8,9 +8,10 @@ mod support;
 
 use instructnav_agent::config::AgentConfig;
 use instructnav_agent::dcon::NavAction;
+use instructnav_agent::geom::Pose2;
 use instructnav_agent::map::CellClass;
 use instructnav_agent::plan::AStar;
-use instructnav_agent::values::{IntuitionCone, Pose2, ValueQuery, Weights};
+use instructnav_agent::values::{IntuitionCone, ValueQuery, Weights};
 use instructnav_agent::{Agent, Decision};
 use std::time::Instant;
 
@@ -138,7 +139,7 @@ fn main() {
                     agent.map.set_class(cell, class);
                 }
                 dec.push(decide(&mut agent, &decisions[k % 2], recompute));
-                rows += agent.values.clearance_field.last_rows;
+                rows += agent.planning.values.clearance_field.last_rows;
             }
             stats(
                 &format!(
@@ -161,7 +162,7 @@ fn main() {
 /// One timed decision (µs); `recompute`: the clearance field is forgotten first (the baseline).
 fn decide(agent: &mut Agent, d: &Decision, recompute: bool) -> f64 {
     if recompute {
-        agent.values.clearance_field.invalidate();
+        agent.planning.values.clearance_field.invalidate();
     }
     let (out, t) = time(|| agent.apply(d));
     assert!(out.waypoint.is_some());
@@ -190,8 +191,8 @@ fn growing(agent: &mut Agent, decisions: &[Decision]) {
                 agent.map.set_class(cell, class);
             }
             dec.push(decide(agent, &decisions[k % 2], recompute));
-            rows += agent.values.clearance_field.last_rows;
-            cols += agent.values.clearance_field.last_cols;
+            rows += agent.planning.values.clearance_field.last_rows;
+            cols += agent.planning.values.clearance_field.last_cols;
         }
         let w = agent.map.bounds();
         stats(
@@ -226,7 +227,7 @@ fn split(agent: &Agent, cfg: &AgentConfig, action: NavAction) {
         footprint: agent.footprint(),
         approach_radius_m: cfg.values.approach_radius_m,
     };
-    let mut values = agent.values.clone();
+    let mut values = agent.planning.values.clone();
     let mut wp = None;
     // Full: as after the window grew (the trajectory and clearance fields are recomputed). Kept:
     // the usual case between decisions, both fields kept and the (here: no) changes folded in.

@@ -5,9 +5,10 @@
 
 use instructnav_agent::config::AgentConfig;
 use instructnav_agent::dcon::planner::HeuristicPlanner;
-use instructnav_agent::io::bag::{Bag, BagItem};
-use instructnav_agent::io::ingest::{decode, TopicMap};
-use instructnav_agent::io::replay::{camera_from_recording, replay, ReplayOptions};
+use instructnav_agent::io::mcap::bag::{Bag, BagItem};
+use instructnav_agent::io::mcap::replay::{camera_from_recording, replay, ReplayOptions};
+use instructnav_agent::io::ros::decode::decode;
+use instructnav_agent::io::ros::topics::TopicMap;
 use std::path::Path;
 use std::time::Instant;
 
@@ -57,7 +58,9 @@ fn main() {
                 &cfg,
                 &input,
                 &out,
-                &mut HeuristicPlanner::default(),
+                &mut instructnav_agent::runtime::Answerer::new(Box::new(
+                    HeuristicPlanner::default(),
+                )),
                 ReplayOptions::default(),
             )
             .unwrap();

@@ -6,11 +6,12 @@ use crate::control::qp::QpBuildError;
 use crate::control::{ControlOutput, Controller, Twist};
 use crate::dcon::NavAction;
 use crate::frame::{Frame, FrameError, Semantics};
+use crate::geom::Pose2;
 use crate::map::{Cell, CellClass, GridSpec, LabelId, WorldMap};
 use crate::perception::objects::ObjectScratch;
 use crate::perception::{for_line, ObserveStats, Projector};
 use crate::plan::{AStar, PlanError, PlanParams};
-use crate::values::{Footprint, IntuitionCone, Pose2, ValueMaps, ValueQuery, Waypoint, Weights};
+use crate::values::{Footprint, IntuitionCone, ValueMaps, ValueQuery, Waypoint, Weights};
 
 /// Step-cost multiplier for cells inside the robot radius of an obstacle (see `plan::astar`).
 pub const LETHAL_COST: f32 = 50.0;
@@ -68,14 +69,115 @@ pub struct Agent {
     last_frame_stamp: Option<f64>,
     pub map: WorldMap,
     projector: Projector,
-    pub values: ValueMaps,
-    planner: AStar,
+    /// Value maps and A* of the lock-step decisions ([`Agent::apply`]).
+    pub planning: PlanningCore,
+    /// The path being followed (the last plan's, whether planned here or [`adopted`](Agent::adopt)).
+    followed: Vec<Cell>,
     scratch: Scratch,
     frame_no: u32,
     pose: Pose2,
     totals: ObserveStats,
-    weights: Weights,
     outcome: Option<PlanOutcome>,
+}
+
+/// What turns a [`Decision`] into a waypoint and a path: the value maps and A* with the parameters
+/// they take from the config. The agent holds one for lock-step decisions; the robot node runs a
+/// second one on its decision thread against a snapshot of the map, so that a decision never
+/// delays a control tick (see `io::ros2`).
+pub struct PlanningCore {
+    pub values: ValueMaps,
+    astar: AStar,
+    params: PlanParams,
+    footprint: Footprint,
+    hfov: f32,
+    range: f32,
+    profile: crate::config::ValueProfile,
+    approach_radius_m: f32,
+    weights: Weights,
+}
+
+impl PlanningCore {
+    /// Allocates the value maps and the A* arenas for maps of `spec`'s size.
+    pub fn new(cfg: &AgentConfig, spec: GridSpec) -> Self {
+        let v = &cfg.values;
+        PlanningCore {
+            values: ValueMaps::new(
+                spec,
+                cfg.robot.radius_m
+                    + cfg.control.safety_margin_m
+                    + cfg.map.resolution_m
+                    + cfg.plan.inflation_margin_m,
+            ),
+            astar: AStar::new(
+                spec,
+                cfg.arena.astar_open_capacity,
+                cfg.arena.max_path_cells,
+            ),
+            params: plan_params(cfg),
+            footprint: footprint(cfg),
+            hfov: cfg.camera.hfov(),
+            range: cfg.camera.depth_max_m,
+            profile: v.profile,
+            approach_radius_m: v.approach_radius_m,
+            weights: Weights {
+                semantic: v.w_semantic,
+                action: v.w_action,
+                trajectory: v.w_trajectory,
+                intuition: v.w_intuition,
+            },
+        }
+    }
+
+    /// Forgets every cached field (a new episode, or a map whose grid moved).
+    pub fn reset(&mut self, spec: GridSpec) {
+        self.values.reset(spec);
+        self.astar.reset(spec);
+    }
+
+    pub fn set_weights(&mut self, w: Weights) {
+        self.weights = w;
+    }
+
+    pub fn weights(&self) -> Weights {
+        self.weights
+    }
+
+    /// The value maps of `d` on `map` for the robot at `robot`, the waypoint and the A* path to it.
+    pub fn plan(&mut self, map: &WorldMap, robot: Pose2, d: &Decision) -> PlanOutcome {
+        if self.astar_spec() != map.spec {
+            self.reset(map.spec);
+        }
+        let (action, landmark) = d.action.normalise(d.landmark);
+        let landmark: Option<LabelId> = landmark.and_then(|l| map.labels.find(l));
+        let q = ValueQuery {
+            robot,
+            action,
+            landmark,
+            intuition: d.intuition_yaw.map(|yaw| IntuitionCone {
+                yaw,
+                hfov: self.hfov,
+                range: self.range,
+            }),
+            profile: self.profile,
+            weights: self.weights,
+            footprint: self.footprint,
+            approach_radius_m: self.approach_radius_m,
+        };
+        plan_decision(&mut self.values, &mut self.astar, map, &q, &self.params)
+    }
+
+    /// The path of the last successful [`plan`](Self::plan), as cells (start first).
+    pub fn path(&self) -> &[Cell] {
+        self.astar.path()
+    }
+
+    fn astar_spec(&self) -> GridSpec {
+        self.astar.spec()
+    }
+
+    pub fn memory(&self) -> impl Iterator<Item = (&'static str, usize)> {
+        self.values.memory().into_iter().chain(self.astar.memory())
+    }
 }
 
 /// Bytes held per arena.
@@ -123,7 +225,6 @@ impl Agent {
         };
         let projector = Projector::new(&cfg.camera, cfg.perception.pixel_stride);
         let points = projector.rays().len().min(cfg.arena.max_points_per_frame);
-        let v = &cfg.values;
         let mut agent = Self {
             controller: Controller::new(cfg)?,
             last_stamp: None,
@@ -134,18 +235,8 @@ impl Agent {
                 cfg.arena.max_labels,
                 cfg.arena.max_trajectory,
             ),
-            values: ValueMaps::new(
-                spec,
-                cfg.robot.radius_m
-                    + cfg.control.safety_margin_m
-                    + cfg.map.resolution_m
-                    + cfg.plan.inflation_margin_m,
-            ),
-            planner: AStar::new(
-                spec,
-                cfg.arena.astar_open_capacity,
-                cfg.arena.max_path_cells,
-            ),
+            planning: PlanningCore::new(cfg, spec),
+            followed: Vec::with_capacity(cfg.arena.max_path_cells),
             scratch: Scratch {
                 point_cell: vec![u32::MAX; projector.rays().len()],
                 box_depths: Vec::with_capacity(projector.rays().len()),
@@ -158,12 +249,6 @@ impl Agent {
             frame_no: 0,
             pose: Pose2::default(),
             totals: ObserveStats::default(),
-            weights: Weights {
-                semantic: v.w_semantic,
-                action: v.w_action,
-                trajectory: v.w_trajectory,
-                intuition: v.w_intuition,
-            },
             outcome: None,
             cfg: cfg.clone(),
         };
@@ -193,8 +278,8 @@ impl Agent {
         ];
         let spec = *spec;
         self.map.clear();
-        self.values.reset(spec);
-        self.planner.reset(spec);
+        self.planning.reset(spec);
+        self.followed.clear();
         self.scratch.stamp.fill(0);
         self.frame_no = 0;
         self.pose = start;
@@ -207,11 +292,16 @@ impl Agent {
 
     /// Overrides the fusion weights (ablations: a zero weight removes a source).
     pub fn set_weights(&mut self, w: Weights) {
-        self.weights = w;
+        self.planning.set_weights(w);
     }
 
     pub fn pose(&self) -> Pose2 {
         self.pose
+    }
+
+    /// The newest pose stamp (frames and odometry), if any.
+    pub fn last_stamp(&self) -> Option<f64> {
+        self.last_stamp
     }
 
     /// Counters summed over every frame since the last reset.
@@ -223,16 +313,20 @@ impl Agent {
         self.outcome.as_ref()
     }
 
-    /// The path of the last successful `apply`, as cells (start first).
+    /// The path being followed, as cells (start first): the last plan's, empty after a plan
+    /// that failed.
     pub fn path(&self) -> &[Cell] {
-        self.planner.path()
+        &self.followed
     }
 
     pub fn memory_report(&self) -> MemoryReport {
         let mut arenas: Vec<(&'static str, usize)> = Vec::new();
         arenas.extend(self.map.memory());
-        arenas.extend(self.values.memory());
-        arenas.extend(self.planner.memory());
+        arenas.extend(self.planning.memory());
+        arenas.push((
+            "plan.followed",
+            self.followed.capacity() * std::mem::size_of::<Cell>(),
+        ));
         arenas.push(("perception.rays", self.projector.bytes()));
         arenas.push((
             "perception.scratch",
@@ -489,38 +583,33 @@ impl Agent {
         );
     }
 
-    /// Computes the value maps for `d`, picks the waypoint and plans the path to it.
+    /// Computes the value maps for `d`, picks the waypoint and plans the path to it; the robot
+    /// follows it from the next control tick.
     pub fn apply(&mut self, d: &Decision) -> PlanOutcome {
-        let (action, landmark) = d.action.normalise(d.landmark);
-        let landmark: Option<LabelId> = landmark.and_then(|l| self.map.labels.find(l));
-        let cam = &self.cfg.camera;
-        let q = ValueQuery {
-            robot: self.pose,
-            action,
-            landmark,
-            intuition: d.intuition_yaw.map(|yaw| IntuitionCone {
-                yaw,
-                hfov: cam.hfov(),
-                range: cam.depth_max_m,
-            }),
-            profile: self.cfg.values.profile,
-            weights: self.weights,
-            footprint: self.footprint(),
-            approach_radius_m: self.cfg.values.approach_radius_m,
-        };
-        let params = self.plan_params();
-        let outcome = plan_decision(&mut self.values, &mut self.planner, &self.map, &q, &params);
-        let spec = self.map.spec;
-        if outcome.error.is_none() {
-            self.controller
-                .tracker
-                .set_path(self.planner.path().iter().map(|&(r, c)| spec.center(r, c)));
-        } else {
-            // No path: hold still rather than follow a stale one.
-            self.controller.tracker.clear();
-        }
+        let outcome = self.planning.plan(&self.map, self.pose, d);
+        let Agent {
+            planning,
+            followed,
+            controller,
+            map,
+            ..
+        } = self;
+        adopt_path(followed, controller, map.spec, &outcome, planning.path());
         self.outcome = Some(outcome);
         outcome
+    }
+
+    /// Follows a plan made elsewhere (a [`PlanningCore`] on another thread, on a snapshot of this
+    /// map): `path` is its cells. A path longer than the arena's capacity is cut to it.
+    pub fn adopt(&mut self, outcome: PlanOutcome, path: &[Cell]) {
+        adopt_path(
+            &mut self.followed,
+            &mut self.controller,
+            self.map.spec,
+            &outcome,
+            path,
+        );
+        self.outcome = Some(outcome);
     }
 
     /// One control tick at `now` (seconds, the frames' clock): tracker, smoother, safety, watchdog.
@@ -579,24 +668,55 @@ impl Agent {
     /// because obstacle distances run between cell centres while the safety layer tests the cell
     /// squares. A path the planner calls clear is then one the safety layer lets the robot drive.
     pub fn plan_params(&self) -> PlanParams {
-        PlanParams {
-            radius_m: self.cfg.robot.radius_m
-                + self.cfg.control.safety_margin_m
-                + self.cfg.map.resolution_m * 0.5,
-            margin_m: self.cfg.plan.inflation_margin_m,
-            inflation_cost: self.cfg.plan.inflation_cost,
-            value_cost: self.cfg.plan.value_cost,
-            lethal_cost: LETHAL_COST,
-        }
+        plan_params(&self.cfg)
     }
 
     /// The bare footprint (the safety layer's hard limit) on the grid: a robot centred on a cell
     /// touches an obstacle cell's square when their centres are closer than radius + half a cell.
     pub fn footprint(&self) -> Footprint {
-        Footprint {
-            contact_m: self.cfg.robot.radius_m + self.cfg.map.resolution_m * 0.5,
-            escape_m: ESCAPE_M,
-        }
+        footprint(&self.cfg)
+    }
+}
+
+/// See [`Agent::plan_params`].
+fn plan_params(cfg: &AgentConfig) -> PlanParams {
+    PlanParams {
+        radius_m: cfg.robot.radius_m + cfg.control.safety_margin_m + cfg.map.resolution_m * 0.5,
+        margin_m: cfg.plan.inflation_margin_m,
+        inflation_cost: cfg.plan.inflation_cost,
+        value_cost: cfg.plan.value_cost,
+        lethal_cost: LETHAL_COST,
+    }
+}
+
+/// See [`Agent::footprint`].
+fn footprint(cfg: &AgentConfig) -> Footprint {
+    Footprint {
+        contact_m: cfg.robot.radius_m + cfg.map.resolution_m * 0.5,
+        escape_m: ESCAPE_M,
+    }
+}
+
+/// The path after a plan: `path` (within capacity), and the tracker on it; when the plan failed,
+/// a tracker that holds still rather than follow a stale path. (A failed plan's `path` is what
+/// the A* holds: empty, or the previous path when the failure came before the search; the
+/// discrete robot's rotate-then-forward follows it until the `no_path` re-plan.)
+fn adopt_path(
+    followed: &mut Vec<Cell>,
+    controller: &mut Controller,
+    spec: GridSpec,
+    outcome: &PlanOutcome,
+    path: &[Cell],
+) {
+    followed.clear();
+    let n = path.len().min(followed.capacity());
+    followed.extend_from_slice(&path[..n]);
+    if outcome.error.is_none() {
+        controller
+            .tracker
+            .set_path(followed.iter().map(|&(r, c)| spec.center(r, c)));
+    } else {
+        controller.tracker.clear();
     }
 }
 

@@ -1,7 +1,7 @@
 //! Sensor frame views, borrowed from whoever owns the buffers (ROS message, simulator, replay): no
 //! copies. Depth and semantics are registered to the same `width x height` pixel grid.
 
-use crate::values::Pose2;
+use crate::geom::Pose2;
 
 /// Depth image, row-major.
 #[derive(Debug, Clone, Copy)]

@@ -16,10 +16,11 @@ pub mod config;
 pub mod control;
 pub mod dcon;
 pub mod frame;
+pub mod geom;
 pub mod map;
-pub mod navigator;
 pub mod perception;
 pub mod plan;
+pub mod runtime;
 pub mod values;
 
 pub use agent::{Agent, AgentError, Decision, MemoryReport, PlanOutcome};

@@ -30,20 +30,6 @@ struct Cli {
     cmd: Cmd,
 }
 
-/// The planner of `run` and `replay`.
-#[derive(clap::Args)]
-struct PlannerArgs {
-    /// Planner: heuristic, local, remote or cassette (the last three need --backend).
-    #[arg(long, default_value = "heuristic")]
-    dcon: String,
-    /// Backend config for --dcon local / remote / cassette (config/backends/*.toml).
-    #[arg(long)]
-    backend: Option<PathBuf>,
-    /// Sentence-embedding model directory for the heuristic planner.
-    #[arg(long)]
-    embedder: Option<PathBuf>,
-}
-
 #[derive(Subcommand)]
 enum Cmd {
     /// Inspection tools.
@@ -62,7 +48,7 @@ enum Cmd {
         #[arg(long)]
         instruction: Option<String>,
         #[command(flatten)]
-        planner: PlannerArgs,
+        planner: cli::planner::PlannerArgs,
         /// Record inputs and outputs to this MCAP (replayable with `instructnav replay`).
         #[arg(long)]
         record: Option<PathBuf>,
@@ -84,7 +70,7 @@ enum Cmd {
         #[arg(long)]
         instruction: Option<String>,
         #[command(flatten)]
-        planner: PlannerArgs,
+        planner: cli::planner::PlannerArgs,
         /// `max` (as fast as possible) or a factor of the recorded clock (1.0 = real time).
         #[arg(long, default_value = "max")]
         speed: String,
@@ -230,9 +216,7 @@ fn run() -> Result<()> {
             cli::robot::run_cmd(
                 &cfg,
                 instruction.clone(),
-                &planner.dcon,
-                planner.backend.clone(),
-                planner.embedder.clone(),
+                planner,
                 record.clone(),
                 *duration_s,
             )?;
@@ -249,7 +233,7 @@ fn run() -> Result<()> {
             maps_which,
         } => {
             let cfg = load_config(&cli, robot.as_ref())?;
-            let speed: instructnav_agent::io::replay::Speed =
+            let speed: instructnav_agent::io::mcap::replay::Speed =
                 speed.parse().map_err(anyhow::Error::msg)?;
             cli::replay::replay_cmd(
                 &cfg,
@@ -257,9 +241,7 @@ fn run() -> Result<()> {
                 out,
                 summary.as_deref(),
                 instruction.clone(),
-                &planner.dcon,
-                planner.backend.as_deref(),
-                planner.embedder.as_deref(),
+                planner,
                 speed,
                 maps.as_deref(),
                 maps_which,

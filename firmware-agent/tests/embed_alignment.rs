@@ -58,7 +58,7 @@ fn heuristic_with_minilm_aligns_unknown_words() {
 #[test]
 fn navigator_aligns_a_models_landmark_with_minilm() {
     use instructnav_agent::config::AgentConfig;
-    use instructnav_agent::navigator::{Navigator, PendingDecision};
+    use instructnav_agent::runtime::{Navigator, PendingDecision, Trigger};
     let e = Embedder::load(&Embedder::default_dir()).unwrap_or_else(|err| panic!("{err}"));
     let answer = r#"{"Reason": "r", "Action": "Approach", "Landmark": "dresser", "Flag": true}"#;
     let aligned = |embedder| {
@@ -67,7 +67,7 @@ fn navigator_aligns_a_models_landmark_with_minilm() {
         nav.embedder = embedder;
         nav.reset("t", "Find the dresser.", Default::default());
         let p = PendingDecision {
-            trigger: "start",
+            trigger: Trigger::Start,
             step: 0,
             time_s: 0.0,
             request: req(&["toilet", "wardrobe"], "Find the dresser."),

@@ -10,7 +10,7 @@ mod support;
 use instructnav_agent::config::AgentConfig;
 use instructnav_agent::dcon::NavAction;
 use instructnav_agent::frame::{DepthView, Frame};
-use instructnav_agent::values::Pose2;
+use instructnav_agent::geom::Pose2;
 use instructnav_agent::{Agent, Decision};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;

@@ -6,7 +6,7 @@
 
 use base64::Engine;
 use instructnav_agent::dcon::prompt::Templates;
-use instructnav_agent::intuition::{View, VlmIntuition, VIEWS};
+use instructnav_agent::intuition::{DconStep, IntuitionModel, View, ViewSet, VIEWS};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::{Arc, Mutex};
@@ -183,11 +183,11 @@ fn the_continuous_robot_captures_its_views_while_turning() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// Twelve small views of a look-around, view `k` looking at `k · 30°`, for the model behind
-/// `backend`, 6 of them shown.
-fn looked_around(backend: &Path) -> VlmIntuition {
+/// Twelve small views of a look-around, view `k` looking at `k · 30°`, 6 of them shown, and the
+/// model behind `backend`.
+fn looked_around(backend: &Path) -> (ViewSet, IntuitionModel) {
     let b = instructnav_models::build_backend(backend).unwrap();
-    let mut v = VlmIntuition::new(b, 6).unwrap();
+    let mut v = ViewSet::new(6).unwrap();
     for k in 0..VIEWS {
         let view = View {
             yaw: (k as f32 * 30.0).to_radians(),
@@ -197,8 +197,13 @@ fn looked_around(backend: &Path) -> VlmIntuition {
         };
         v.capture(k, [0.0, 0.0], view);
     }
-    v
+    (v, IntuitionModel::new(b))
 }
+
+const STEP: DconStep = DconStep {
+    action: "Approach",
+    landmark: Some("sofa"),
+};
 
 /// A direction whose view holds no navigable cell is reported to the model and it is asked again;
 /// so is an answer that names no direction; a usable pick ends the query; asks are bounded.
@@ -213,29 +218,30 @@ fn an_unusable_or_unparsable_pick_is_reported_and_asked_again() {
             "Judgement: Direction 2"
         }
     });
-    let mut v = looked_around(&backend);
+    let (v, mut m) = looked_around(&backend);
     // Direction 2 of 6 is view 4 (120°): a wall there.
     let wall = 120f32.to_radians();
-    let out = v.ask(&template, "Find the sofa.", |yaw| (yaw - wall).abs() > 1e-3);
+    let job = v.job(&template, "Find the sofa.", |yaw| (yaw - wall).abs() > 1e-3);
+    let out = m.ask(&job, STEP);
     assert_eq!(out.answers.len(), 2, "{out:?}");
     assert_eq!(out.yaw, Some(180f32.to_radians()), "direction 3 = view 6");
     assert_eq!(out.error, None);
     assert_eq!(seen.lock().unwrap().len(), 2);
     // Never usable: bounded by max_asks, no direction, and the reason is kept.
-    let out = v.ask(&template, "Find the sofa.", |_| false);
-    assert_eq!(out.answers.len(), v.max_asks);
+    let out = m.ask(&v.job(&template, "Find the sofa.", |_| false), STEP);
+    assert_eq!(out.answers.len(), m.max_asks);
     assert_eq!(out.yaw, None);
     assert!(out.error.unwrap().contains("no navigable cell"));
 
     let (backend, _) = vision_server(&dir.join("b"), |prompt| {
-        if prompt.contains("Note: answer with one line") {
+        if prompt.contains("Note: end your answer with one line") {
             "Judgement: Direction 5"
         } else {
             "The kitchen is probably to the left."
         }
     });
-    let mut v = looked_around(&backend);
-    let out = v.ask(&template, "Find the sofa.", |_| true);
+    let (v, mut m) = looked_around(&backend);
+    let out = m.ask(&v.job(&template, "Find the sofa.", |_| true), STEP);
     assert_eq!(out.answers.len(), 2, "{out:?}");
     assert_eq!(out.yaw, Some(300f32.to_radians()), "direction 5 = view 10");
     std::fs::remove_dir_all(&dir).ok();

@@ -101,6 +101,7 @@ fn planner_and_intuition_code_do_not_name_the_simulator() {
         "perception",
         "plan",
         "control",
+        "runtime",
     ] {
         let mut files = Vec::new();
         sources(&src.join(dir), &mut files);
@@ -144,15 +145,9 @@ fn generated_sentences() -> Vec<String> {
 fn planner_code_holds_no_sentence_the_simulator_says() {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
     let mut files = Vec::new();
-    for dir in ["dcon", "intuition"] {
+    for dir in ["dcon", "intuition", "runtime"] {
         sources(&src.join(dir), &mut files);
     }
-    let nav = src.join("navigator.rs");
-    let text = std::fs::read_to_string(&nav).unwrap().to_lowercase();
-    files.push((
-        nav.display().to_string(),
-        text.split_whitespace().collect::<Vec<_>>().join(" "),
-    ));
     let sentences = generated_sentences();
     assert!(sentences.len() > 150, "{}", sentences.len());
     let mut found = Vec::new();

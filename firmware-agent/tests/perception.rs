@@ -6,8 +6,8 @@ mod support;
 use instructnav_agent::config::AgentConfig;
 use instructnav_agent::dcon::NavAction;
 use instructnav_agent::frame::{DepthView, Frame, FrameError, Semantics};
+use instructnav_agent::geom::Pose2;
 use instructnav_agent::map::CellClass;
-use instructnav_agent::values::Pose2;
 use instructnav_agent::{Agent, Decision};
 
 fn frame<'a>(cfg: &AgentConfig, pose: Pose2, depth: &'a [f32], ids: &'a [u16]) -> Frame<'a> {

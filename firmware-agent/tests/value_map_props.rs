@@ -4,8 +4,9 @@
 
 use instructnav_agent::config::ValueProfile;
 use instructnav_agent::dcon::NavAction;
+use instructnav_agent::geom::Pose2;
 use instructnav_agent::map::{CellClass, GridSpec, WorldMap};
-use instructnav_agent::values::{Footprint, IntuitionCone, Pose2, ValueMaps, ValueQuery, Weights};
+use instructnav_agent::values::{Footprint, IntuitionCone, ValueMaps, ValueQuery, Weights};
 use proptest::prelude::*;
 
 type Case = (

@@ -6,10 +6,12 @@
 use instructnav_agent::config::AgentConfig;
 use instructnav_agent::dcon::planner::{HeuristicPlanner, Planner};
 use instructnav_agent::dcon::prompt::DecisionRequest;
-use instructnav_agent::io::bag::{Bag, BagItem, BagMessage, BagWriter, Damage};
-use instructnav_agent::io::cdr;
-use instructnav_agent::io::msgs::{StringMsg, Twist};
-use instructnav_agent::io::replay::{camera_from_recording, replay, ReplayOptions, ReplaySummary};
+use instructnav_agent::io::mcap::bag::{Bag, BagItem, BagMessage, BagWriter, Damage};
+use instructnav_agent::io::mcap::replay::{
+    camera_from_recording, replay, ReplayOptions, ReplaySummary,
+};
+use instructnav_agent::io::ros::cdr;
+use instructnav_agent::io::ros::msgs::{StringMsg, Twist};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -75,15 +77,16 @@ pub fn replay_with(
     cfg: &AgentConfig,
     input: &Path,
     out: &Path,
-    planner: &mut dyn Planner,
+    planner: Box<dyn Planner>,
 ) -> ReplaySummary {
-    replay(cfg, input, out, planner, ReplayOptions::default()).expect("replay")
+    let mut a = instructnav_agent::runtime::Answerer::new(planner);
+    replay(cfg, input, out, &mut a, ReplayOptions::default()).expect("replay")
 }
 
 /// Replays with the heuristic planner.
 pub fn replay_heuristic(input: &Path, out: &Path) -> ReplaySummary {
     let cfg = config_for(input);
-    replay_with(&cfg, input, out, &mut HeuristicPlanner::default())
+    replay_with(&cfg, input, out, Box::new(HeuristicPlanner::default()))
 }
 
 /// `(t, v, w)` of every `cmd_vel` in an output recording.
@@ -197,5 +200,72 @@ impl HeuristicLlmServer {
 impl Drop for HeuristicLlmServer {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::SeqCst);
+    }
+}
+
+/// What a [`VisionServer`] was asked: per request, the image's PNG size and the prompt text.
+pub type VisionLog = Arc<std::sync::Mutex<Vec<((u32, u32), String)>>>;
+
+/// An OpenAI-compatible vision endpoint on 127.0.0.1 that answers every request with
+/// `answer(prompt)` and logs what it saw; with a backend file pointing at it.
+pub struct VisionServer {
+    pub backend: PathBuf,
+    pub seen: VisionLog,
+}
+
+impl VisionServer {
+    pub fn start(dir: &Path, answer: fn(&str) -> String) -> Self {
+        let server = tiny_http::Server::http("127.0.0.1:0").expect("bind 127.0.0.1");
+        let port = server.server_addr().to_ip().expect("ip").port();
+        let seen: VisionLog = Arc::default();
+        let log = seen.clone();
+        std::thread::spawn(move || {
+            while let Ok(Some(mut rq)) = server.recv_timeout(Duration::from_secs(120)) {
+                let mut body = String::new();
+                if rq.as_reader().read_to_string(&mut body).is_err() {
+                    continue;
+                }
+                let v: serde_json::Value = serde_json::from_str(&body).unwrap_or_default();
+                let parts = v["messages"][0]["content"]
+                    .as_array()
+                    .cloned()
+                    .unwrap_or_default();
+                let text = parts
+                    .iter()
+                    .find_map(|p| p["text"].as_str())
+                    .unwrap_or("")
+                    .to_string();
+                let url = parts
+                    .iter()
+                    .find_map(|p| p["image_url"]["url"].as_str())
+                    .unwrap_or("");
+                let png = base64::Engine::decode(
+                    &base64::engine::general_purpose::STANDARD,
+                    url.trim_start_matches("data:image/png;base64,"),
+                )
+                .unwrap_or_default();
+                let size = if png.len() > 24 && &png[1..4] == b"PNG" {
+                    let be =
+                        |i: usize| u32::from_be_bytes([png[i], png[i + 1], png[i + 2], png[i + 3]]);
+                    (be(16), be(20))
+                } else {
+                    (0, 0)
+                };
+                let resp = serde_json::json!({"choices": [{"index": 0, "message": {"role": "assistant", "content": answer(&text)}}]});
+                log.lock().expect("log").push((size, text));
+                let json = tiny_http::Header::from_bytes("content-type", "application/json")
+                    .expect("header");
+                let _ = rq
+                    .respond(tiny_http::Response::from_string(resp.to_string()).with_header(json));
+            }
+        });
+        std::fs::create_dir_all(dir).expect("dir");
+        let backend = dir.join("vision.toml");
+        std::fs::write(
+            &backend,
+            format!("kind = \"remote\"\n[remote]\nflavour = \"openai\"\nbase_url = \"http://127.0.0.1:{port}/v1\"\nmodel = \"vision-behind-http\"\ntimeout_s = 10.0\n"),
+        )
+        .expect("backend file");
+        VisionServer { backend, seen }
     }
 }

@@ -3,9 +3,9 @@
 
 use instructnav_agent::config::AgentConfig;
 use instructnav_agent::dcon::planner::LlmPlanner;
-use instructnav_agent::io::bag::{BagMessage, Damage};
-use instructnav_agent::io::cdr;
-use instructnav_agent::io::msgs::{Image, Odometry, StringMsg, TwistStamped};
+use instructnav_agent::io::mcap::bag::{BagMessage, Damage};
+use instructnav_agent::io::ros::cdr;
+use instructnav_agent::io::ros::msgs::{Image, Odometry, StringMsg, TwistStamped};
 use instructnav_hil_tests::*;
 use std::path::Path;
 use std::sync::Arc;
@@ -57,8 +57,8 @@ fn cassette_replay_is_byte_identical_and_matches_the_live_run() {
     let cfg = config_for(&input);
     let run = |backend: &Path, out: &str| {
         let b = instructnav_models::build_backend(backend).unwrap();
-        let mut p = LlmPlanner::new(b, "llm");
-        let s = replay_with(&cfg, &input, &dir.join(out), &mut p);
+        let p = LlmPlanner::new(b, "llm");
+        let s = replay_with(&cfg, &input, &dir.join(out), Box::new(p));
         (s, std::fs::read(dir.join(out)).unwrap())
     };
     let (live, live_bytes) = run(&remote, "live.mcap");
@@ -394,7 +394,7 @@ fn bad_messages_name_their_topic_and_do_not_stop_the_replay() {
                 out.push(with_data(&x, cdr::encode(&img).unwrap()));
                 if k == 13 {
                     // A message of the wrong type on the depth topic.
-                    let ch = Arc::new(instructnav_agent::io::bag::ChannelInfo {
+                    let ch = Arc::new(instructnav_agent::io::mcap::bag::ChannelInfo {
                         topic: DEPTH.into(),
                         type_name: "std_msgs/msg/String".into(),
                         schema_encoding: "ros2msg".into(),
@@ -471,13 +471,13 @@ fn a_recording_with_other_topic_and_type_names_replays_through_the_topic_map() {
         Path::new("other-robot.toml"),
     )
     .unwrap();
-    let cfg = instructnav_agent::io::replay::camera_from_recording(&cfg, &p).unwrap();
+    let cfg = instructnav_agent::io::mcap::replay::camera_from_recording(&cfg, &p).unwrap();
     let a = replay_heuristic(&objnav(), &dir.join("a.mcap"));
     let b = replay_with(
         &cfg,
         &p,
         &dir.join("b.mcap"),
-        &mut instructnav_agent::dcon::planner::HeuristicPlanner::default(),
+        Box::new(instructnav_agent::dcon::planner::HeuristicPlanner::default()),
     );
     assert_eq!(b.session.frames_observed, a.session.frames_observed);
     assert_eq!(commands(&dir.join("a.mcap")), commands(&dir.join("b.mcap")));
@@ -541,14 +541,14 @@ fn pose_from_tf_and_stamped_commands_by_config() {
     )
     .unwrap();
     let input = objnav();
-    let cfg = instructnav_agent::io::replay::camera_from_recording(&cfg, &input).unwrap();
+    let cfg = instructnav_agent::io::mcap::replay::camera_from_recording(&cfg, &input).unwrap();
     let a = replay_heuristic(&input, &dir.join("a.mcap"));
     let out = dir.join("b.mcap");
     let b = replay_with(
         &cfg,
         &input,
         &out,
-        &mut instructnav_agent::dcon::planner::HeuristicPlanner::default(),
+        Box::new(instructnav_agent::dcon::planner::HeuristicPlanner::default()),
     );
     // The recording's TF carries the same poses as its odometry.
     assert_eq!(b.session.frames_observed, a.session.frames_observed);
@@ -578,7 +578,7 @@ fn pose_from_tf_and_stamped_commands_by_config() {
 
 #[test]
 fn replay_writes_each_decisions_value_maps_as_png() {
-    use instructnav_agent::io::replay::{replay, ReplayOptions};
+    use instructnav_agent::io::mcap::replay::{replay, ReplayOptions};
     use instructnav_agent::viz::MapPictures;
     let dir = scratch("maps");
     let input = objnav();
@@ -588,7 +588,9 @@ fn replay_writes_each_decisions_value_maps_as_png() {
         &cfg,
         &input,
         &dir.join("out.mcap"),
-        &mut instructnav_agent::dcon::planner::HeuristicPlanner::default(),
+        &mut instructnav_agent::runtime::Answerer::new(Box::new(
+            instructnav_agent::dcon::planner::HeuristicPlanner::default(),
+        )),
         ReplayOptions {
             maps: Some((&maps, MapPictures::All)),
             ..Default::default()

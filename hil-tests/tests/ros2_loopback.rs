@@ -10,12 +10,14 @@
 use instructnav_agent::config::AgentConfig;
 use instructnav_agent::dcon::planner::{HeuristicPlanner, Planner, PlannerError};
 use instructnav_agent::dcon::prompt::DecisionRequest;
-use instructnav_agent::io::ingest::{decode, Input, TopicMap};
-use instructnav_agent::io::msgs::*;
+use instructnav_agent::io::ros::decode::decode;
+use instructnav_agent::io::ros::msgs::*;
+use instructnav_agent::io::ros::topics::{Input, TopicMap};
 use instructnav_agent::io::ros2::{
     advertise, command_qos, context, latched_qos, node, now_s, run_node, sensor_qos, subscribe,
     NodeOptions2,
 };
+use instructnav_agent::runtime::Answerer;
 use instructnav_hil_tests::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -55,6 +57,9 @@ impl Planner for SlowFirst {
     }
 }
 
+/// The fault-injected delay of each plan on the node's planning thread.
+const PLAN_DELAY_MS: u64 = 1200;
+
 fn shift(h: &mut Header, dt: f64) {
     h.stamp = Time::from_secs(h.stamp.secs() + dt);
 }
@@ -82,15 +87,17 @@ fn fixture_played_over_dds_drives_the_agent_node() {
             run_node(
                 &cfg,
                 Box::new(|| {
-                    Ok(Box::new(SlowFirst {
+                    Ok(Answerer::new(Box::new(SlowFirst {
                         inner: HeuristicPlanner::default(),
                         answered: 0,
-                    }) as _)
+                    })))
                 }),
-                NodeOptions2 {
-                    instruction: None,
-                    record: None,
-                    stop,
+                {
+                    // Every plan (value maps + A*) takes 1.2 s more: a slow decision that control
+                    // must not wait for either.
+                    let mut o = NodeOptions2::new(None, stop);
+                    o.plan_delay = Duration::from_millis(PLAN_DELAY_MS);
+                    o
                 },
             )
         })
@@ -202,7 +209,7 @@ fn fixture_played_over_dds_drives_the_agent_node() {
         std::thread::sleep(Duration::from_millis(5));
     }
     stop.store(true, Ordering::SeqCst);
-    let report = agent.join().unwrap().unwrap();
+    let (report, timings) = agent.join().unwrap().unwrap();
 
     let during: Vec<_> = cmds[n_before..]
         .iter()
@@ -269,4 +276,42 @@ fn fixture_played_over_dds_drives_the_agent_node() {
     );
     assert!(report.frames_observed >= 50, "{report:?}");
     assert!(report.decisions >= 1);
+    // Every decision was planned on the planning thread, on a snapshot of the map, and took the
+    // injected 1.2 s; meanwhile the node's own 20 Hz cmd_vel never paused that long (a loop that
+    // planned itself would leave a gap of at least the delay).
+    assert_eq!(
+        timings.plan_ms.len() as u64,
+        report.decisions,
+        "{timings:?}"
+    );
+    assert_eq!(timings.snapshot_ms.len() as u64, report.decisions);
+    assert!(timings
+        .decision_ms
+        .iter()
+        .all(|&ms| ms >= PLAN_DELAY_MS as f64));
+    let q = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        let at = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+        format!(
+            "median {:.2} p99 {:.2} max {:.2} (n {})",
+            at(0.5),
+            at(0.99),
+            at(1.0),
+            v.len()
+        )
+    };
+    eprintln!(
+        "node loop ms: tick {}; cmd_vel gap {}; snapshot {}; plan (planning thread, the injected delay left out) {}; observe {}",
+        q(&timings.tick_ms),
+        q(&timings.cmd_gap_ms),
+        q(&timings.snapshot_ms),
+        q(&timings.plan_ms),
+        q(&timings.observe_ms)
+    );
+    let node_gap = timings.cmd_gap_ms.iter().copied().fold(0.0, f64::max);
+    assert!(
+        node_gap < PLAN_DELAY_MS as f64 * 0.8,
+        "longest gap between the node's commands {node_gap:.0} ms"
+    );
 }

@@ -58,14 +58,5 @@ pub fn derive_seed(seed: u64, salt: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// Wraps an angle to (-π, π].
-pub fn wrap_angle(a: f32) -> f32 {
-    let t = std::f32::consts::TAU;
-    let mut a = a % t;
-    if a > std::f32::consts::PI {
-        a -= t;
-    } else if a <= -std::f32::consts::PI {
-        a += t;
-    }
-    a
-}
+/// Wraps an angle to (-π, π] (the agent's own, from `instructnav-geom`).
+pub use instructnav_geom::wrap_angle;

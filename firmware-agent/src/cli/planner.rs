@@ -1,8 +1,89 @@
-//! The planner behind `--dcon` for every command that runs the agent.
+//! The planner behind `--dcon` for every command that runs the agent, and the robot's answerer
+//! (`run`, `replay`: the planner with the intuition model behind `--intuition`).
 
 use anyhow::{Context, Result};
 use instructnav_agent::dcon::planner::{HeuristicPlanner, OraclePlanner, Planner, SharedEmbedder};
-use std::path::Path;
+use instructnav_agent::runtime::Answerer;
+use std::path::{Path, PathBuf};
+
+/// The planner and intuition model of `run` and `replay`.
+#[derive(clap::Args, Clone)]
+pub struct PlannerArgs {
+    /// Planner: heuristic, local, remote or cassette (the last three need --backend).
+    #[arg(long, default_value = "heuristic")]
+    pub dcon: String,
+    /// Backend config for --dcon local / remote / cassette (config/backends/*.toml).
+    #[arg(long)]
+    pub backend: Option<PathBuf>,
+    /// Sentence-embedding model directory for the heuristic planner and landmark alignment.
+    #[arg(long)]
+    pub embedder: Option<PathBuf>,
+    /// The intuition map's source: none, or a multimodal model (local, remote or cassette, from
+    /// --intuition-backend) that picks one of the look-around's views given the DCoN step.
+    #[arg(long, default_value = "none")]
+    pub intuition: String,
+    /// Backend config for --intuition local / remote / cassette (a vision model).
+    #[arg(long)]
+    pub intuition_backend: Option<PathBuf>,
+    /// How many of the look-around's 12 views the intuition model sees: 4, 6 or 12.
+    #[arg(long, default_value_t = instructnav_agent::intuition::DEFAULT_SHOWN)]
+    pub intuition_views: usize,
+}
+
+impl PlannerArgs {
+    /// Views shown to the intuition model, when there is one.
+    pub fn views(&self) -> Option<usize> {
+        (self.intuition != "none").then_some(self.intuition_views)
+    }
+
+    /// Checks the options without loading anything (before a node starts its threads).
+    pub fn check(&self) -> Result<()> {
+        if self.dcon == "oracle" {
+            anyhow::bail!("--dcon oracle needs the simulator's ground truth; the robot and recordings have none");
+        }
+        match self.intuition.as_str() {
+            "none" => {}
+            "local" | "remote" | "cassette" => {
+                if self.intuition_backend.is_none() {
+                    anyhow::bail!(
+                        "--intuition {} needs --intuition-backend FILE.toml",
+                        self.intuition
+                    );
+                }
+                instructnav_agent::intuition::ViewSet::new(self.intuition_views)
+                    .map_err(anyhow::Error::msg)?;
+            }
+            "oracle" => anyhow::bail!(
+                "--intuition oracle needs the simulator's ground truth; the robot and recordings have none"
+            ),
+            other => anyhow::bail!(
+                "unknown --intuition `{other}` (expected none, local, remote or cassette)"
+            ),
+        }
+        Ok(())
+    }
+
+    /// The planner, the intuition model and the embedder, loaded.
+    pub fn answerer(&self) -> Result<Answerer> {
+        self.check()?;
+        let (planner, embedder) = build_planner(
+            &self.dcon,
+            self.backend.as_deref(),
+            self.embedder.as_deref(),
+        )?;
+        let mut a = Answerer::new(planner);
+        a.embedder = embedder;
+        if let Some(file) = self
+            .intuition_backend
+            .as_deref()
+            .filter(|_| self.intuition != "none")
+        {
+            let b = instructnav_models::build_backend(file)?;
+            a.intuition = Some(instructnav_agent::intuition::IntuitionModel::new(b));
+        }
+        Ok(a)
+    }
+}
 
 /// The planner for `--dcon` (and the embedder it and alignment share, when given).
 pub fn build_planner(

@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use instructnav_agent::config::AgentConfig;
-use instructnav_agent::io::replay::{camera_from_recording, replay, ReplayOptions, Speed};
+use instructnav_agent::io::mcap::replay::{camera_from_recording, replay, ReplayOptions, Speed};
 use instructnav_agent::viz::MapPictures;
 use std::path::Path;
 
@@ -13,18 +13,14 @@ pub fn replay_cmd(
     out: &Path,
     summary: Option<&Path>,
     instruction: Option<String>,
-    dcon: &str,
-    backend: Option<&Path>,
-    embedder: Option<&Path>,
+    planner: &crate::cli::planner::PlannerArgs,
     speed: Speed,
     maps: Option<&Path>,
     which: &str,
 ) -> Result<()> {
-    if dcon == "oracle" {
-        anyhow::bail!("--dcon oracle needs the simulator's ground truth; a recording has none");
-    }
+    planner.check()?;
     let cfg = camera_from_recording(cfg, input)?;
-    let (mut planner, embedder) = crate::cli::planner::build_planner(dcon, backend, embedder)?;
+    let mut answerer = planner.answerer()?;
     let pb = indicatif::ProgressBar::new_spinner();
     pb.set_style(
         indicatif::ProgressStyle::with_template("{spinner} {pos} messages  {msg}  {elapsed}")
@@ -41,9 +37,11 @@ pub fn replay_cmd(
         speed,
         progress: Some(&pb),
         maps: maps.map(|d| (d, which)),
-        embedder,
+        intuition_views: planner
+            .views()
+            .unwrap_or(instructnav_agent::intuition::DEFAULT_SHOWN),
     };
-    let s = replay(&cfg, input, out, planner.as_mut(), opts)?;
+    let s = replay(&cfg, input, out, &mut answerer, opts)?;
     pb.finish_and_clear();
     let file = match summary {
         Some(f) => f.to_path_buf(),

@@ -1,5 +1,6 @@
 //! `instructnav run --robot FILE.toml --instruction "..."`: the ROS 2 node.
 
+use crate::cli::planner::PlannerArgs;
 use anyhow::Result;
 use instructnav_agent::config::AgentConfig;
 use std::path::PathBuf;
@@ -8,18 +9,14 @@ use std::path::PathBuf;
 pub fn run_cmd(
     cfg: &AgentConfig,
     instruction: Option<String>,
-    dcon: &str,
-    backend: Option<PathBuf>,
-    embedder: Option<PathBuf>,
+    planner: &PlannerArgs,
     record: Option<PathBuf>,
     duration_s: Option<f64>,
 ) -> Result<()> {
     use instructnav_agent::io::ros2::{run_node, NodeOptions2};
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::Arc;
-    if dcon == "oracle" {
-        anyhow::bail!("--dcon oracle needs the simulator's ground truth; the robot has none");
-    }
+    planner.check()?;
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
     ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))?;
@@ -30,28 +27,40 @@ pub fn run_cmd(
             s.store(true, Ordering::SeqCst);
         });
     }
-    let dcon = dcon.to_string();
-    let factory = Box::new(move || {
-        crate::cli::planner::build_planner(&dcon, backend.as_deref(), embedder.as_deref())
-            .map(|(p, _)| p)
-            .map_err(|e| format!("{e:#}"))
-    });
+    let args = planner.clone();
+    let factory = Box::new(move || args.answerer().map_err(|e| format!("{e:#}")));
     eprintln!(
         "instructnav: ROS 2 ({}), domain {}, cmd_vel on {}; Ctrl-C stops the robot",
         ros2_client::COMPILED_ROS_DISTRO,
         cfg.ros.effective_domain_id(),
         cfg.ros.resolve(&cfg.ros.topics.cmd_vel)
     );
-    let report = run_node(
-        cfg,
-        factory,
-        NodeOptions2 {
-            instruction,
-            record,
-            stop,
-        },
-    )?;
-    println!("{}", serde_json::to_string_pretty(&report)?);
+    let mut opts = NodeOptions2::new(instruction, stop);
+    opts.record = record;
+    opts.intuition_views = planner.views();
+    let (report, timings) = run_node(cfg, factory, opts)?;
+    let q = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        let at = |p: f64| {
+            v.get(((v.len().max(1) - 1) as f64 * p).round() as usize)
+                .copied()
+                .unwrap_or(0.0)
+        };
+        serde_json::json!({"n": v.len(), "median": at(0.5), "p99": at(0.99), "max": v.last().copied().unwrap_or(0.0)})
+    };
+    let summary = serde_json::json!({
+        "report": report,
+        "loop_ms": {
+            "tick": q(&timings.tick_ms),
+            "cmd_gap": q(&timings.cmd_gap_ms),
+            "snapshot": q(&timings.snapshot_ms),
+            "plan": q(&timings.plan_ms),
+            "decision": q(&timings.decision_ms),
+            "observe": q(&timings.observe_ms),
+        }
+    });
+    println!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
 }
 
@@ -59,9 +68,7 @@ pub fn run_cmd(
 pub fn run_cmd(
     _cfg: &AgentConfig,
     _instruction: Option<String>,
-    _dcon: &str,
-    _backend: Option<PathBuf>,
-    _embedder: Option<PathBuf>,
+    _planner: &PlannerArgs,
     _record: Option<PathBuf>,
     _duration_s: Option<f64>,
 ) -> Result<()> {

@@ -5,9 +5,9 @@ use anyhow::{Context, Result};
 use clap::Subcommand;
 use indicatif::{ProgressBar, ProgressStyle};
 use instructnav_agent::config::AgentConfig;
-use instructnav_agent::io::bag::BagWriter;
-use instructnav_agent::io::record::SimRecorder;
-use instructnav_agent::io::sim_agent::{Ablation, AgentPolicy, IntuitionSource, MapPictures};
+use instructnav_agent::io::mcap::bag::BagWriter;
+use instructnav_agent::io::sim::export::SimRecorder;
+use instructnav_agent::io::sim::policy::{Ablation, AgentPolicy, IntuitionSource, MapPictures};
 use instructnav_agent::viz::{write_gray16_png, write_rgb_png};
 use instructnav_sim::categories::CATEGORIES;
 use instructnav_sim::detector::PerceptionMode;
@@ -160,7 +160,7 @@ pub struct MapReport {
 impl RunnablePolicy for ShortestPath {}
 impl RunnablePolicy for RandomPolicy {}
 
-impl RunnablePolicy for instructnav_agent::io::sim_agent::AgentPolicy {
+impl RunnablePolicy for instructnav_agent::io::sim::policy::AgentPolicy {
     fn marks(&self) -> Vec<[f32; 2]> {
         self.waypoints.clone()
     }
@@ -368,8 +368,7 @@ pub fn agent_policy(
                 format!("--intuition {intuition} needs --intuition-backend FILE.toml")
             })?;
             let b = instructnav_models::build_backend(file)?;
-            let v = instructnav_agent::intuition::VlmIntuition::new(b, intuition_views)
-                .map_err(|e| anyhow::anyhow!(e))?;
+            let v = instructnav_agent::intuition::IntuitionModel::new(b);
             (IntuitionSource::Vlm, Some(v))
         }
         other => anyhow::bail!(
@@ -404,7 +403,9 @@ pub fn agent_policy(
     )?
     .with_embedder(embedder);
     let policy = match vlm {
-        Some(v) => policy.with_vlm(v),
+        Some(v) => policy
+            .with_vlm(v, intuition_views)
+            .map_err(|e| anyhow::anyhow!(e))?,
         None => policy,
     };
     Ok(Box::new(policy))

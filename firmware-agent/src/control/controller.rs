@@ -14,8 +14,8 @@ use super::tracker::{Tracker, TrackerParams};
 use super::watchdog::{Watchdog, WatchdogTrip};
 use super::{Limits, Twist};
 use crate::config::{AgentConfig, SmootherKind};
+use crate::geom::Pose2;
 use crate::map::WorldMap;
-use crate::values::Pose2;
 
 /// Everything one tick decided, for logs, recordings and tests.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -56,6 +56,8 @@ pub struct Controller {
     backup_ticks: usize,
     /// Ticks of back-up left in a running recovery.
     backing: usize,
+    /// The last tick was stopped by the watchdog.
+    tripped: bool,
 }
 
 impl Controller {
@@ -101,6 +103,7 @@ impl Controller {
             recovery_after_ticks: (c.recovery_after_s / limits.dt).ceil().max(1.0) as usize,
             backup_ticks: (c.recovery_backup_m / BACKUP_SPEED_MPS / limits.dt).ceil() as usize,
             backing: 0,
+            tripped: false,
         })
     }
 
@@ -111,6 +114,11 @@ impl Controller {
     /// The last command published.
     pub fn last_command(&self) -> Twist {
         self.last
+    }
+
+    /// Whether the watchdog stopped the last tick.
+    pub fn watchdog_tripped(&self) -> bool {
+        self.tripped
     }
 
     pub fn reset(&mut self) {
@@ -151,7 +159,9 @@ impl Controller {
         fixed: Option<Twist>,
     ) -> ControlOutput {
         let goal_reached = fixed.is_none() && self.tracker.goal_reached(pose);
-        if let Some(trip) = self.watchdog.check(now, sensor_stamp, pose_stamp) {
+        let trip = self.watchdog.check(now, sensor_stamp, pose_stamp);
+        self.tripped = trip.is_some();
+        if let Some(trip) = trip {
             self.last = Twist::ZERO;
             return ControlOutput {
                 twist: Twist::ZERO,

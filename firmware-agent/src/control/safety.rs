@@ -17,8 +17,8 @@
 //! the robot must be able to enter unexplored space.
 
 use super::{Limits, Twist};
+use crate::geom::Pose2;
 use crate::map::{CellClass, WorldMap};
-use crate::values::Pose2;
 use parry2d::math::{Pose, Vec2};
 use parry2d::query::intersection_test;
 use parry2d::shape::{Ball, Cuboid};

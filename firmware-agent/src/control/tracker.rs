@@ -2,33 +2,25 @@
 //!
 //! Both modes aim at a look-ahead point: the first path point at least `lookahead` from the robot,
 //! past the closest point reached so far (progress never goes back), else the path's end, chosen
-//! at the robot's pose and held over the horizon's roll-out (re-chosen per rolled pose, a near
-//! point passed within one step flipped the later references to the other side). The
-//! look-ahead shrinks to the farthest of the path points up to there that the robot can drive to
-//! without its footprint touching an obstacle — along the pure-pursuit arc, or the straight line
-//! after a turn in place — so the robot does not cut a corner into the furniture the path goes
-//! around (the path keeps its clearance; the arc to a point past the corner need not).
+//! at the robot's pose and held over the horizon's roll-out. The look-ahead shrinks to the farthest
+//! of the path points up to there that the robot can drive to without its footprint touching an
+//! obstacle — along the pure-pursuit arc, or the straight line after a turn in place.
 //! - **Pure pursuit**: curvature `κ = 2·y_l / L²` for the look-ahead point at `(x_l, y_l)` in the robot
 //!   frame, `L` its distance; on a turn tighter than `turn_min_radius` the speed is scaled by the
 //!   radius, `v = v_max · min(1, 1 / (r_min·|κ|))` (Nav2's curvature regulation), `ω = κ·v`, and
-//!   `v` is reduced so `|ω| ≤ ω_max`. Gentle curves, such as the kinks of an 8-connected grid path,
-//!   are driven at full speed (a `v_max / (1 + |κ|)` rule halved the speed at a 1 m radius: the
-//!   robot explored at 0.18 m/s on average).
-//!   A point more than `rotate_to_heading` off the heading (at most 90°: behind the robot) is turned
-//!   to in place at up to `ω_max`, as Nav2's regulated pure pursuit does; a slow wide arc toward a
-//!   point far to the side wastes seconds and sweeps the footprint through more of the room. The
-//!   point an in-place turn started toward is held until the turn ends: the fit test's look-ahead
-//!   depends on the heading, and a turn that re-chose its point every tick swung between points
-//!   on either side and turned back and forth on the spot for minutes (objnav-val-043).
+//!   `v` is reduced so `|ω| ≤ ω_max`. A point more than `rotate_to_heading` off the heading (at
+//!   most 90°: behind the robot) is turned to in place at up to `ω_max`, as Nav2's regulated pure
+//!   pursuit does, and held until the turn ends.
 //! - **Rotate then forward** (the authors' discrete robot): turn in place while the heading error
 //!   exceeds `heading_tolerance`, then drive with a proportional heading correction.
 //!
 //! Near the goal `v ≤ v_max·d/slow_radius` and `v ≤ √(2·a_max·d)` (braking distance); inside
 //! `goal_tolerance` the reference is zero. The horizon is filled by rolling the unicycle forward under
-//! the tracker's own commands, so the QP sees the turns and the stop coming.
+//! the tracker's own commands, so the QP sees the turns and the stop coming. Why each of these rules
+//! is there (what went wrong without it) is in `docs/control.md`.
 
 use super::{Limits, Twist};
-use crate::values::Pose2;
+use crate::geom::Pose2;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]

@@ -336,4 +336,17 @@ mod tests {
         assert_eq!(parse_direction("", 6), Err(ParseError::Empty));
         assert_eq!(parse_direction("no idea", 6), Err(ParseError::NoDirection));
     }
+
+    /// The answer format of the authors' prompt (prompts/paper/): `Answer={...}` with single quotes
+    /// and Python booleans; and a reasoning intuition answer whose judgement is on its last line.
+    #[test]
+    fn the_paper_prompts_answer_formats() {
+        let a = ok("Answer={'Reason': 'a sofa is near the TV', 'Action': 'Approach', 'Landmark': 'sofa', 'Flag': True}");
+        assert_eq!(
+            (a.action, a.landmark.as_deref(), a.flag),
+            (NavAction::Approach, Some("sofa"), true)
+        );
+        let text = "Thinking process: direction 2 shows a corridor, direction 4 a kitchen with the fridge.\nJudgement: Direction 4";
+        assert_eq!(parse_direction(text, 6), Ok(Judgement::Direction(4)));
+    }
 }

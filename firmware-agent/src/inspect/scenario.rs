@@ -11,9 +11,10 @@
 use crate::agent::{plan_decision, PlanOutcome, ESCAPE_M, LETHAL_COST};
 use crate::config::ValueProfile;
 use crate::dcon::NavAction;
+use crate::geom::Pose2;
 use crate::map::{Cell, CellClass, GridSpec, WorldMap};
 use crate::plan::{AStar, PlanParams};
-use crate::values::{Footprint, IntuitionCone, Pose2, ValueMaps, ValueQuery, Weights};
+use crate::values::{Footprint, IntuitionCone, ValueMaps, ValueQuery, Weights};
 use crate::viz::{render_grid, write_npy_f32, write_rgb_png, GridPicture};
 use serde::Deserialize;
 use std::collections::BTreeMap;

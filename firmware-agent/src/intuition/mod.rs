@@ -6,6 +6,12 @@
 //! j` picks view `j·12/N`, whose field of view becomes the intuition map. A chosen view with no
 //! navigable cell within the depth range is reported to the model and it is asked again (bounded);
 //! `Stop`, an unparsable answer or a backend error leaves the map empty, and the answers are kept.
+//!
+//! As the paper states it (Eq. 5), the model is asked after DCoN and is given the DCoN step (action
+//! and landmark) with the instruction; it may reason first, and the direction is parsed from the
+//! end of its answer. [`ViewSet`] holds the pictures (on the control side); an [`IntuitionJob`]
+//! carries what one query needs to wherever [`IntuitionModel`] runs (in lock-step, or on the
+//! robot's decision thread).
 
 use crate::dcon::parse::{parse_direction, Judgement};
 use base64::Engine;
@@ -13,6 +19,9 @@ use instructnav_models::{ChatMessage, ChatRequest, GenerateOptions, Part, Role, 
 
 /// Pictures per full turn.
 pub const VIEWS: usize = 12;
+
+/// Views shown to the model unless configured otherwise (the paper's N = 6).
+pub const DEFAULT_SHOWN: usize = 6;
 
 /// One captured picture.
 #[derive(Debug, Clone)]
@@ -33,32 +42,25 @@ pub struct IntuitionOutcome {
     pub error: Option<String>,
 }
 
-pub struct VlmIntuition {
-    backend: Box<dyn TextBackend>,
+/// The pictures of the last look-around: view `k` of 12 looks at `yaw0 + k·30°`.
+#[derive(Debug, Clone)]
+pub struct ViewSet {
     shown: usize,
-    /// Asks per query, the first included.
-    pub max_asks: usize,
     views: Vec<Option<View>>,
     captured_at: Option<[f32; 2]>,
 }
 
-impl VlmIntuition {
+impl ViewSet {
     /// `shown`: how many of the 12 views go to the model (4, 6 or 12).
-    pub fn new(backend: Box<dyn TextBackend>, shown: usize) -> Result<Self, String> {
+    pub fn new(shown: usize) -> Result<Self, String> {
         if !matches!(shown, 4 | 6 | 12) {
             return Err(format!("--intuition-views {shown}: expected 4, 6 or 12"));
         }
         Ok(Self {
-            backend,
             shown,
-            max_asks: 3,
             views: vec![None; VIEWS],
             captured_at: None,
         })
-    }
-
-    pub fn name(&self) -> String {
-        self.backend.name()
     }
 
     /// Forgets the views (a new look-around starts).
@@ -73,6 +75,11 @@ impl VlmIntuition {
             self.views[k] = Some(view);
             self.captured_at = Some(at);
         }
+    }
+
+    /// Views kept so far.
+    pub fn count(&self) -> usize {
+        self.views.iter().filter(|v| v.is_some()).count()
     }
 
     /// Whether all 12 views were taken within 0.5 m of `at`.
@@ -122,20 +129,87 @@ impl VlmIntuition {
         Some((w, h, out))
     }
 
-    /// Asks the model which direction to take. `usable(yaw)`: whether the view at `yaw` holds a
-    /// navigable cell within range (else the model is told and asked again).
-    pub fn ask(
-        &mut self,
+    /// Everything the model needs, taken now (the model may answer on another thread): the tile,
+    /// each shown direction's yaw and whether `usable(yaw)` (the view holds a navigable cell within
+    /// range: a pick without one is reported to the model and it is asked again).
+    pub fn job(
+        &self,
         template: &str,
         instruction: &str,
         usable: impl Fn(f32) -> bool,
-    ) -> IntuitionOutcome {
+    ) -> IntuitionJob {
+        let yaws: Vec<Option<f32>> = self
+            .shown()
+            .map(|(_, k)| self.views[k].as_ref().map(|v| v.yaw))
+            .collect();
+        IntuitionJob {
+            shown: self.shown,
+            tile: self.tile(),
+            usable: yaws.iter().map(|y| y.is_some_and(&usable)).collect(),
+            yaws,
+            template: template.to_string(),
+            instruction: instruction.to_string(),
+        }
+    }
+}
+
+/// One intuition query, self-contained (see [`ViewSet::job`]).
+#[derive(Debug, Clone)]
+pub struct IntuitionJob {
+    pub shown: usize,
+    /// `(width, height, rgb)` of the tiled views; `None` without a complete look-around.
+    pub tile: Option<(usize, usize, Vec<u8>)>,
+    /// Per direction id: the view's yaw, and whether it holds a navigable cell within range.
+    pub yaws: Vec<Option<f32>>,
+    pub usable: Vec<bool>,
+    pub template: String,
+    pub instruction: String,
+}
+
+/// The current DCoN step, given to the model with the instruction (paper Eq. 5).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct DconStep<'a> {
+    pub action: &'a str,
+    pub landmark: Option<&'a str>,
+}
+
+/// Answers per query (the first included), and the token budget of one answer: the model may
+/// reason before it names the direction, which is parsed from the end of its answer.
+pub const MAX_ASKS: usize = 3;
+pub const MAX_TOKENS: u32 = 192;
+
+/// The multimodal model that picks a direction.
+pub struct IntuitionModel {
+    backend: Box<dyn TextBackend>,
+    /// Asks per query, the first included.
+    pub max_asks: usize,
+    /// Tokens per answer (reasoning and judgement together).
+    pub max_tokens: u32,
+}
+
+impl IntuitionModel {
+    pub fn new(backend: Box<dyn TextBackend>) -> Self {
+        Self {
+            backend,
+            max_asks: MAX_ASKS,
+            max_tokens: MAX_TOKENS,
+        }
+    }
+
+    pub fn name(&self) -> String {
+        self.backend.name()
+    }
+
+    /// Asks the model which direction to take for the DCoN `step` (paper Eq. 5: the panorama, the
+    /// instruction and the current step). A pick that is not usable, or an answer that names no
+    /// direction, is reported to the model and it is asked again, at most `max_asks` times.
+    pub fn ask(&mut self, job: &IntuitionJob, step: DconStep) -> IntuitionOutcome {
         let mut out = IntuitionOutcome::default();
-        let Some((w, h, rgb)) = self.tile() else {
+        let Some((w, h, rgb)) = &job.tile else {
             out.error = Some("no complete look-around to show".into());
             return out;
         };
-        let png = match encode_png(w, h, &rgb) {
+        let png = match encode_png(*w, *h, rgb) {
             Ok(p) => base64::engine::general_purpose::STANDARD.encode(p),
             Err(e) => {
                 out.error = Some(e);
@@ -144,6 +218,13 @@ impl VlmIntuition {
         };
         let mut retry = String::new();
         for _ in 0..self.max_asks.max(1) {
+            let prompt = PromptInputs {
+                n: job.shown,
+                instruction: &job.instruction,
+                step,
+                retry_note: &retry,
+            }
+            .render(&job.template);
             let req = ChatRequest {
                 messages: vec![ChatMessage {
                     role: Role::User,
@@ -151,13 +232,11 @@ impl VlmIntuition {
                         Part::ImagePng {
                             base64: png.clone(),
                         },
-                        Part::Text {
-                            text: render_prompt(template, self.shown, instruction, &retry),
-                        },
+                        Part::Text { text: prompt },
                     ],
                 }],
                 options: GenerateOptions {
-                    max_tokens: 48,
+                    max_tokens: self.max_tokens,
                     ..GenerateOptions::default()
                 },
             };
@@ -169,13 +248,12 @@ impl VlmIntuition {
                 }
             };
             out.answers.push(text.clone());
-            match parse_direction(&text, self.shown) {
+            match parse_direction(&text, job.shown) {
                 Ok(Judgement::Stop) => return out,
                 Ok(Judgement::Direction(j)) => {
-                    let k = j as usize * VIEWS / self.shown;
-                    let yaw = self.views[k].as_ref().map(|v| v.yaw);
-                    match yaw {
-                        Some(y) if usable(y) => {
+                    let j = j as usize;
+                    match job.yaws.get(j).copied().flatten() {
+                        Some(y) if job.usable.get(j).copied().unwrap_or(false) => {
                             out.yaw = Some(y);
                             out.error = None;
                             return out;
@@ -189,12 +267,33 @@ impl VlmIntuition {
                     }
                 }
                 Err(e) => {
-                    retry = "Note: answer with one line, \"Judgement: Direction <id>\" or \"Judgement: Stop\".\n".into();
+                    retry = "Note: end your answer with one line, \"Judgement: Direction <id>\" or \"Judgement: Stop\".\n".into();
                     out.error = Some(e.to_string());
                 }
             }
         }
         out
+    }
+}
+
+/// What the intuition prompt is filled with.
+#[derive(Debug, Clone, Copy)]
+pub struct PromptInputs<'a> {
+    /// Views shown.
+    pub n: usize,
+    pub instruction: &'a str,
+    pub step: DconStep<'a>,
+    pub retry_note: &'a str,
+}
+
+impl PromptInputs<'_> {
+    /// The prompt: `{n_views}`, `{step_deg}`, `{ahead}` / `{left}` / `{behind}` / `{right}` (the
+    /// ids in each quarter around the robot), `{instruction}`, `{action}`, `{landmark}` (the DCoN
+    /// step; `none` without a landmark), `{retry_note}`.
+    pub fn render(&self, template: &str) -> String {
+        render_prompt(template, self.n, self.instruction, self.retry_note)
+            .replace("{action}", self.step.action)
+            .replace("{landmark}", self.step.landmark.unwrap_or("none"))
     }
 }
 

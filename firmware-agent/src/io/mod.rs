@@ -1,17 +1,11 @@
-//! The edges: the simulator adapter, ROS 2 messages (CDR), MCAP recording and replay, and the
-//! ROS 2 node.
+//! The edges, by concern: ROS 2 messages and ingest (`ros`), MCAP recording and replay (`mcap`),
+//! the ROS 2 node (`ros2`, feature `ros2`), the simulator adapter, policy and export (`sim`,
+//! feature `sim`), and one robot run over ROS inputs shared by replay and the node (`session`).
 
-pub mod bag;
-pub mod cdr;
-pub mod ingest;
-pub mod msgs;
-#[cfg(feature = "sim")]
-pub mod record;
-pub mod replay;
+pub mod mcap;
+pub mod ros;
 #[cfg(feature = "ros2")]
 pub mod ros2;
 pub mod session;
 #[cfg(feature = "sim")]
 pub mod sim;
-#[cfg(feature = "sim")]
-pub mod sim_agent;

@@ -7,13 +7,21 @@
 //! replay's outputs are a pure function of its input file and the planner's answers.
 
 use crate::config::AgentConfig;
-use crate::io::ingest::{Ingest, IngestError, IngestStats, Ingested, Input};
-use crate::io::msgs::{
+use crate::geom::Pose2;
+use crate::io::ros::decode::IngestError;
+use crate::io::ros::msgs::{
     Header, MapMetaData, OccupancyGrid, Path, Point, Pose, PoseStamped, Quaternion, Time,
 };
-use crate::navigator::{Navigator, PendingDecision};
-use crate::values::Pose2;
-use crate::{Agent, AgentError};
+use crate::io::ros::sync::{Ingest, IngestStats, Ingested};
+use crate::io::ros::topics::Input;
+use crate::map::{Cell, WorldMap};
+use crate::runtime::episode::RuntimeStats;
+use crate::runtime::{
+    Answered, Command, DecisionJob, Event, Interpreted, IntuitionUse, Motion, Navigator, RgbView,
+    Runtime, Tick,
+};
+use crate::values::ValueMaps;
+use crate::{Agent, AgentError, PlanOutcome};
 use std::time::Instant;
 
 /// Something to publish.
@@ -56,6 +64,8 @@ pub struct SessionReport {
     pub watchdog_trips: u64,
     pub pose_jumps: u64,
     pub stopped: bool,
+    /// Bumps, stalls, look-arounds and empty intuition answers (the runtime's counters).
+    pub runtime: RuntimeStats,
     pub errors: Vec<String>,
 }
 
@@ -75,15 +85,36 @@ impl SessionReport {
     }
 }
 
+/// One control tick's result: the command, or a decision to answer before the command.
+#[derive(Debug)]
+pub enum Ticked {
+    Cmd(Output),
+    /// Answer it ([`Session::complete`] in lock-step, or elsewhere and [`Session::adopt`]),
+    /// and get this tick's command from [`Session::follow`].
+    Decide(Box<DecisionJob>),
+}
+
+/// A plan made off the control thread on a snapshot of the map.
+#[derive(Debug)]
+pub struct Planned {
+    /// The answer read, after the no-path fallback.
+    pub interpreted: Interpreted,
+    pub outcome: PlanOutcome,
+    pub path: Vec<Cell>,
+    /// The fused value map of the plan, ready to publish.
+    pub grid: OccupancyGrid,
+}
+
 pub struct Session {
-    pub nav: Navigator,
+    pub rt: Runtime,
     pub ingest: Ingest,
     map_frame: String,
     started: bool,
     instruction: Option<String>,
     frames: usize,
-    awaiting: bool,
-    last_cmd: crate::control::Twist,
+    /// The newest frame's RGB while the look-around keeps views, and whether no tick used it yet.
+    rgb: Option<(usize, usize, Vec<u8>)>,
+    fresh_rgb: bool,
     pub report: SessionReport,
 }
 
@@ -94,16 +125,30 @@ impl Session {
     /// `instruction` from the command line; `None` waits for the instruction topic.
     pub fn new(cfg: &AgentConfig, instruction: Option<String>) -> Result<Self, AgentError> {
         Ok(Session {
-            nav: Navigator::new(Agent::new(cfg)?),
+            rt: Runtime::new(Navigator::new(Agent::new(cfg)?), Motion::Continuous),
             ingest: Ingest::new(cfg),
             map_frame: cfg.ros.odom_frame.clone(),
             started: false,
             instruction,
             frames: 0,
-            awaiting: false,
-            last_cmd: crate::control::Twist::default(),
+            rgb: None,
+            fresh_rgb: false,
             report: SessionReport::default(),
         })
+    }
+
+    /// The navigator (the map, the agent, the decision records).
+    pub fn nav(&self) -> &Navigator {
+        &self.rt.nav
+    }
+
+    pub fn nav_mut(&mut self) -> &mut Navigator {
+        &mut self.rt.nav
+    }
+
+    /// The intuition source: a model on the answering side shown `shown` views.
+    pub fn set_intuition(&mut self, use_: IntuitionUse, shown: usize) -> Result<(), String> {
+        self.rt.set_intuition(use_, shown)
     }
 
     pub fn instruction(&self) -> Option<&str> {
@@ -147,9 +192,9 @@ impl Session {
         self.report.ingest = self.ingest.stats;
     }
 
-    fn start(&mut self, pose: Pose2) {
+    fn start(&mut self, pose: Pose2, now: f64) {
         let text = self.instruction.clone().unwrap_or_default();
-        self.nav.reset("robot", &text, pose);
+        self.rt.reset("robot", &text, pose, now);
         self.started = true;
     }
 
@@ -160,14 +205,14 @@ impl Session {
                     tracing::info!("instruction: {text:?}");
                     self.instruction = Some(text.clone());
                     if self.started {
-                        let pose = self.nav.agent.pose();
-                        self.nav.reset("robot", &text, pose);
-                        self.report.stopped = false;
+                        let pose = self.rt.nav.agent.pose();
+                        let now = self.rt.nav.agent.last_stamp().unwrap_or(0.0);
+                        self.rt.reset("robot", &text, pose, now);
                     }
                 }
                 Ingested::Pose { pose, stamp, jump } => {
                     if !self.started {
-                        self.start(pose);
+                        self.start(pose, stamp);
                     }
                     if jump {
                         self.report.pose_jumps += 1;
@@ -177,16 +222,16 @@ impl Session {
                             pose.y,
                             pose.yaw
                         );
-                        self.nav.replan = Some("pose_jump");
+                        self.rt.nav.report(Event::PoseJump);
                     }
-                    self.nav.agent.update_pose(pose, stamp);
+                    self.rt.nav.agent.update_pose(pose, stamp);
                 }
                 Ingested::Frame(f) => {
                     if !self.started {
-                        self.start(f.pose);
+                        self.start(f.pose, f.stamp);
                     }
                     let t0 = Instant::now();
-                    let r = f.with_view(|frame| self.nav.agent.observe(frame));
+                    let r = f.with_view(|frame| self.rt.nav.agent.observe(frame));
                     self.report
                         .observe_ms
                         .push(t0.elapsed().as_secs_f64() * 1e3);
@@ -194,43 +239,109 @@ impl Session {
                         Ok(_) => {
                             self.frames += 1;
                             self.report.frames_observed += 1;
-                            self.report.observe = *self.nav.agent.totals();
+                            self.report.observe = *self.rt.nav.agent.totals();
                         }
                         Err(e) => {
                             self.report.frames_rejected_by_agent += 1;
                             tracing::warn!("frame at t = {:.3} s rejected: {e}", f.stamp);
                         }
                     }
+                    if let (true, Some(rgb)) = (self.rt.wants_rgb(), &f.rgb) {
+                        let buf = self.rgb.get_or_insert_with(|| (0, 0, Vec::new()));
+                        buf.0 = f.width;
+                        buf.1 = f.height;
+                        buf.2.clear();
+                        buf.2.extend_from_slice(rgb);
+                        self.fresh_rgb = true;
+                    }
                 }
             }
         }
     }
 
-    /// A decision due now (instruction known, a frame observed, none pending, a trigger fired).
-    /// The caller answers it and calls [`Session::complete`].
-    pub fn due(&mut self, now: f64) -> Option<PendingDecision> {
-        if self.awaiting || self.report.stopped || self.frames == 0 {
-            return None;
+    /// One control tick at `now` (stream clock). Before the instruction and the first frame the
+    /// robot holds still (the controller still runs: watchdog).
+    pub fn tick(&mut self, now: f64) -> Ticked {
+        self.report.ticks += 1;
+        if !self.started || self.instruction.is_none() || self.frames == 0 {
+            let out = self.rt.nav.agent.control(now);
+            return Ticked::Cmd(self.command(now, Command::Velocity(out.twist)));
         }
-        self.instruction.as_ref()?;
-        let trigger = self.nav.trigger()?;
-        self.awaiting = true;
-        Some(self.nav.request(trigger, self.frames, now as f32))
+        let rgb = match (&self.rgb, self.fresh_rgb) {
+            (Some((w, h, px)), true) => Some(RgbView {
+                width: *w,
+                height: *h,
+                rgb: px,
+            }),
+            _ => None,
+        };
+        let t = self.rt.tick(now, self.frames, rgb);
+        self.fresh_rgb = false;
+        self.report.runtime = self.rt.stats.clone();
+        match t {
+            Tick::Act(c) => Ticked::Cmd(self.command(now, c)),
+            Tick::Decide(job) => Ticked::Decide(job),
+        }
     }
 
-    /// Applies an answer; returns the decision, the fused value map and the path to publish.
-    pub fn complete(
-        &mut self,
-        p: PendingDecision,
-        answer: Result<String, String>,
-        latency_ms: f64,
-        who: (String, bool),
-        stamp: f64,
-    ) -> Vec<Output> {
-        self.awaiting = false;
-        let rec = self.nav.complete(p, answer, latency_ms, who, None);
+    /// This tick's command after a decision fell due (answered in lock-step, or sent away).
+    pub fn follow(&mut self, now: f64) -> Output {
+        let c = self.rt.follow(now);
+        self.command(now, c)
+    }
+
+    fn command(&mut self, now: f64, c: Command) -> Output {
+        if self.rt.nav.agent.controller.watchdog_tripped() {
+            self.report.watchdog_trips += 1;
+        }
+        let (v, w) = match c {
+            Command::Velocity(t) => (t.v, t.w),
+            Command::Stop => {
+                if !self.report.stopped {
+                    tracing::info!("target reached at t = {now:.3} s: stopping");
+                }
+                self.report.stopped = true;
+                (0.0, 0.0)
+            }
+            Command::Discrete(m) => {
+                tracing::warn!("a discrete command ({m:?}) on a robot that takes velocities");
+                (0.0, 0.0)
+            }
+        };
+        if self.report.stopped && !self.rt.stopped() {
+            // A new instruction started another navigation.
+            self.report.stopped = false;
+        }
+        if v == 0.0 && w == 0.0 {
+            self.report.zero_ticks += 1;
+        }
+        Output::CmdVel { stamp: now, v, w }
+    }
+
+    /// Completes `job` in lock-step: plans on the agent; the decision, the fused value map and the
+    /// path to publish.
+    pub fn complete(&mut self, job: DecisionJob, a: Answered, stamp: f64) -> Vec<Output> {
+        self.rt.complete(job, a);
+        let grid = value_map(
+            &self.rt.nav.agent.map,
+            &self.rt.nav.agent.planning.values,
+            stamp,
+            &self.map_frame,
+        );
+        self.outputs(grid, stamp)
+    }
+
+    /// Completes `job` with a plan made on a snapshot of the map (the robot's planning thread).
+    pub fn adopt(&mut self, job: DecisionJob, a: Answered, p: Planned, stamp: f64) -> Vec<Output> {
+        self.rt.adopt(job, a, p.interpreted, p.outcome, &p.path);
+        self.outputs(p.grid, stamp)
+    }
+
+    fn outputs(&mut self, grid: OccupancyGrid, stamp: f64) -> Vec<Output> {
+        let rec = self.rt.nav.records.last().expect("a decision was recorded");
         self.report.decisions += 1;
         self.report.fallbacks += rec.fallback.is_some() as u64;
+        self.report.runtime = self.rt.stats.clone();
         let mut v = serde_json::to_value(rec).expect("decision records serialise");
         if let Some(o) = v.as_object_mut() {
             o.remove("latency_ms");
@@ -240,61 +351,31 @@ impl Session {
                 stamp,
                 json: v.to_string(),
             },
-            Output::ValueMap {
-                stamp,
-                grid: value_map(&self.nav.agent, stamp, &self.map_frame),
-            },
+            Output::ValueMap { stamp, grid },
             Output::Path {
                 stamp,
-                path: path(&self.nav.agent, stamp, &self.map_frame),
+                path: path(&self.rt.nav.agent, stamp, &self.map_frame),
             },
         ]
     }
 
-    /// One control tick at `now` (stream clock). Once the flagged target is reached the robot
-    /// brakes within its acceleration limits and then holds still.
-    pub fn tick(&mut self, now: f64) -> Output {
-        self.report.ticks += 1;
-        if self.started {
-            self.nav.check_progress(now as f32);
-        }
-        let out = self.nav.agent.control(now);
-        if out.watchdog.is_some() {
-            self.report.watchdog_trips += 1;
-        }
-        let cmd = if self.report.stopped || (self.started && self.nav.done()) {
-            if !self.report.stopped {
-                tracing::info!("target reached at t = {now:.3} s: stopping");
-            }
-            self.report.stopped = true;
-            self.nav.agent.controller.limits().decelerate(self.last_cmd)
-        } else {
-            out.twist
-        };
-        self.last_cmd = cmd;
-        if cmd.v == 0.0 && cmd.w == 0.0 {
-            self.report.zero_ticks += 1;
-        }
-        Output::CmdVel {
-            stamp: now,
-            v: cmd.v,
-            w: cmd.w,
-        }
+    pub fn map_frame(&self) -> &str {
+        &self.map_frame
     }
 }
 
 /// The fused value map over the explored window as an occupancy grid: 0..=100 = value, -1 =
 /// unseen. Row 0 is the window's south edge, as `nav_msgs/OccupancyGrid` has it.
-pub fn value_map(agent: &Agent, stamp: f64, frame_id: &str) -> OccupancyGrid {
-    let spec = agent.map.spec;
-    let w = agent.map.bounds();
+pub fn value_map(map: &WorldMap, values: &ValueMaps, stamp: f64, frame_id: &str) -> OccupancyGrid {
+    let spec = map.spec;
+    let w = map.bounds();
     let (rows, cols) = (w.rows(), w.cols());
     let mut data = Vec::with_capacity(rows * cols);
     for r in (w.r0..w.r1).rev() {
         for c in w.c0..w.c1 {
             let i = spec.index(r, c);
-            let v = if agent.map.is_seen(i) {
-                (agent.values.fused[i].clamp(0.0, 1.0) * 100.0).round() as i8
+            let v = if map.is_seen(i) {
+                (values.fused[i].clamp(0.0, 1.0) * 100.0).round() as i8
             } else {
                 -1
             };

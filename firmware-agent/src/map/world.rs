@@ -114,6 +114,26 @@ impl Clone for WorldMap {
             overflow: self.overflow,
         }
     }
+
+    /// Copies `o` into this map's buffers (no allocation when both hold arenas of one size: the
+    /// robot's decision thread plans on such a snapshot). The copy gets an epoch of its own.
+    fn clone_from(&mut self, o: &Self) {
+        self.spec = o.spec;
+        self.evidence.clone_from(&o.evidence);
+        self.seen.clone_from(&o.seen);
+        self.object.clone_from(&o.object);
+        self.visited.clone_from(&o.visited);
+        self.visited_log.clone_from(&o.visited_log);
+        self.epoch = next_epoch();
+        self.objects.clone_from(&o.objects);
+        self.max_objects = o.max_objects;
+        self.min_object_frames = o.min_object_frames;
+        self.labels.clone_from(&o.labels);
+        self.trajectory.clone_from(&o.trajectory);
+        self.traj_head = o.traj_head;
+        self.bounds = o.bounds;
+        self.overflow = o.overflow;
+    }
 }
 
 impl WorldMap {

@@ -1,7 +1,7 @@
 //! Pixel rays and the camera pose, precomputed so that a frame costs one multiply-add per point.
 
 use crate::config::CameraConfig;
-use crate::values::Pose2;
+use crate::geom::Pose2;
 use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 /// Strided pixel rays in the optical frame, plus the fixed base → optical transform.

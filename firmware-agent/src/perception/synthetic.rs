@@ -4,7 +4,7 @@
 
 use super::Projector;
 use crate::config::CameraConfig;
-use crate::values::Pose2;
+use crate::geom::Pose2;
 
 /// An axis-aligned box `[min, max]` with a label index (1-based into the frame's label list).
 #[derive(Debug, Clone, Copy)]

@@ -172,6 +172,10 @@ impl AStar {
     }
 
     /// New episode: same grid size, possibly a new origin.
+    pub fn spec(&self) -> GridSpec {
+        self.spec
+    }
+
     pub fn reset(&mut self, spec: GridSpec) {
         assert_eq!(
             (spec.rows, spec.cols),

@@ -6,8 +6,9 @@
 //! `Approach`: 0 everywhere (the semantic map leads). The robot's own cell has no bearing and gets 0.
 
 use super::cells::{NAVIGABLE, OBSTACLE};
-use super::{mark_bearing, Cone, Pose2, Written};
+use super::{mark_bearing, Written};
 use crate::dcon::NavAction;
+use crate::geom::{Cone, Pose2};
 use crate::map::{GridSpec, Window};
 use std::f32::consts::FRAC_PI_4;
 

@@ -7,7 +7,8 @@
 //! nearest the robot, then row-major order. [`argmax_where`] takes the argmax over a subset
 //! (an Approach's cells near the landmark) with the same tie-break.
 
-use super::{Pose2, ValueMaps, Waypoint, Weights, REFERENCE_CLIP, REFERENCE_OBSTACLE_CLEARANCE_M};
+use super::{ValueMaps, Waypoint, Weights, REFERENCE_CLIP, REFERENCE_OBSTACLE_CLEARANCE_M};
+use crate::geom::Pose2;
 use crate::map::{GridSpec, Window};
 
 /// Writes the fused map over `win`, per row the largest value over the row's reachable cells into

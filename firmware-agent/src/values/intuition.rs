@@ -2,7 +2,8 @@
 //! multimodal model picked, i.e. bearing within ±HFOV/2 (inclusive) of the view's yaw and distance from
 //! the robot at most the depth range. No choice (or `Stop`) gives 0 everywhere.
 
-use super::{mark_bearing, Cone, IntuitionCone, Pose2, Written};
+use super::{mark_bearing, IntuitionCone, Written};
+use crate::geom::{Cone, Pose2};
 use crate::map::{Cell, GridSpec, Window};
 
 /// The grid cell nearest a robot that stands off the grid (`None` for a non-finite pose); cells

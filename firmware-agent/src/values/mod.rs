@@ -19,17 +19,10 @@ pub mod trajectory;
 
 use crate::config::ValueProfile;
 use crate::dcon::NavAction;
+use crate::geom::Pose2;
 use crate::map::{GridSpec, LabelId, Window, WorldMap};
 pub use crate::plan::Footprint;
 use edt::EdtScratch;
-
-/// A planar pose in the map frame (REP-103: x forward/east, y left/north, yaw counter-clockwise).
-#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
-pub struct Pose2 {
-    pub x: f32,
-    pub y: f32,
-    pub yaw: f32,
-}
 
 /// The view direction the multimodal model picked, as a cone on the floor.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -558,56 +551,10 @@ pub(crate) fn mark_bearing(
     }
 }
 
-/// A cone on the floor with apex at the robot: bearings within `half` (inclusive, with a 1e-5 rad
-/// slack for cells exactly on the edge) of `centre`. Tested with dot products, not `atan2`:
-/// for `half ≤ π/2` a vector `v` is inside iff `v·u ≥ 0` and `(v·u)² ≥ cos²(half)·|v|²`.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Cone {
-    ux: f32,
-    uy: f32,
-    cos_half: f32,
-}
-
-impl Cone {
-    pub(crate) fn new(centre: f32, half: f32) -> Self {
-        Self {
-            ux: centre.cos(),
-            uy: centre.sin(),
-            cos_half: (half + 1e-5).min(std::f32::consts::PI).cos(),
-        }
-    }
-
-    #[inline]
-    pub(crate) fn contains(&self, dx: f32, dy: f32) -> bool {
-        let dot = dx * self.ux + dy * self.uy;
-        let k = self.cos_half * self.cos_half * (dx * dx + dy * dy);
-        // Both forms evaluated, no branch: this runs per cell inside vectorised row loops.
-        let narrow = (dot >= 0.0) & (dot * dot >= k);
-        let wide = (dot >= 0.0) | (dot * dot <= k);
-        if self.cos_half >= 0.0 {
-            narrow
-        } else {
-            wide
-        }
-    }
-}
-
-/// Wraps an angle to (-π, π].
-#[inline]
-pub fn wrap_angle(a: f32) -> f32 {
-    use std::f32::consts::{PI, TAU};
-    let mut a = a % TAU;
-    if a > PI {
-        a -= TAU;
-    } else if a <= -PI {
-        a += TAU;
-    }
-    a
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geom::{wrap_angle, Cone};
 
     /// One `ValueMaps` kept over a sequence of decisions — actions, landmark or none, intuition or
     /// none, an approach radius, a growing window — gives exactly the maps and the waypoint of a

@@ -23,7 +23,7 @@ pub fn write_decision_maps(agent: &Agent, dir: &Path, k: usize, which: MapPictur
         tracing::warn!("cannot create {}: {e}", dir.display());
         return;
     }
-    let v = &agent.values;
+    let v = &agent.planning.values;
     let spec = agent.map.spec;
     let robot = spec.cell_of(agent.pose().x, agent.pose().y);
     let waypoint = agent

@@ -3,8 +3,8 @@
 
 use instructnav_agent::config::AgentConfig;
 use instructnav_agent::frame::{DepthView, Frame, Semantics};
+use instructnav_agent::geom::Pose2;
 use instructnav_agent::perception::synthetic::{BoxRoom, LabelledBox};
-use instructnav_agent::values::Pose2;
 
 pub const LABELS: [&str; 2] = ["sofa", "tv_monitor"];
 

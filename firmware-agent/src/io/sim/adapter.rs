@@ -9,8 +9,8 @@
 
 use crate::config::AgentConfig;
 use crate::frame::{DepthView, Detection, Frame, Semantics};
+use crate::geom::Pose2;
 use crate::perception::boxes::OwnedDetection;
-use crate::values::Pose2;
 use instructnav_sim::render::Frame as SimFrame;
 use instructnav_sim::robot::RobotState;
 use instructnav_sim::SimConfig;

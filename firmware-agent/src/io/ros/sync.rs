@@ -12,200 +12,13 @@
 //!
 //! Every drop is counted in [`IngestStats`]; every rejection is an [`IngestError`] naming the topic.
 
-use crate::config::{AgentConfig, RosConfig, SemanticsSource};
+use super::decode::{decode, IngestError};
+use super::topics::{Input, TopicMap};
+use crate::config::{AgentConfig, SemanticsSource};
 use crate::frame::{DepthView, Detection, Frame, Semantics};
-use crate::io::cdr;
-use crate::io::msgs::{
-    CameraInfo, Detection2DArray, Image, Odometry, RosMessage, StringMsg, TfMessage,
-};
-use crate::values::Pose2;
+use crate::geom::Pose2;
+use crate::io::ros::msgs::{Detection2DArray, Image};
 use std::collections::VecDeque;
-
-/// What a subscribed topic carries.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum InputKind {
-    Rgb,
-    Depth,
-    CameraInfo,
-    Odom,
-    Tf,
-    TfStatic,
-    Detections,
-    Labels,
-    LabelNames,
-    Instruction,
-}
-
-impl InputKind {
-    /// The ROS 2 type the topic must carry.
-    pub fn type_name(self) -> &'static str {
-        match self {
-            InputKind::Rgb | InputKind::Depth | InputKind::Labels => Image::TYPE,
-            InputKind::CameraInfo => CameraInfo::TYPE,
-            InputKind::Odom => Odometry::TYPE,
-            InputKind::Tf | InputKind::TfStatic => TfMessage::TYPE,
-            InputKind::Detections => Detection2DArray::TYPE,
-            InputKind::LabelNames | InputKind::Instruction => StringMsg::TYPE,
-        }
-    }
-}
-
-/// Whether a recorded type name means `want` (`pkg/msg/Type`); also accepts `pkg/Type` and the
-/// DDS spelling `pkg::msg::dds_::Type_`, as other tools write them.
-pub fn same_type(recorded: &str, want: &str) -> bool {
-    let norm = |s: &str| {
-        s.replace("::msg::dds_::", "/msg/")
-            .trim_end_matches('_')
-            .replacen("/msg/", "/", 1)
-    };
-    norm(recorded) == norm(want)
-}
-
-/// Topic → kind, from the robot file's `[ros.topics]`.
-#[derive(Debug, Clone)]
-pub struct TopicMap {
-    entries: Vec<(String, InputKind)>,
-}
-
-impl TopicMap {
-    pub fn from_config(ros: &RosConfig) -> Self {
-        let t = &ros.topics;
-        let mut entries = vec![
-            (ros.resolve(&t.rgb), InputKind::Rgb),
-            (ros.resolve(&t.depth), InputKind::Depth),
-            (ros.resolve(&t.camera_info), InputKind::CameraInfo),
-            (ros.resolve(&t.instruction), InputKind::Instruction),
-        ];
-        match ros.pose_source {
-            crate::config::PoseSource::Odom => {
-                entries.push((ros.resolve(&t.odom), InputKind::Odom))
-            }
-            crate::config::PoseSource::Tf => entries.push((ros.resolve(&t.tf), InputKind::Tf)),
-        }
-        entries.push((ros.resolve(&t.tf_static), InputKind::TfStatic));
-        match ros.semantics {
-            SemanticsSource::Labels => {
-                entries.push((ros.resolve(&t.labels), InputKind::Labels));
-                entries.push((ros.resolve(&t.label_names), InputKind::LabelNames));
-            }
-            SemanticsSource::Detections => {
-                entries.push((ros.resolve(&t.detections), InputKind::Detections))
-            }
-            SemanticsSource::None => {}
-        }
-        TopicMap { entries }
-    }
-
-    pub fn kind(&self, topic: &str) -> Option<InputKind> {
-        self.entries
-            .iter()
-            .find(|(t, _)| t == topic)
-            .map(|(_, k)| *k)
-    }
-
-    pub fn topic(&self, kind: InputKind) -> Option<&str> {
-        self.entries
-            .iter()
-            .find(|(_, k)| *k == kind)
-            .map(|(t, _)| t.as_str())
-    }
-
-    pub fn entries(&self) -> &[(String, InputKind)] {
-        &self.entries
-    }
-}
-
-/// A decoded input message. (Odometry's two 36-entry covariances make that variant large; an
-/// input is moved once from decoder to ingest, so boxing would only add an allocation.)
-#[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone)]
-pub enum Input {
-    Rgb(Image),
-    Depth(Image),
-    CameraInfo(CameraInfo),
-    Odom(Odometry),
-    Tf(TfMessage),
-    TfStatic(TfMessage),
-    Detections(Detection2DArray),
-    Labels(Image),
-    LabelNames(StringMsg),
-    Instruction(StringMsg),
-}
-
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum IngestError {
-    #[error("topic {topic}: message type {got} is not supported here (expected {want})")]
-    WrongType {
-        topic: String,
-        got: String,
-        want: &'static str,
-    },
-    #[error("topic {topic}: cannot decode {type_name}: {detail}")]
-    Decode {
-        topic: String,
-        type_name: &'static str,
-        detail: String,
-    },
-    #[error("topic {topic}: unsupported encoding `{encoding}` (expected {expected})")]
-    Encoding {
-        topic: String,
-        encoding: String,
-        expected: &'static str,
-    },
-    #[error("topic {topic}: image is {got_w}x{got_h} but {what} is {want_w}x{want_h}")]
-    Size {
-        topic: String,
-        got_w: u32,
-        got_h: u32,
-        what: &'static str,
-        want_w: u32,
-        want_h: u32,
-    },
-    #[error("topic {topic}: {len} data bytes do not hold {width}x{height} pixels at step {step}")]
-    DataLength {
-        topic: String,
-        len: usize,
-        width: u32,
-        height: u32,
-        step: u32,
-    },
-    #[error("topic {topic}: label names are not a JSON list of strings: {detail}")]
-    LabelNames { topic: String, detail: String },
-}
-
-/// The robot file's camera replaced by a `CameraInfo` (size and pinhole intrinsics `K`); the
-/// extrinsic and depth range stay. Errors name the topic.
-pub fn apply_camera_info(
-    cfg: &AgentConfig,
-    topic: &str,
-    info: &CameraInfo,
-) -> Result<AgentConfig, String> {
-    let k = info.k;
-    let ok = info.width > 0
-        && info.height > 0
-        && k[0].is_finite()
-        && k[0] > 0.0
-        && k[4].is_finite()
-        && k[4] > 0.0
-        && k[2].is_finite()
-        && k[5].is_finite();
-    if !ok {
-        return Err(format!(
-            "topic {topic}: CameraInfo {}x{} with K = {k:?} is not a usable pinhole camera",
-            info.width, info.height
-        ));
-    }
-    let mut c = cfg.clone();
-    c.camera.width = info.width as usize;
-    c.camera.height = info.height as usize;
-    c.camera.fx = k[0] as f32;
-    c.camera.fy = k[4] as f32;
-    c.camera.cx = k[2] as f32;
-    c.camera.cy = k[5] as f32;
-    c.validate().map_err(|e| format!("topic {topic}: {e}"))?;
-    Ok(c)
-}
 
 /// Every pixel of `img` (rows `step` bytes apart, `N` bytes per pixel) through `f`.
 fn pixels<T, const N: usize>(img: &Image, step: usize, f: impl Fn(&[u8; N]) -> T) -> Vec<T> {
@@ -219,42 +32,6 @@ fn pixels<T, const N: usize>(img: &Image, step: usize, f: impl Fn(&[u8; N]) -> T
         );
     }
     out
-}
-
-/// Decodes a serialized message of `kind` recorded with `type_name`.
-pub fn decode(
-    kind: InputKind,
-    topic: &str,
-    type_name: &str,
-    data: &[u8],
-) -> Result<Input, IngestError> {
-    let want = kind.type_name();
-    if !same_type(type_name, want) {
-        return Err(IngestError::WrongType {
-            topic: topic.to_string(),
-            got: type_name.to_string(),
-            want,
-        });
-    }
-    fn de<M: RosMessage>(topic: &str, data: &[u8]) -> Result<M, IngestError> {
-        cdr::decode(data).map_err(|e| IngestError::Decode {
-            topic: topic.to_string(),
-            type_name: M::TYPE,
-            detail: e.to_string(),
-        })
-    }
-    Ok(match kind {
-        InputKind::Rgb => Input::Rgb(de(topic, data)?),
-        InputKind::Depth => Input::Depth(de(topic, data)?),
-        InputKind::CameraInfo => Input::CameraInfo(de(topic, data)?),
-        InputKind::Odom => Input::Odom(de(topic, data)?),
-        InputKind::Tf => Input::Tf(de(topic, data)?),
-        InputKind::TfStatic => Input::TfStatic(de(topic, data)?),
-        InputKind::Detections => Input::Detections(de(topic, data)?),
-        InputKind::Labels => Input::Labels(de(topic, data)?),
-        InputKind::LabelNames => Input::LabelNames(de(topic, data)?),
-        InputKind::Instruction => Input::Instruction(de(topic, data)?),
-    })
 }
 
 /// Depth pixels, owned.
@@ -571,7 +348,7 @@ impl Ingest {
             }
             let dt = t - lt;
             let d = ((pose.x - lp.x) as f64).hypot((pose.y - lp.y) as f64);
-            let dyaw = crate::values::wrap_angle(pose.yaw - lp.yaw).abs() as f64;
+            let dyaw = crate::geom::wrap_angle(pose.yaw - lp.yaw).abs() as f64;
             jump = d > 0.25 + self.max_v * dt || dyaw > 0.5 + self.max_w * dt;
             if jump {
                 self.stats.pose_jumps += 1;
@@ -601,7 +378,7 @@ impl Ingest {
                 Some(Pose2 {
                     x: p0.x + a * (p1.x - p0.x),
                     y: p0.y + a * (p1.y - p0.y),
-                    yaw: p0.yaw + a * crate::values::wrap_angle(p1.yaw - p0.yaw),
+                    yaw: p0.yaw + a * crate::geom::wrap_angle(p1.yaw - p0.yaw),
                 })
             }
             _ => [before, after]
@@ -795,5 +572,135 @@ impl Ingest {
                 )
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::SemanticsSource;
+    use crate::io::ros::msgs::{Header, Image, Odometry, StringMsg};
+
+    fn cfg(semantics: SemanticsSource) -> AgentConfig {
+        let mut c = AgentConfig::embedded();
+        c.camera.width = 4;
+        c.camera.height = 3;
+        c.ros.semantics = semantics;
+        c
+    }
+
+    fn topic(c: &AgentConfig, t: &str) -> String {
+        c.ros.resolve(t)
+    }
+
+    /// A 4 x 3 `16UC1` depth image of 1 m, or a `mono16` label image of label 1.
+    fn image(t: f64, encoding: &str, value: u16) -> Image {
+        Image {
+            header: Header::new(t, "oakd"),
+            height: 3,
+            width: 4,
+            encoding: encoding.into(),
+            is_bigendian: 0,
+            step: 8,
+            data: value.to_le_bytes().repeat(12),
+        }
+    }
+
+    fn odom(t: f64, x: f64) -> Odometry {
+        let mut o = Odometry {
+            header: Header::new(t, "odom"),
+            child_frame_id: "base_link".into(),
+            ..Default::default()
+        };
+        o.pose.pose.position.x = x;
+        o
+    }
+
+    fn frames(items: Vec<Ingested>) -> Vec<OwnedFrame> {
+        items
+            .into_iter()
+            .filter_map(|i| match i {
+                Ingested::Frame(f) => Some(*f),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// The pose at a frame's stamp is interpolated between the odometry samples around it; a
+    /// frame with no pose within 0.1 s is dropped and counted.
+    #[test]
+    fn the_pose_of_a_frame_is_interpolated_from_odometry() {
+        let c = cfg(SemanticsSource::None);
+        let (d, o) = (
+            topic(&c, &c.ros.topics.depth),
+            topic(&c, &c.ros.topics.odom),
+        );
+        let mut ing = Ingest::new(&c);
+        ing.push(&o, Input::Odom(odom(10.0, 0.0))).unwrap();
+        ing.push(&o, Input::Odom(odom(10.1, 0.05))).unwrap();
+        let got = frames(
+            ing.push(&d, Input::Depth(image(10.06, "16UC1", 1000)))
+                .unwrap(),
+        );
+        assert_eq!(got.len(), 1);
+        assert!((got[0].pose.x - 0.03).abs() < 1e-4, "{:?}", got[0].pose);
+        // 0.5 s after the last pose: no pose for it.
+        let late = frames(
+            ing.push(&d, Input::Depth(image(10.6, "16UC1", 1000)))
+                .unwrap(),
+        );
+        assert!(late.is_empty());
+        assert_eq!(ing.stats.frames_without_pose, 1);
+    }
+
+    /// Depth is paired with the label image of its stamp (±1 ms), whichever comes first; a depth
+    /// image whose semantics never come is used without them once the stream is past the sync
+    /// tolerance, and counted.
+    #[test]
+    fn depth_pairs_with_the_semantics_of_its_stamp() {
+        let c = cfg(SemanticsSource::Labels);
+        let t = |name: &str| topic(&c, name);
+        let (d, l, n, o) = (
+            t(&c.ros.topics.depth),
+            t(&c.ros.topics.labels),
+            t(&c.ros.topics.label_names),
+            t(&c.ros.topics.odom),
+        );
+        let mut ing = Ingest::new(&c);
+        let names = StringMsg {
+            data: "[\"sofa\"]".into(),
+        };
+        ing.push(&n, Input::LabelNames(names)).unwrap();
+        for k in 0..=20 {
+            ing.push(&o, Input::Odom(odom(20.0 + k as f64 * 0.1, 0.0)))
+                .unwrap();
+        }
+        // Labels first, depth 0.5 ms later: one frame, with the labels.
+        assert!(frames(
+            ing.push(&l, Input::Labels(image(20.2, "mono16", 1)))
+                .unwrap()
+        )
+        .is_empty());
+        let got = frames(
+            ing.push(&d, Input::Depth(image(20.2005, "16UC1", 1000)))
+                .unwrap(),
+        );
+        assert_eq!(got.len(), 1);
+        assert_eq!(got[0].labels.as_deref(), Some(&[1u16; 12][..]));
+        assert_eq!(got[0].label_names, ["sofa"]);
+        // Depth whose labels never come: held, then used without them when the stream moves on.
+        assert!(frames(
+            ing.push(&d, Input::Depth(image(20.5, "16UC1", 1000)))
+                .unwrap()
+        )
+        .is_empty());
+        let later = 20.5 + c.ros.sync_tolerance_s as f64 + 0.05;
+        let got = frames(
+            ing.push(&d, Input::Depth(image(later, "16UC1", 1000)))
+                .unwrap(),
+        );
+        assert_eq!(got.len(), 1, "the held frame is released");
+        assert!(got[0].labels.is_none());
+        assert_eq!(ing.stats.frames_without_semantics, 1);
     }
 }

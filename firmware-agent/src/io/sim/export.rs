@@ -7,8 +7,8 @@
 //! Stamps start at [`CLOCK_BASE_S`] so no message has the "unset" time 0.
 
 use crate::config::{AgentConfig, RosConfig};
-use crate::io::bag::{BagError, BagWriter};
-use crate::io::msgs::*;
+use crate::io::mcap::bag::{BagError, BagWriter};
+use crate::io::ros::msgs::*;
 use instructnav_sim::policy::Command;
 use instructnav_sim::render::{render, Frame as SimFrame};
 use instructnav_sim::robot::RobotState;

@@ -1,26 +1,33 @@
 //! The ROS 2 node (`instructnav run`): ros2-client over RustDDS, no ROS installation.
 //!
-//! Runtime: one loop thread owns the [`Session`] (mapping, applying decisions, control) and a
-//! worker thread owns the planner. The loop drains the subscriptions, ticks control on an absolute
-//! 20 Hz schedule, and hands a due decision to the worker; it never waits for an answer. A decision
-//! not answered within `ros.decision_deadline_s` is completed as a planner failure (Explore; the
-//! fallback is logged and published); its late answer is discarded and, the worker being free
-//! again, a fresh decision is taken at once (trigger `after_late_answer`). Until the first `CameraInfo`
+//! Runtime: three threads. The loop thread owns the [`Session`] (ingest, mapping, the runtime's
+//! look-around and triggers, control): it drains the subscriptions and ticks control on an
+//! absolute 20 Hz schedule, and never waits for a decision. The answer thread owns the
+//! [`Answerer`] (the DCoN planner, then the intuition model given the DCoN step, and the landmark
+//! alignment). The planning thread owns a second [`PlanningCore`] and plans each answer (value maps,
+//! waypoint, A*) on a snapshot of the map copied when the answer arrived; the loop then adopts the
+//! path, so the 10–30 ms of a decision's value maps never delay a control tick. A decision not
+//! answered within `ros.decision_deadline_s` is planned as a planner failure (Explore; the
+//! fallback is logged and published); its late answer is discarded and, the answer thread being
+//! free again, a fresh decision is taken at once (trigger `after_late_answer`). Until the first `CameraInfo`
 //! arrives (at most [`CAMERA_INFO_WAIT_S`]; then the robot file's camera) the node holds the robot
 //! still with zero commands. Sensor topics are best-effort; commands and decisions reliable; the
 //! instruction and label names reliable and transient-local (latched), so late joiners get them.
 //!
 //! Clock: the system clock (ROS time without `use_sim_time`); sensor stamps must be on it.
 
+use super::qos::{command_qos, latched_qos, sensor_qos};
+use crate::agent::PlanningCore;
 use crate::config::AgentConfig;
-use crate::dcon::planner::Planner;
-use crate::io::bag::{BagError, BagWriter};
-use crate::io::ingest::{apply_camera_info, Input, InputKind, TopicMap};
-use crate::io::msgs::*;
-use crate::io::replay::write_output;
-use crate::io::session::{Output, Session, SessionReport};
-use crate::navigator::PendingDecision;
-use ros2_client::qos::{Durability, History, WhenFull};
+use crate::io::mcap::bag::{BagError, BagWriter};
+use crate::io::mcap::outputs::write_output;
+use crate::io::ros::decode::apply_camera_info;
+use crate::io::ros::msgs::*;
+use crate::io::ros::topics::{Input, InputKind, TopicMap};
+use crate::io::session::{value_map, Output, Planned, Session, SessionReport, Ticked};
+use crate::map::WorldMap;
+use crate::runtime::decision::{interpret, plan_interpreted};
+use crate::runtime::{Answered, Answerer, DecisionJob, Event, IntuitionUse};
 use ros2_client::{
     Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
     Subscription,
@@ -51,8 +58,9 @@ fn create_err(what: impl Into<String>) -> impl FnOnce(String) -> RosError {
     move |detail| RosError::Create { what, detail }
 }
 
-/// Builds the planner on the worker thread (planners need not be `Send`).
-pub type PlannerFactory = Box<dyn FnOnce() -> Result<Box<dyn Planner>, String> + Send>;
+/// Builds the answerer (planner, intuition model, embedder) on the answer thread (planners need
+/// not be `Send`).
+pub type AnswererFactory = Box<dyn FnOnce() -> Result<Answerer, String> + Send>;
 
 pub struct NodeOptions2 {
     pub instruction: Option<String>,
@@ -60,6 +68,22 @@ pub struct NodeOptions2 {
     pub record: Option<PathBuf>,
     /// Set to stop the node (Ctrl-C handler, tests).
     pub stop: Arc<AtomicBool>,
+    /// Views shown to the intuition model, when the answerer has one (the look-around keeps them).
+    pub intuition_views: Option<usize>,
+    /// Fault injection: the planning thread sleeps this long before each plan (a slow decision).
+    pub plan_delay: Duration,
+}
+
+impl NodeOptions2 {
+    pub fn new(instruction: Option<String>, stop: Arc<AtomicBool>) -> Self {
+        NodeOptions2 {
+            instruction,
+            record: None,
+            stop,
+            intuition_views: None,
+            plan_delay: Duration::ZERO,
+        }
+    }
 }
 
 /// Seconds on the system clock.
@@ -103,28 +127,6 @@ pub fn node(ctx: &Context, namespace: &str, name: &str) -> Result<Node, RosError
     // Ends when the node is dropped (its stop channel closes).
     std::thread::spawn(move || futures::executor::block_on(spinner.spin()));
     Ok(node)
-}
-
-/// QoS for a kind of topic.
-pub fn sensor_qos() -> QosProfile {
-    QosProfile::subscription_default()
-        .reliability_best_effort()
-        .durability(Durability::Volatile)
-        .history(History::KeepLast { depth: 5 })
-}
-
-pub fn command_qos() -> QosProfile {
-    QosProfile::publisher_default()
-        .reliability_reliable(WhenFull::DEFAULT)
-        .durability(Durability::Volatile)
-        .history(History::KeepLast { depth: 10 })
-}
-
-pub fn latched_qos() -> QosProfile {
-    QosProfile::publisher_default()
-        .reliability_reliable(WhenFull::DEFAULT)
-        .durability(Durability::TransientLocal)
-        .history(History::KeepLast { depth: 1 })
 }
 
 /// `pkg/msg/Type` → ros2-client's type name.
@@ -311,43 +313,32 @@ impl Outputs {
     }
 }
 
-/// The decision worker: answers requests in order on its own thread.
+/// The answer thread: answers jobs in order.
 struct Worker {
-    tx: mpsc::Sender<(u64, PendingDecision)>,
-    rx: mpsc::Receiver<(u64, Result<String, String>, f64)>,
+    tx: mpsc::Sender<(u64, Box<DecisionJob>)>,
+    rx: mpsc::Receiver<(u64, Box<DecisionJob>, Answered)>,
     name: String,
 }
 
 impl Worker {
-    fn start(factory: PlannerFactory) -> Result<Worker, RosError> {
-        let (tx, jobs) = mpsc::channel::<(u64, PendingDecision)>();
+    fn start(factory: AnswererFactory) -> Result<Worker, RosError> {
+        let (tx, jobs) = mpsc::channel::<(u64, Box<DecisionJob>)>();
         let (answers, rx) = mpsc::channel();
         let (ready_tx, ready) = mpsc::channel();
         std::thread::spawn(move || {
-            let mut planner = match factory() {
-                Ok(p) => {
-                    let _ = ready_tx.send(Ok(p.name()));
-                    p
+            let mut answerer = match factory() {
+                Ok(a) => {
+                    let _ = ready_tx.send(Ok(a.planner.name()));
+                    a
                 }
                 Err(e) => {
                     let _ = ready_tx.send(Err(e));
                     return;
                 }
             };
-            let mut instruction = None;
-            for (id, p) in jobs {
-                if instruction.as_ref() != Some(&p.request.instruction) {
-                    planner.reset(&p.request.instruction);
-                    instruction = Some(p.request.instruction.clone());
-                }
-                let t0 = Instant::now();
-                let a = planner
-                    .answer(&p.request, &p.prompt)
-                    .map_err(|e| e.to_string());
-                if answers
-                    .send((id, a, t0.elapsed().as_secs_f64() * 1e3))
-                    .is_err()
-                {
+            for (id, job) in jobs {
+                let a = answerer.answer(&job);
+                if answers.send((id, job, a)).is_err() {
                     break;
                 }
             }
@@ -360,12 +351,91 @@ impl Worker {
     }
 }
 
-/// Runs the agent node until `opts.stop` is set; returns the run's report.
+/// A plan to make on the planning thread: the answer, the map snapshot (returned with the plan, so
+/// its buffers are reused) and the pose to plan from.
+struct PlanJob {
+    job: Box<DecisionJob>,
+    answered: Answered,
+    map: Box<WorldMap>,
+    pose: crate::geom::Pose2,
+    stamp: f64,
+}
+
+struct PlanDone {
+    job: Box<DecisionJob>,
+    answered: Answered,
+    planned: Planned,
+    map: Box<WorldMap>,
+    plan_ms: f64,
+}
+
+/// The planning thread: a planning core of its own, plans on snapshots.
+fn start_planning(
+    cfg: &AgentConfig,
+    spec: crate::map::GridSpec,
+    weights_from: &crate::Agent,
+    delay: Duration,
+) -> (mpsc::Sender<PlanJob>, mpsc::Receiver<PlanDone>) {
+    let (tx, jobs) = mpsc::channel::<PlanJob>();
+    let (done_tx, done) = mpsc::channel();
+    let mut core = PlanningCore::new(cfg, spec);
+    core.set_weights(weights_from.planning.weights());
+    let frame = cfg.ros.odom_frame.clone();
+    std::thread::spawn(move || {
+        for p in jobs {
+            if !delay.is_zero() {
+                std::thread::sleep(delay);
+            }
+            let t0 = Instant::now();
+            let mut i = p.answered.interpreted.clone();
+            let outcome = plan_interpreted(&mut i, p.answered.intuition_yaw, |d| {
+                core.plan(&p.map, p.pose, d)
+            });
+            let planned = Planned {
+                interpreted: i,
+                outcome,
+                path: core.path().to_vec(),
+                grid: value_map(&p.map, &core.values, p.stamp, &frame),
+            };
+            let plan_ms = t0.elapsed().as_secs_f64() * 1e3;
+            let d = PlanDone {
+                job: p.job,
+                answered: p.answered,
+                planned,
+                map: p.map,
+                plan_ms,
+            };
+            if done_tx.send(d).is_err() {
+                break;
+            }
+        }
+    });
+    (tx, done)
+}
+
+/// Wall-clock figures of the node's loop (reported at the end of the run).
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct NodeTimings {
+    /// Per control tick: the loop's work for it (tick and any adoption), ms.
+    pub tick_ms: Vec<f64>,
+    /// Gaps between consecutive published `cmd_vel`, ms.
+    pub cmd_gap_ms: Vec<f64>,
+    /// Per decision: the map snapshot copy on the loop thread, ms.
+    pub snapshot_ms: Vec<f64>,
+    /// Per decision: value maps and A* on the planning thread, ms.
+    pub plan_ms: Vec<f64>,
+    /// Per decision: dispatch to adoption, ms.
+    pub decision_ms: Vec<f64>,
+    /// Per frame: `Agent::observe` on the loop thread, ms.
+    pub observe_ms: Vec<f64>,
+}
+
+/// Runs the agent node until `opts.stop` is set; returns the run's report and loop timings.
 pub fn run_node(
     cfg: &AgentConfig,
-    planner: PlannerFactory,
+    answerer: AnswererFactory,
     opts: NodeOptions2,
-) -> Result<SessionReport, RosError> {
+) -> Result<(SessionReport, NodeTimings), RosError> {
     let ctx = context(cfg)?;
     let mut node = node(&ctx, &cfg.ros.namespace, &cfg.ros.node_name)?;
     let topics = TopicMap::from_config(&cfg.ros);
@@ -374,7 +444,7 @@ pub fn run_node(
         subs.push(Sub::create(&mut node, *kind, topic)?);
     }
     let outputs = Outputs::new(&mut node, cfg)?;
-    let worker = Worker::start(planner)?;
+    let worker = Worker::start(answerer)?;
     let mut recorder = match &opts.record {
         Some(f) => Some(BagWriter::create(f)?),
         None => None,
@@ -428,10 +498,29 @@ pub fn run_node(
     }
     let cfg = camera.unwrap_or_else(|| cfg.clone());
     let mut session = Session::new(&cfg, opts.instruction.clone())?;
+    if let Some(n) = opts.intuition_views {
+        session
+            .set_intuition(IntuitionUse::Model, n)
+            .map_err(RosError::Planner)?;
+    }
+    let (plan_tx, plan_rx) = start_planning(
+        &cfg,
+        session.nav().agent.map.spec,
+        &session.nav().agent,
+        opts.plan_delay,
+    );
+    // The snapshot the planning thread plans on; it travels there and back.
+    let mut spare: Option<Box<WorldMap>> = Some(Box::new(session.nav().agent.map.clone()));
     let deadline = cfg.ros.decision_deadline_s as f64;
-    let mut inflight: Option<(u64, PendingDecision, f64)> = None;
+    // The decision out: its id, when it was sent, and whether it is being planned (answered or
+    // fallen back) rather than answered.
+    let mut inflight: Option<(u64, f64, bool)> = None;
+    let mut pending_job: Option<Box<DecisionJob>> = None;
     let mut next_id = 0u64;
     let mut worker_busy = false;
+    let mut late_after_plan = false;
+    let mut timings = NodeTimings::default();
+    let mut last_cmd_wall: Option<Instant> = None;
     let mut inbox: Vec<(String, Input)> = early;
     while !opts.stop.load(Ordering::SeqCst) {
         for s in &subs {
@@ -448,50 +537,121 @@ pub fn run_node(
             session.input(&topic, input);
         }
         let mut out = Vec::new();
+        // Answers: the one awaited goes to the planning thread with a fresh snapshot; a late one
+        // (its decision already fell back at the deadline) frees the worker, and a fresh decision
+        // is taken at once.
+        let mut to_plan: Option<(Box<DecisionJob>, Answered)> = None;
+        while let Ok((aid, job, a)) = worker.rx.try_recv() {
+            worker_busy = false;
+            match inflight {
+                Some((id, _, false)) if id == aid => {
+                    pending_job = None;
+                    to_plan = Some((job, a));
+                }
+                _ => {
+                    tracing::info!(
+                        "late answer ({:.0} ms) discarded; deciding again",
+                        a.latency_ms
+                    );
+                    if inflight.is_some_and(|f| f.2) {
+                        // The fallback is still being planned: its adoption would clear the
+                        // re-plan, so it is reported after.
+                        late_after_plan = true;
+                    } else {
+                        session.nav_mut().report(Event::LateAnswer);
+                    }
+                }
+            }
+        }
+        if let Some((_, sent, false)) = inflight {
+            if now - sent > deadline && to_plan.is_none() {
+                if let Some(job) = pending_job.take() {
+                    let e = format!("no answer within the {deadline} s deadline");
+                    tracing::warn!("decision fell back to Explore: {e}");
+                    let err = crate::dcon::planner::PlannerError::Failed {
+                        name: worker.name.clone(),
+                        message: e,
+                    };
+                    let answered = Answered {
+                        interpreted: interpret(Err(err), &job.pending.request.observed, None),
+                        latency_ms: (now - sent) * 1e3,
+                        who: (worker.name.clone(), false),
+                        intuition: None,
+                        intuition_yaw: None,
+                    };
+                    to_plan = Some((job, answered));
+                }
+            }
+        }
+        if let Some((job, answered)) = to_plan {
+            let mut map = spare
+                .take()
+                .expect("the snapshot is home while nothing is planned");
+            let t0 = Instant::now();
+            (*map).clone_from(&session.nav().agent.map);
+            timings.snapshot_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+            let pose = session.nav().agent.pose();
+            if let Some(f) = inflight.as_mut() {
+                f.2 = true;
+            }
+            if plan_tx
+                .send(PlanJob {
+                    job,
+                    answered,
+                    map,
+                    pose,
+                    stamp: now,
+                })
+                .is_err()
+            {
+                return Err(RosError::Planner("the planning thread ended".into()));
+            }
+        }
+        let t_work = Instant::now();
+        let mut ticked = false;
         if now >= next_tick {
-            out.push(session.tick(now));
+            ticked = true;
+            session.rt.hold_decisions(worker_busy);
+            let cmd = match session.tick(now) {
+                Ticked::Cmd(o) => o,
+                Ticked::Decide(job) => {
+                    next_id += 1;
+                    if worker.tx.send((next_id, job.clone())).is_err() {
+                        return Err(RosError::Planner("the planner thread ended".into()));
+                    }
+                    worker_busy = true;
+                    pending_job = Some(job);
+                    inflight = Some((next_id, now, false));
+                    session.follow(now)
+                }
+            };
+            out.push(cmd);
             next_tick += period;
             if next_tick < now {
                 // Missed ticks are skipped, not bunched (the watchdog reports the overrun).
                 next_tick = now + period;
             }
         }
-        // Answers: the one awaited completes its decision; a late one (its decision already fell
-        // back at the deadline) frees the worker, and a fresh decision is taken at once.
-        while let Ok((aid, a, ms)) = worker.rx.try_recv() {
-            worker_busy = false;
-            match inflight.take() {
-                Some((id, p, _)) if id == aid => {
-                    let who = (worker.name.clone(), false);
-                    out.extend(session.complete(p, a, ms, who, now));
-                }
-                other => {
-                    inflight = other;
-                    tracing::info!("late answer ({ms:.0} ms) discarded; deciding again");
-                    session.nav.replan = Some("after_late_answer");
-                }
+        while let Ok(d) = plan_rx.try_recv() {
+            let sent = inflight.take().map_or(now, |f| f.1);
+            timings.plan_ms.push(d.plan_ms);
+            timings.decision_ms.push((now_s() - sent) * 1e3);
+            spare = Some(d.map);
+            out.extend(session.adopt(*d.job, d.answered, d.planned, now));
+            if std::mem::take(&mut late_after_plan) {
+                session.nav_mut().report(Event::LateAnswer);
             }
         }
-        if let Some((_, _, sent)) = &inflight {
-            if now - sent > deadline {
-                let (_, p, sent) = inflight.take().expect("in flight");
-                let e = format!("no answer within the {deadline} s deadline");
-                tracing::warn!("decision fell back to Explore: {e}");
-                let who = (worker.name.clone(), false);
-                out.extend(session.complete(p, Err(e), (now - sent) * 1e3, who, now));
-            }
-        }
-        if inflight.is_none() && !worker_busy {
-            if let Some(p) = session.due(now) {
-                next_id += 1;
-                if worker.tx.send((next_id, p.clone())).is_err() {
-                    return Err(RosError::Planner("the planner thread ended".into()));
-                }
-                worker_busy = true;
-                inflight = Some((next_id, p, now));
-            }
+        if ticked {
+            timings.tick_ms.push(t_work.elapsed().as_secs_f64() * 1e3);
         }
         for o in &out {
+            if matches!(o, Output::CmdVel { .. }) {
+                let t = Instant::now();
+                if let Some(p) = last_cmd_wall.replace(t) {
+                    timings.cmd_gap_ms.push((t - p).as_secs_f64() * 1e3);
+                }
+            }
             outputs.publish(o);
             if let Some(w) = recorder.as_mut() {
                 if let Err(e) = write_output(w, &cfg.ros, o) {
@@ -511,6 +671,6 @@ pub fn run_node(
         w.finish()?;
     }
     let mut report = session.report.clone();
-    report.observe_ms.clear();
-    Ok(report)
+    timings.observe_ms = std::mem::take(&mut report.observe_ms);
+    Ok((report, timings))
 }

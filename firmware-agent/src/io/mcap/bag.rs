@@ -10,8 +10,8 @@
 //! - a message on a channel that was never defined (its definition was in a skipped chunk and the
 //!   file has no summary) is reported and skipped.
 
-use crate::io::cdr;
-use crate::io::msgs::{schema, RosMessage};
+use crate::io::ros::cdr;
+use crate::io::ros::msgs::{schema, RosMessage};
 use mcap::records::Record;
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::fs::File;
@@ -537,7 +537,7 @@ impl Drop for BagWriter {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::io::msgs::{Header, Image, StringMsg, Twist, Vector3};
+    use crate::io::ros::msgs::{Header, Image, StringMsg, Twist, Vector3};
 
     /// `n` steps of a string, a twist and a 16 KB incompressible image: several chunks.
     fn sample(path: &Path, n: usize) {

@@ -51,7 +51,7 @@ pub fn decode<M: DeserializeOwned>(bytes: &[u8]) -> Result<M, CdrError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::io::msgs::*;
+    use crate::io::ros::msgs::*;
 
     #[test]
     fn string_layout_is_ros2() {

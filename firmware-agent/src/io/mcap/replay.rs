@@ -1,19 +1,23 @@
 //! `instructnav replay`: the agent open-loop on a recorded stream, lock-step on the recorded clock.
 //!
 //! Messages are taken in file order. Before each message, control ticks run for every tick time up
-//! to its log time (at `robot.control_rate_hz`); the message is ingested; a decision that is due is
-//! answered at once by the planner (the stream waits for it, so a slow model does not change the
-//! outcome). `cmd_vel`, decisions, value maps and paths go to the output MCAP, stamped with the
+//! to its log time (at `robot.control_rate_hz`), each through the one runtime the robot runs
+//! (look-around, triggers, bump and stall handling); a decision that falls due at a tick is
+//! answered at once by the planner and the intuition model (the stream waits for it, so a slow
+//! model does not change the outcome); then the message is ingested. The recorded robot does not
+//! obey our commands, so the look-around at the start usually ends on its timeout (recorded in the
+//! summary's `session.runtime.looks`) unless the recording turned in place. `cmd_vel`, decisions, value maps and paths go to the output MCAP, stamped with the
 //! recorded clock: with a deterministic planner (heuristic, cassette) the output file is the same
 //! byte for byte on every run. After the last message the control loop runs one more second, so
 //! the watchdog's stop at the end of a stream (or of a truncated file) is in the output.
 
-use crate::config::{AgentConfig, RosConfig};
-use crate::dcon::planner::Planner;
-use crate::io::bag::{Bag, BagError, BagItem, BagWriter};
-use crate::io::ingest::{apply_camera_info, decode, Input, InputKind, TopicMap};
-use crate::io::msgs::{Header, StringMsg, Twist, TwistStamped};
-use crate::io::session::{Output, Session, SessionReport};
+use crate::config::AgentConfig;
+use crate::io::mcap::bag::{Bag, BagError, BagItem, BagWriter};
+use crate::io::mcap::outputs::{output_name, write_output};
+use crate::io::ros::decode::{apply_camera_info, decode};
+use crate::io::ros::topics::{Input, InputKind, TopicMap};
+use crate::io::session::{Output, Session, SessionReport, Ticked};
+use crate::runtime::{Answerer, IntuitionUse};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -106,43 +110,6 @@ pub struct ReplaySummary {
     pub session: SessionReport,
 }
 
-/// Writes one output on its configured topic.
-pub fn write_output(w: &mut BagWriter, ros: &RosConfig, o: &Output) -> Result<(), BagError> {
-    let ns = |t: f64| (t.max(0.0) * 1e9).round() as u64;
-    let t = &ros.topics;
-    match o {
-        Output::CmdVel { stamp, v, w: wz } => {
-            let twist = Twist::planar(*v as f64, *wz as f64);
-            let topic = ros.resolve(&t.cmd_vel);
-            if ros.twist_stamped {
-                let msg = TwistStamped {
-                    header: Header::new(*stamp, &ros.base_frame),
-                    twist,
-                };
-                w.write(&topic, ns(*stamp), &msg)
-            } else {
-                w.write(&topic, ns(*stamp), &twist)
-            }
-        }
-        Output::Decision { stamp, json } => w.write(
-            &ros.resolve(&t.decision),
-            ns(*stamp),
-            &StringMsg { data: json.clone() },
-        ),
-        Output::ValueMap { stamp, grid } => w.write(&ros.resolve(&t.value_map), ns(*stamp), grid),
-        Output::Path { stamp, path } => w.write(&ros.resolve(&t.path), ns(*stamp), path),
-    }
-}
-
-fn output_name(o: &Output) -> &'static str {
-    match o {
-        Output::CmdVel { .. } => "cmd_vel",
-        Output::Decision { .. } => "decision",
-        Output::ValueMap { .. } => "value_map",
-        Output::Path { .. } => "path",
-    }
-}
-
 /// How to replay.
 #[derive(Clone)]
 pub struct ReplayOptions<'a> {
@@ -152,8 +119,8 @@ pub struct ReplayOptions<'a> {
     pub progress: Option<&'a indicatif::ProgressBar>,
     /// Each decision's value maps as PNGs into this directory.
     pub maps: Option<(&'a Path, crate::viz::MapPictures)>,
-    /// Embedding similarity for landmark alignment.
-    pub embedder: Option<crate::dcon::planner::SharedEmbedder>,
+    /// Views shown to the intuition model (4, 6 or 12), when the answerer has one.
+    pub intuition_views: usize,
 }
 
 impl Default for ReplayOptions<'_> {
@@ -163,17 +130,18 @@ impl Default for ReplayOptions<'_> {
             speed: Speed::Max,
             progress: None,
             maps: None,
-            embedder: None,
+            intuition_views: crate::intuition::DEFAULT_SHOWN,
         }
     }
 }
 
-/// Replays `input` through the agent and writes its outputs to `output`.
+/// Replays `input` through the agent and writes its outputs to `output`; `answerer` answers the
+/// decisions (its intuition model, when it has one, picks from the look-around's views).
 pub fn replay(
     cfg: &AgentConfig,
     input: &Path,
     output: &Path,
-    planner: &mut dyn Planner,
+    answerer: &mut Answerer,
     opts: ReplayOptions,
 ) -> Result<ReplaySummary, ReplayError> {
     let ReplayOptions {
@@ -181,20 +149,21 @@ pub fn replay(
         speed,
         progress,
         maps,
-        embedder,
+        intuition_views,
     } = opts;
     let bag = Bag::open(input)?;
     let mut out = BagWriter::create(output)?;
     let mut session = Session::new(cfg, instruction)?;
-    session.nav.embedder = embedder;
-    if let Some(i) = session.instruction() {
-        planner.reset(i);
+    if answerer.intuition.is_some() {
+        session
+            .set_intuition(IntuitionUse::Model, intuition_views)
+            .map_err(ReplayError::Camera)?;
     }
     let period = 1.0 / cfg.robot.control_rate_hz as f64;
     let mut summary = ReplaySummary {
         input: input.display().to_string(),
         output: output.display().to_string(),
-        planner: planner.name(),
+        planner: answerer.planner.name(),
         ..Default::default()
     };
     let wall0 = Instant::now();
@@ -205,7 +174,28 @@ pub fn replay(
         *s.outputs.entry(output_name(&o)).or_default() += 1;
         write_output(out, &cfg.ros, &o)
     };
-    let mut known_instruction = session.instruction().map(str::to_string);
+    // One control tick; a decision due at it is answered and applied before its command.
+    let mut tick = |session: &mut Session,
+                    out: &mut BagWriter,
+                    s: &mut ReplaySummary,
+                    now: f64|
+     -> Result<(), BagError> {
+        match session.tick(now) {
+            Ticked::Cmd(o) => emit(out, o, s),
+            Ticked::Decide(job) => {
+                let a = answerer.answer(&job);
+                for o in session.complete(*job, a, now) {
+                    emit(out, o, s)?;
+                }
+                if let Some((dir, which)) = maps {
+                    let k = session.report.decisions as usize - 1;
+                    crate::viz::write_decision_maps(&session.nav().agent, dir, k, which);
+                }
+                let o = session.follow(now);
+                emit(out, o, s)
+            }
+        }
+    };
     for item in bag.reader() {
         let m = match item {
             BagItem::Message(m) => m,
@@ -227,8 +217,7 @@ pub fn replay(
         }
         if let Some(nt) = next_tick.as_mut() {
             while *nt <= t {
-                let o = session.tick(*nt);
-                emit(&mut out, o, &mut summary)?;
+                tick(&mut session, &mut out, &mut summary, *nt)?;
                 *nt += period;
             }
         }
@@ -240,27 +229,8 @@ pub fn replay(
             continue;
         }
         session.input_serialized(m.topic(), m.type_name(), &m.data);
-        if session.instruction() != known_instruction.as_deref() {
-            known_instruction = session.instruction().map(str::to_string);
-            if let Some(i) = &known_instruction {
-                planner.reset(i);
-            }
-        }
         if next_tick.is_none() && session.report.frames_observed > 0 {
             next_tick = Some(t);
-        }
-        if let Some(p) = session.due(t) {
-            let t_ask = Instant::now();
-            let answer = session.nav.ask(planner, &p);
-            let ms = t_ask.elapsed().as_secs_f64() * 1e3;
-            let who = (planner.name(), planner.privileged());
-            for o in session.complete(p, answer, ms, who, t) {
-                emit(&mut out, o, &mut summary)?;
-            }
-            if let Some((dir, which)) = maps {
-                let k = session.report.decisions as usize - 1;
-                crate::viz::write_decision_maps(&session.nav.agent, dir, k, which);
-            }
         }
         if let Some(pb) = progress {
             pb.set_position(summary.messages);
@@ -270,8 +240,7 @@ pub fn replay(
     session.finish_inputs();
     if let Some(mut nt) = next_tick {
         while nt <= last + 1.0 {
-            let o = session.tick(nt);
-            emit(&mut out, o, &mut summary)?;
+            tick(&mut session, &mut out, &mut summary, nt)?;
             nt += period;
         }
     }

@@ -10,15 +10,74 @@
 //! lock-step ([`Navigator::decide`]); the robot runtime asks it on another thread with a deadline
 //! and hands the answer (or the missed deadline) to [`Navigator::complete`].
 
-use crate::dcon::align::align;
-use crate::dcon::parse::parse_dcon;
-use crate::dcon::planner::{similarity_fn, Planner, SharedEmbedder, EMBED_THRESHOLD};
+use super::decision::{interpret, plan_interpreted, Interpreted};
+use crate::dcon::planner::{similarity_fn, Planner, PlannerError, SharedEmbedder};
 use crate::dcon::prompt::{DecisionRequest, Templates};
 use crate::dcon::NavAction;
-use crate::values::Pose2;
-use crate::{Agent, Decision};
+use crate::geom::Pose2;
+use crate::{Agent, PlanOutcome};
 use serde::Serialize;
 use std::time::Instant;
+
+/// Why a decision is due. Serialised in snake_case, as records have always named them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Trigger {
+    /// The first decision of an episode.
+    Start,
+    /// The last plan failed or left no path.
+    NoPath,
+    WaypointReached,
+    /// 3 m driven since the last plan.
+    #[serde(rename = "moved_3m")]
+    Moved3m,
+    /// Bumped or stalled (see [`Event`]).
+    Stuck,
+    /// A cell of the path ahead is no longer navigable.
+    PathBlocked,
+    /// The progress clock ran out ([`PROGRESS_TIMEOUT_S`]).
+    NoProgress,
+    /// The localisation jumped.
+    PoseJump,
+    /// The robot's planner answered after its deadline; the decision that fell back is re-taken.
+    AfterLateAnswer,
+}
+
+impl Trigger {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Trigger::Start => "start",
+            Trigger::NoPath => "no_path",
+            Trigger::WaypointReached => "waypoint_reached",
+            Trigger::Moved3m => "moved_3m",
+            Trigger::Stuck => "stuck",
+            Trigger::PathBlocked => "path_blocked",
+            Trigger::NoProgress => "no_progress",
+            Trigger::PoseJump => "pose_jump",
+            Trigger::AfterLateAnswer => "after_late_answer",
+        }
+    }
+}
+
+impl std::fmt::Display for Trigger {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Something that happened to the robot, reported by whoever drives the navigator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Event {
+    /// A bump at this pose (the base's hazard sensor, or a forward move that did not move): the
+    /// cells just ahead become obstacles; two make the robot `stuck`.
+    Bump(Pose2),
+    /// Commanded to move and held (by the safety layer, say) long enough: re-plan now.
+    Stalled,
+    /// The localisation jumped: re-plan once.
+    PoseJump,
+    /// A late answer freed the robot's planner: re-take the decision that fell back.
+    LateAnswer,
+}
 
 /// Within this distance of the aligned landmark a flagged plan stops the episode.
 pub const REACH_M: f32 = 0.8;
@@ -42,7 +101,7 @@ pub struct DecisionRecord {
     pub episode: String,
     pub step: usize,
     pub time_s: f32,
-    pub trigger: &'static str,
+    pub trigger: Trigger,
     pub planner: String,
     pub privileged: bool,
     pub prompt: String,
@@ -67,7 +126,7 @@ pub struct DecisionRecord {
 /// A decision that is due: the request and its rendered prompt.
 #[derive(Debug, Clone)]
 pub struct PendingDecision {
-    pub trigger: &'static str,
+    pub trigger: Trigger,
     pub step: usize,
     pub time_s: f32,
     pub request: DecisionRequest,
@@ -94,10 +153,10 @@ pub struct Navigator {
     /// Where and since when (stream seconds) the robot has stayed within [`PROGRESS_RADIUS_M`].
     progress_at: [f32; 2],
     progress_since: f32,
-    /// Set by the caller when the robot is stuck (≥ 2 fires the `stuck` trigger).
-    pub stuck: usize,
-    /// Set by the caller on an external reason to re-plan (a pose jump); fires once.
-    pub replan: Option<&'static str>,
+    /// Bumps since the last plan (≥ 2 fire the `stuck` trigger); see [`Navigator::report`].
+    stuck: usize,
+    /// A reason to re-plan that fires once (progress clock, pose jump, late answer).
+    replan: Option<Trigger>,
     pub records: Vec<DecisionRecord>,
     /// Embedding similarity for landmark alignment (MiniLM), when given.
     pub embedder: Option<SharedEmbedder>,
@@ -154,13 +213,31 @@ impl Navigator {
             self.progress_at = [p.x, p.y];
             self.progress_since = now_s;
         } else if now_s - self.progress_since >= PROGRESS_TIMEOUT_S && self.replan.is_none() {
-            self.replan = Some("no_progress");
+            self.replan = Some(Trigger::NoProgress);
             self.progress_since = now_s;
         }
     }
 
     pub fn instruction(&self) -> &str {
         &self.instruction
+    }
+
+    /// Something happened to the robot (see [`Event`]).
+    pub fn report(&mut self, e: Event) {
+        match e {
+            Event::Bump(pose) => {
+                self.agent.observe_bump(pose);
+                self.stuck += 1;
+            }
+            Event::Stalled => self.stuck = self.stuck.max(2),
+            Event::PoseJump => self.replan = Some(Trigger::PoseJump),
+            Event::LateAnswer => self.replan = Some(Trigger::AfterLateAnswer),
+        }
+    }
+
+    /// The pending once-only re-plan reason, if any (tests, logs).
+    pub fn replan(&self) -> Option<Trigger> {
+        self.replan
     }
 
     /// Labels observed so far, in the order the map learnt them.
@@ -205,29 +282,29 @@ impl Navigator {
     /// observed): it would only swap one instance of the target for another (the trajectory map
     /// keeps lowering the cells on the way), and with several instances in sight the robot went
     /// from one to the next without reaching any.
-    pub fn trigger(&self) -> Option<&'static str> {
+    pub fn trigger(&self) -> Option<Trigger> {
         let p = self.agent.pose();
         let Some(out) = self.agent.last_outcome() else {
-            return Some("start");
+            return Some(Trigger::Start);
         };
         if let Some(r) = self.replan {
             return Some(r);
         }
         if out.error.is_some() || self.agent.path().len() < 2 {
-            return Some("no_path");
+            return Some(Trigger::NoPath);
         }
         if self
             .path_end()
             .is_some_and(|e| (e[0] - p.x).hypot(e[1] - p.y) < WAYPOINT_REACHED_M)
         {
-            return Some("waypoint_reached");
+            return Some(Trigger::WaypointReached);
         }
         let committed = self.flag && out.landmark_found;
         if !committed && (p.x - self.last_plan_pos[0]).hypot(p.y - self.last_plan_pos[1]) >= 3.0 {
-            return Some("moved_3m");
+            return Some(Trigger::Moved3m);
         }
         if self.stuck >= 2 {
-            return Some("stuck");
+            return Some(Trigger::Stuck);
         }
         let spec = self.agent.map.spec;
         let blocked = self
@@ -237,11 +314,11 @@ impl Navigator {
             .take(12)
             .skip(1)
             .any(|&(r, c)| !self.agent.map.is_navigable(spec.index(r, c)));
-        blocked.then_some("path_blocked")
+        blocked.then_some(Trigger::PathBlocked)
     }
 
     /// The prompt for a decision due now.
-    pub fn request(&self, trigger: &'static str, step: usize, time_s: f32) -> PendingDecision {
+    pub fn request(&self, trigger: Trigger, step: usize, time_s: f32) -> PendingDecision {
         let request = DecisionRequest {
             instruction: self.instruction.clone(),
             previous: self.previous.clone(),
@@ -257,13 +334,22 @@ impl Navigator {
         }
     }
 
+    /// The first answer, when the w/o-DCoN ablation reuses it for every later decision.
+    pub fn reused_answer(&self) -> Option<&str> {
+        self.first_answer
+            .as_deref()
+            .filter(|_| self.reuse_first_answer)
+    }
+
     /// The answer to `p` from `planner` (or the first answer again, under the w/o-DCoN ablation).
-    pub fn ask(&self, planner: &mut dyn Planner, p: &PendingDecision) -> Result<String, String> {
-        match (&self.first_answer, self.reuse_first_answer) {
-            (Some(a), true) => Ok(a.clone()),
-            _ => planner
-                .answer(&p.request, &p.prompt)
-                .map_err(|e| e.to_string()),
+    pub fn ask(
+        &self,
+        planner: &mut dyn Planner,
+        p: &PendingDecision,
+    ) -> Result<String, PlannerError> {
+        match self.reused_answer() {
+            Some(a) => Ok(a.to_string()),
+            None => planner.answer(&p.request, &p.prompt),
         }
     }
 
@@ -271,7 +357,7 @@ impl Navigator {
     pub fn decide(
         &mut self,
         planner: &mut dyn Planner,
-        trigger: &'static str,
+        trigger: Trigger,
         step: usize,
         time_s: f32,
         intuition_yaw: Option<f32>,
@@ -284,60 +370,54 @@ impl Navigator {
         self.complete(p, answer, latency_ms, who, intuition_yaw)
     }
 
-    /// Applies an answer (or the planner's failure, e.g. a missed deadline) to the maps and plan.
+    /// Applies an answer (or the planner's failure, e.g. a missed deadline) to the maps and plan:
+    /// [`interpret`] → [`plan_interpreted`] on this agent → [`Navigator::finish`].
     pub fn complete(
         &mut self,
         p: PendingDecision,
-        answer: Result<String, String>,
+        answer: Result<String, PlannerError>,
+        latency_ms: f64,
+        who: (String, bool),
+        intuition_yaw: Option<f32>,
+    ) -> &DecisionRecord {
+        let mut i = {
+            let sim = self.embedder.as_ref().map(similarity_fn);
+            let sim = sim.as_ref().map(|f| f as &dyn Fn(&str, &str) -> f32);
+            interpret(answer, &p.request.observed, sim)
+        };
+        let agent = &mut self.agent;
+        let out = plan_interpreted(&mut i, intuition_yaw, |d| agent.apply(d));
+        self.finish(p, i, out, latency_ms, who, intuition_yaw)
+    }
+
+    /// Records a decision whose plan is in place (planned on this agent, or made elsewhere and
+    /// [`adopted`](Agent::adopt)): the Flag, the target, whether the robot has arrived, the plan
+    /// history and the record.
+    pub fn finish(
+        &mut self,
+        p: PendingDecision,
+        i: Interpreted,
+        out: PlanOutcome,
         latency_ms: f64,
         (planner, privileged): (String, bool),
         intuition_yaw: Option<f32>,
     ) -> &DecisionRecord {
-        let (text, mut fallback) = match answer {
-            Ok(t) => (t, None),
-            Err(e) => (String::new(), Some(format!("planner error: {e}"))),
-        };
-        if self.first_answer.is_none() && fallback.is_none() {
-            self.first_answer = Some(text.clone());
-        }
-        let parsed = parse_dcon(&text);
-        let parse_error = parsed.as_ref().err().map(|e| e.to_string());
-        let (mut action, landmark, flag) = match &parsed {
-            Ok(a) => (a.action, a.landmark.clone(), a.flag),
-            Err(e) => {
-                fallback.get_or_insert(format!("unparsable answer ({e}): Explore"));
-                (NavAction::Explore, None, false)
-            }
-        };
-        let (norm_action, norm_landmark) = action.normalise(landmark.as_deref());
-        let sim = self.embedder.as_ref().map(similarity_fn);
-        let sim = sim.as_ref().map(|f| f as &dyn Fn(&str, &str) -> f32);
-        let aligned = norm_landmark
-            .and_then(|l| align(l, &p.request.observed, sim, EMBED_THRESHOLD))
-            .map(str::to_string);
-        if norm_action == NavAction::Approach && aligned.is_none() {
-            fallback.get_or_insert(format!(
-                "landmark {:?} not observed: Explore",
-                norm_landmark.unwrap_or("")
-            ));
-            action = NavAction::Explore;
-        }
-        let mut out = self.agent.apply(&Decision {
+        let Interpreted {
+            text,
+            planner_ok,
+            parse_error,
             action,
-            landmark: aligned.as_deref(),
-            intuition_yaw,
-        });
-        if out.error.is_some() && action != NavAction::Explore {
-            fallback.get_or_insert(format!("no path for {action}: Explore"));
-            out = self.agent.apply(&Decision {
-                action: NavAction::Explore,
-                landmark: None,
-                intuition_yaw,
-            });
+            landmark,
+            aligned,
+            flag,
+            fallback,
+        } = i;
+        if self.first_answer.is_none() && planner_ok {
+            self.first_answer = Some(text.clone());
         }
         // Before the new plan replaces them: was this decision due to reaching the waypoint of a
         // flagged approach to the same target?
-        let same_approach_reached = p.trigger == "waypoint_reached"
+        let same_approach_reached = p.trigger == Trigger::WaypointReached
             && self.flag
             && self.target == aligned
             && self
@@ -429,9 +509,9 @@ mod tests {
     /// is re-made.
     #[test]
     fn the_3m_replan_skips_an_approach_to_the_final_target() {
-        for (flag, expect) in [(true, None), (false, Some("moved_3m"))] {
+        for (flag, expect) in [(true, None), (false, Some(Trigger::Moved3m))] {
             let mut nav = corridor();
-            let p = nav.request("start", 0, 0.0);
+            let p = nav.request(Trigger::Start, 0, 0.0);
             let answer = format!(
                 r#"{{"Reason": "", "Action": "Approach", "Landmark": "sofa", "Flag": {flag}}}"#
             );
@@ -452,7 +532,7 @@ mod tests {
     #[test]
     fn standing_ten_seconds_in_one_spot_re_plans() {
         let mut nav = corridor();
-        let p = nav.request("start", 0, 0.0);
+        let p = nav.request(Trigger::Start, 0, 0.0);
         let answer = r#"{"Reason": "", "Action": "Explore", "Landmark": "", "Flag": false}"#;
         nav.complete(p, Ok(answer.into()), 0.0, ("test".into(), false), None);
         let at = |nav: &mut Navigator, x: f32, t: f32| {
@@ -464,7 +544,7 @@ mod tests {
         }
         assert_eq!(nav.replan, None, "9.9 s");
         at(&mut nav, 0.2, 10.0);
-        assert_eq!(nav.trigger(), Some("no_progress"));
+        assert_eq!(nav.trigger(), Some(Trigger::NoProgress));
         nav.replan = None;
         at(&mut nav, 0.25, 15.0);
         assert_eq!(nav.replan, None, "fires once per timeout");
@@ -472,9 +552,9 @@ mod tests {
         at(&mut nav, 0.6, 28.0);
         assert_eq!(nav.replan, None, "moved on at 19 s");
         at(&mut nav, 0.6, 29.0);
-        assert_eq!(nav.replan, Some("no_progress"));
+        assert_eq!(nav.replan, Some(Trigger::NoProgress));
         // The decision it leads to starts the clock again, however long the robot stood.
-        let p = nav.request("no_progress", 0, 29.0);
+        let p = nav.request(Trigger::NoProgress, 0, 29.0);
         nav.complete(p, Ok(answer.into()), 0.0, ("test".into(), false), None);
         at(&mut nav, 0.6, 45.0);
         at(&mut nav, 0.6, 54.0);
@@ -500,7 +580,7 @@ mod tests {
             let [x, y] = m.spec.center(r, c + 171);
             nav.agent.update_pose(Pose2 { x, y, yaw: 0.0 }, 1.0);
             assert!(!nav.target_reached());
-            let p = nav.request("start", 0, 0.0);
+            let p = nav.request(Trigger::Start, 0, 0.0);
             let answer =
                 r#"{"Reason": "", "Action": "Approach", "Landmark": "sofa", "Flag": true}"#;
             let rec = nav.complete(p, Ok(answer.into()), 0.0, ("test".into(), false), None);

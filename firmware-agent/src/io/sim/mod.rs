@@ -1,0 +1,9 @@
+//! The simulator side (feature `sim`): the adapter from rendered frames to agent inputs
+//! (`adapter`), the agent as a simulator policy (`policy`), and the MCAP export of simulated
+//! episodes (`export`).
+
+pub mod adapter;
+pub mod export;
+pub mod policy;
+
+pub use adapter::*;
