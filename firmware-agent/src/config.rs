@@ -332,6 +332,9 @@ pub struct TopicsConfig {
     pub value_map: String,
     pub path: String,
     pub decision: String,
+    /// The navigation state (`std_msgs/String`, JSON `{"state": "navigating" | "stopped",
+    /// "instruction": ...}`, latched), published whenever it changes or an instruction starts.
+    pub status: String,
 }
 
 impl Default for TopicsConfig {
@@ -351,6 +354,7 @@ impl Default for TopicsConfig {
             value_map: "instructnav/value_map".into(),
             path: "instructnav/path".into(),
             decision: "instructnav/decision".into(),
+            status: "instructnav/status".into(),
         }
     }
 }

@@ -513,6 +513,7 @@ fn outputs_are_standard_ros2_mcap() {
             ),
             ("/instructnav/decision".into(), "std_msgs/msg/String".into()),
             ("/instructnav/path".into(), "nav_msgs/msg/Path".into()),
+            ("/instructnav/status".into(), "std_msgs/msg/String".into()),
             (
                 "/instructnav/value_map".into(),
                 "nav_msgs/msg/OccupancyGrid".into()

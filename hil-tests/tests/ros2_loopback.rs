@@ -315,3 +315,97 @@ fn fixture_played_over_dds_drives_the_agent_node() {
         "longest gap between the node's commands {node_gap:.0} ms"
     );
 }
+
+/// The closed loop over real DDS: the simulator serves objnav-mini as a ROS 2 robot (sensor topics
+/// at their rates, the continuous robot stepped in real time by `cmd_vel`) and the unmodified
+/// agent node drives it, one episode after another; the episodes are scored as in process.
+#[test]
+#[ignore = "DDS: run inside a loopback-only network namespace via scripts/dds-tests"]
+fn the_agent_node_drives_the_simulator_over_dds() {
+    use instructnav_agent::io::sim::export::SimRecorder;
+    use instructnav_agent::io::sim::serve::{DdsDriven, DdsSink};
+    use instructnav_sim::policy::RobotMode;
+    use instructnav_sim::runner::{run_episode, HouseCache};
+    let others = other_interfaces();
+    assert!(
+        others.is_empty(),
+        "refusing to run DDS discovery outside a loopback-only network namespace (found {others:?}); use scripts/dds-tests"
+    );
+    let mut sim = instructnav_sim::SimConfig::load(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/sim/small.toml"
+    )))
+    .unwrap();
+    sim.robot.max_seconds = 45.0;
+    let suite = instructnav_sim::Suite::generate("objnav-mini", 2024, &sim).unwrap();
+    let mut cfg = instructnav_agent::io::sim::agent_config_for(&sim, &AgentConfig::embedded());
+    cfg.ros.domain_id = 38;
+    cfg.ros.only_loopback = true;
+    let stop = Arc::new(AtomicBool::new(false));
+    let agent = {
+        let (cfg, stop) = (cfg.clone(), stop.clone());
+        std::thread::spawn(move || {
+            run_node(
+                &cfg,
+                Box::new(|| Ok(Answerer::new(Box::new(HeuristicPlanner::default())))),
+                NodeOptions2::new(None, stop),
+            )
+        })
+    };
+    let ctx = context(&cfg).unwrap();
+    let mut sink = DdsSink::new(node(&ctx, "/", "instructnav_sim").unwrap(), &cfg.ros);
+    let mut policy = DdsDriven::new(sink.node_mut(), &cfg.ros).unwrap();
+    let mut cache = HouseCache::default();
+    let mut results = Vec::new();
+    for ep in &suite.episodes {
+        let (house, scene) = cache.get(ep.house_seed, &suite, &sim);
+        let mut rec = SimRecorder::new(&mut sink, &cfg, &sim, house, scene);
+        rec.frame_every = 2;
+        rec.base_s = now_s();
+        let r = run_episode(
+            ep,
+            house,
+            scene,
+            &mut policy,
+            RobotMode::Continuous,
+            &sim,
+            &mut rec,
+        )
+        .unwrap();
+        assert!(
+            rec.error.is_none(),
+            "{:?}",
+            rec.error.map(|e| e.to_string())
+        );
+        eprintln!(
+            "over DDS: {} success {} SPL {:.3} TL {:.2} m in {:.1} s",
+            ep.id,
+            r.success,
+            r.spl,
+            r.tl,
+            r.steps as f32 / sim.robot.rate_hz
+        );
+        results.push(r);
+    }
+    stop.store(true, Ordering::SeqCst);
+    let (report, _) = agent.join().unwrap().unwrap();
+    assert_eq!(
+        policy.handshake_failures, 0,
+        "the node took up every instruction"
+    );
+    assert!(
+        report.decisions >= suite.episodes.len() as u64,
+        "{} decisions for {} episodes",
+        report.decisions,
+        suite.episodes.len()
+    );
+    assert!(
+        results.iter().any(|r| r.tl > 1.0),
+        "the node's cmd_vel drove the simulated robot"
+    );
+    let sr = results.iter().filter(|r| r.success).count() as f32 / results.len() as f32;
+    eprintln!(
+        "over DDS: objnav-mini SR {sr:.3} ({} decisions)",
+        report.decisions
+    );
+}

@@ -159,6 +159,8 @@ pub struct MapReport {
 
 impl RunnablePolicy for ShortestPath {}
 impl RunnablePolicy for RandomPolicy {}
+#[cfg(feature = "ros2")]
+impl RunnablePolicy for instructnav_agent::io::sim::serve::DdsDriven {}
 
 impl RunnablePolicy for instructnav_agent::io::sim::policy::AgentPolicy {
     fn marks(&self) -> Vec<[f32; 2]> {
@@ -206,7 +208,7 @@ pub fn run_cmd(
     cfg: &SimConfig,
     out: &Path,
     extra: serde_json::Value,
-    record: Option<(&RecordOptions, &AgentConfig)>,
+    mut observe: Observe<'_>,
 ) -> Result<serde_json::Value> {
     use std::io::Write;
     let ep_dir = out.join("episodes");
@@ -230,9 +232,21 @@ pub fn run_cmd(
     let mut overflowed = 0usize;
     for ep in &suite.episodes {
         let (house, scene) = cache.get(ep.house_seed, suite, cfg);
-        let r = match record {
-            None => run_episode(ep, house, scene, policy, mode, cfg, &mut ())?,
-            Some((opts, agent_cfg)) => {
+        let r = match &mut observe {
+            Observe::Nothing => run_episode(ep, house, scene, policy, mode, cfg, &mut ())?,
+            #[cfg(feature = "ros2")]
+            Observe::Serve(sink, agent_cfg, frame_every) => {
+                let agent_cfg = instructnav_agent::io::sim::agent_config_for(cfg, agent_cfg);
+                let mut rec = SimRecorder::new(&mut **sink, &agent_cfg, cfg, house, scene);
+                rec.frame_every = (*frame_every).max(1);
+                rec.base_s = instructnav_agent::io::ros2::now_s();
+                let r = run_episode(ep, house, scene, policy, mode, cfg, &mut rec)?;
+                if let Some(e) = rec.error {
+                    anyhow::bail!("{}: publishing stopped: {e}", ep.id);
+                }
+                r
+            }
+            Observe::Record(opts, agent_cfg) => {
                 let file = opts.file_for(&ep.id, suite.episodes.len());
                 let bag = BagWriter::create(&file)?;
                 let agent_cfg = instructnav_agent::io::sim::agent_config_for(cfg, agent_cfg);
@@ -319,6 +333,20 @@ pub fn run_cmd(
     std::fs::write(&file, serde_json::to_string_pretty(&value)? + "\n")
         .with_context(|| format!("cannot write {}", file.display()))?;
     Ok(value)
+}
+
+/// What watches the episodes besides the policy.
+pub enum Observe<'a> {
+    Nothing,
+    /// `sim run --record`: each episode exported to MCAP.
+    Record(&'a RecordOptions, &'a AgentConfig),
+    /// `sim serve`: each episode published over DDS.
+    #[cfg(feature = "ros2")]
+    Serve(
+        &'a mut instructnav_agent::io::sim::serve::DdsSink,
+        &'a AgentConfig,
+        usize,
+    ),
 }
 
 /// Where and how `sim run --record` writes MCAP.
@@ -415,6 +443,27 @@ pub fn agent_policy(
 #[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 pub enum SimCmd {
+    /// The simulator as a ROS 2 robot (feature `ros2`): each episode's camera, depth, camera
+    /// info, odometry and TF go out on the robot file's topics at their rates, the continuous
+    /// robot is stepped in real time by the `cmd_vel` it receives, and the episodes are scored
+    /// as `sim run` scores them. Drive it with `instructnav run` (same robot file and domain).
+    /// DDS discovery multicasts: run both inside a loopback-only network namespace.
+    #[cfg(feature = "ros2")]
+    Serve {
+        #[arg(long)]
+        suite: Option<String>,
+        /// Episodes file (`sim episodes --out`), instead of --suite.
+        #[arg(long)]
+        episodes: Option<PathBuf>,
+        #[arg(long, default_value_t = 2024)]
+        seed: u64,
+        /// A camera frame every this many control steps (2 at 20 Hz = 10 Hz).
+        #[arg(long, default_value_t = 2)]
+        frame_every: usize,
+        /// Output directory (episodes/, topdown/, summary.json).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Renders one view of a house: rgb.png, depth.png (16-bit mm), labels.png, topdown.png.
     Render {
         #[arg(long, default_value_t = 0)]
@@ -509,6 +558,59 @@ pub fn sim_cmd(
             render_cmd(*seed, out, &cfg, pose)?;
         }
         SimCmd::Episodes { suite, seed, out } => episodes_cmd(suite, *seed, out, &cfg)?,
+        #[cfg(feature = "ros2")]
+        SimCmd::Serve {
+            suite,
+            episodes,
+            seed,
+            frame_every,
+            out,
+        } => {
+            use instructnav_agent::io::ros2::{context, node};
+            use instructnav_agent::io::sim::serve::{DdsDriven, DdsSink};
+            let s = match (suite, episodes) {
+                (_, Some(f)) => instructnav_sim::Suite::load(f)?,
+                (Some(name), None) => instructnav_sim::Suite::generate(name, *seed, &cfg)?,
+                (None, None) => anyhow::bail!("give --suite NAME or --episodes FILE.json"),
+            };
+            s.validate(&cfg)?;
+            // What the robot node sees is what a TurtleBot publishes: ground-truth labels on the
+            // label topic (the simulator's detector has no ROS output yet).
+            cfg.perception.mode = PerceptionMode::Gt;
+            // Topics, namespace and domain: the agent config's robot file, as `run` reads it.
+            let agent_cfg = agent_cfg()?;
+            let ros = &agent_cfg.ros;
+            let ctx = context(&agent_cfg)?;
+            let mut sink = DdsSink::new(node(&ctx, &ros.namespace, "instructnav_sim")?, ros);
+            let mut policy = DdsDriven::new(sink.node_mut(), ros)?;
+            eprintln!(
+                "instructnav sim serve: {} episodes of {} on domain {}; drive with `instructnav run`",
+                s.episodes.len(),
+                s.suite,
+                ros.effective_domain_id()
+            );
+            let extra = serde_json::json!({"served_over": "dds"});
+            let sum = run_cmd(
+                &s,
+                &mut policy,
+                RobotMode::Continuous,
+                &cfg,
+                out,
+                extra,
+                Observe::Serve(&mut sink, &agent_cfg, *frame_every),
+            )?;
+            let f = |k: &str| sum[k].as_f64().unwrap_or(f64::NAN);
+            println!(
+                "{} ({} episodes over DDS, {} handshake failures): SR {:.3}  SPL {:.3}  NE {:.2} m; outputs in {}",
+                sum["suite"].as_str().unwrap_or(""),
+                s.episodes.len(),
+                policy.handshake_failures,
+                f("sr"),
+                f("spl"),
+                f("ne"),
+                out.display()
+            );
+        }
         SimCmd::Run {
             suite,
             episodes,
@@ -579,7 +681,10 @@ pub fn sim_cmd(
                 rgb: !*record_no_rgb,
             });
             let rec_cfg = agent_cfg()?;
-            let rec = rec_opts.as_ref().map(|o| (o, &rec_cfg));
+            let rec = match &rec_opts {
+                Some(o) => Observe::Record(o, &rec_cfg),
+                None => Observe::Nothing,
+            };
             let sum = run_cmd(&s, p.as_mut(), mode, &cfg, out, extra, rec)?;
             let f = |k: &str| sum[k].as_f64().unwrap_or(f64::NAN);
             println!(

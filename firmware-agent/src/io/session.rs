@@ -45,6 +45,11 @@ pub enum Output {
         stamp: f64,
         path: Path,
     },
+    /// The navigation state as JSON (see [`Session::status_change`]).
+    Status {
+        stamp: f64,
+        json: String,
+    },
 }
 
 /// Per-run figures (wall-clock timings are here, never in the outputs).
@@ -115,6 +120,10 @@ pub struct Session {
     /// The newest frame's RGB while the look-around keeps views, and whether no tick used it yet.
     rgb: Option<(usize, usize, Vec<u8>)>,
     fresh_rgb: bool,
+    /// Navigations started (the first instruction and every one after).
+    resets: u64,
+    /// `(stopped, resets)` when the status was last published.
+    status: Option<(bool, u64)>,
     pub report: SessionReport,
 }
 
@@ -133,6 +142,8 @@ impl Session {
             frames: 0,
             rgb: None,
             fresh_rgb: false,
+            resets: 0,
+            status: None,
             report: SessionReport::default(),
         })
     }
@@ -195,6 +206,7 @@ impl Session {
     fn start(&mut self, pose: Pose2, now: f64) {
         let text = self.instruction.clone().unwrap_or_default();
         self.rt.reset("robot", &text, pose, now);
+        self.resets += 1;
         self.started = true;
     }
 
@@ -204,11 +216,9 @@ impl Session {
                 Ingested::Instruction(text) => {
                     tracing::info!("instruction: {text:?}");
                     self.instruction = Some(text.clone());
-                    if self.started {
-                        let pose = self.rt.nav.agent.pose();
-                        let now = self.rt.nav.agent.last_stamp().unwrap_or(0.0);
-                        self.rt.reset("robot", &text, pose, now);
-                    }
+                    // A new navigation starts at the next pose, the map centred there (the robot
+                    // may have been carried elsewhere: a simulator serving its next episode).
+                    self.started = false;
                 }
                 Ingested::Pose { pose, stamp, jump } => {
                     if !self.started {
@@ -259,12 +269,18 @@ impl Session {
         }
     }
 
-    /// One control tick at `now` (stream clock). Before the instruction and the first frame the
-    /// robot holds still (the controller still runs: watchdog).
+    /// One control tick at `now` (stream clock). Before the instruction and the first frame, and
+    /// between an instruction and the next pose, the robot holds still (the controller still
+    /// runs: smoother, watchdog).
     pub fn tick(&mut self, now: f64) -> Ticked {
         self.report.ticks += 1;
         if !self.started || self.instruction.is_none() || self.frames == 0 {
-            let out = self.rt.nav.agent.control(now);
+            // Held still through the smoother (a navigation that just ended brakes).
+            let out = self
+                .rt
+                .nav
+                .agent
+                .control_toward(now, crate::control::Twist::ZERO);
             return Ticked::Cmd(self.command(now, Command::Velocity(out.twist)));
         }
         let rgb = match (&self.rgb, self.fresh_rgb) {
@@ -357,6 +373,25 @@ impl Session {
                 path: path(&self.rt.nav.agent, stamp, &self.map_frame),
             },
         ]
+    }
+
+    /// The navigation state, when it changed since the last call or a navigation started:
+    /// `{"state": "navigating" | "stopped", "instruction": ...}` (a simulator serving episodes over
+    /// DDS ends an episode on `stopped`).
+    pub fn status_change(&mut self, stamp: f64) -> Option<Output> {
+        let now = (self.report.stopped, self.resets);
+        if self.resets == 0 || self.status == Some(now) {
+            return None;
+        }
+        self.status = Some(now);
+        let json = serde_json::json!({
+            "state": if now.0 { "stopped" } else { "navigating" },
+            "instruction": self.instruction.as_deref().unwrap_or(""),
+        });
+        Some(Output::Status {
+            stamp,
+            json: json.to_string(),
+        })
     }
 
     pub fn map_frame(&self) -> &str {

@@ -31,6 +31,11 @@ pub fn write_output(w: &mut BagWriter, ros: &RosConfig, o: &Output) -> Result<()
         ),
         Output::ValueMap { stamp, grid } => w.write(&ros.resolve(&t.value_map), ns(*stamp), grid),
         Output::Path { stamp, path } => w.write(&ros.resolve(&t.path), ns(*stamp), path),
+        Output::Status { stamp, json } => w.write(
+            &ros.resolve(&t.status),
+            ns(*stamp),
+            &StringMsg { data: json.clone() },
+        ),
     }
 }
 
@@ -40,5 +45,6 @@ pub fn output_name(o: &Output) -> &'static str {
         Output::Decision { .. } => "decision",
         Output::ValueMap { .. } => "value_map",
         Output::Path { .. } => "path",
+        Output::Status { .. } => "status",
     }
 }

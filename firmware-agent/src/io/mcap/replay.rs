@@ -180,7 +180,7 @@ pub fn replay(
                     s: &mut ReplaySummary,
                     now: f64|
      -> Result<(), BagError> {
-        match session.tick(now) {
+        let r = match session.tick(now) {
             Ticked::Cmd(o) => emit(out, o, s),
             Ticked::Decide(job) => {
                 let a = answerer.answer(&job);
@@ -194,6 +194,10 @@ pub fn replay(
                 let o = session.follow(now);
                 emit(out, o, s)
             }
+        };
+        match session.status_change(now) {
+            Some(o) => r.and_then(|_| emit(out, o, s)),
+            None => r,
         }
     };
     for item in bag.reader() {

@@ -258,6 +258,7 @@ struct Outputs {
     map: Publisher<OccupancyGrid>,
     path: Publisher<Path>,
     decision: Publisher<StringMsg>,
+    status: Publisher<StringMsg>,
     base_frame: String,
 }
 
@@ -276,6 +277,7 @@ impl Outputs {
             map: advertise(node, &r.resolve(&r.topics.value_map), latched_qos())?,
             path: advertise(node, &r.resolve(&r.topics.path), command_qos())?,
             decision: advertise(node, &r.resolve(&r.topics.decision), command_qos())?,
+            status: advertise(node, &r.resolve(&r.topics.status), latched_qos())?,
             base_frame: r.base_frame.clone(),
         })
     }
@@ -305,6 +307,10 @@ impl Outputs {
             Output::Path { path, .. } => self
                 .path
                 .publish(path.clone())
+                .map_err(|e| format!("{e:?}")),
+            Output::Status { json, .. } => self
+                .status
+                .publish(StringMsg { data: json.clone() })
                 .map_err(|e| format!("{e:?}")),
         };
         if let Err(e) = r {
@@ -642,6 +648,7 @@ pub fn run_node(
                 session.nav_mut().report(Event::LateAnswer);
             }
         }
+        out.extend(session.status_change(now));
         if ticked {
             timings.tick_ms.push(t_work.elapsed().as_secs_f64() * 1e3);
         }

@@ -5,6 +5,9 @@
 //!
 //! Frames are written every `frame_every` steps (the camera rate); odometry and TF every step.
 //! Stamps start at [`CLOCK_BASE_S`] so no message has the "unset" time 0.
+//!
+//! The messages go to a [`MessageSink`]: an MCAP file, or DDS publishers (`sim serve`, where the
+//! simulator is the robot a ROS 2 node drives).
 
 use crate::config::{AgentConfig, RosConfig};
 use crate::io::mcap::bag::{BagError, BagWriter};
@@ -18,8 +21,31 @@ use instructnav_sim::{Episode, House, Scene, SimConfig};
 /// Recording clock at the first step, seconds (2025-12-06T05:46:40Z): a plausible ROS time.
 pub const CLOCK_BASE_S: f64 = 1_765_000_000.0;
 
-pub struct SimRecorder<'a> {
-    bag: BagWriter,
+/// Where exported messages go.
+pub trait MessageSink {
+    type Error: std::fmt::Display;
+    fn put<M: RosMessage + Clone + 'static>(
+        &mut self,
+        topic: &str,
+        log_time_ns: u64,
+        m: &M,
+    ) -> Result<(), Self::Error>;
+}
+
+impl MessageSink for BagWriter {
+    type Error = BagError;
+    fn put<M: RosMessage + Clone + 'static>(
+        &mut self,
+        topic: &str,
+        log_time_ns: u64,
+        m: &M,
+    ) -> Result<(), BagError> {
+        self.write(topic, log_time_ns, m)
+    }
+}
+
+pub struct SimRecorder<'a, S: MessageSink = BagWriter> {
+    sink: S,
     ros: RosConfig,
     agent: AgentConfig,
     sim: &'a SimConfig,
@@ -32,12 +58,23 @@ pub struct SimRecorder<'a> {
     step: usize,
     last: Option<(f64, RobotState)>,
     /// The first write error; recording stops there and the run reports it.
-    pub error: Option<BagError>,
+    pub error: Option<S::Error>,
+    /// Stamps are `base_s` + simulated time ([`CLOCK_BASE_S`] unless set).
+    pub base_s: f64,
 }
 
-impl<'a> SimRecorder<'a> {
+impl SimRecorder<'_, BagWriter> {
+    pub fn finish(self) -> Result<(), BagError> {
+        if let Some(e) = self.error {
+            return Err(e);
+        }
+        self.sink.finish()
+    }
+}
+
+impl<'a, S: MessageSink> SimRecorder<'a, S> {
     pub fn new(
-        bag: BagWriter,
+        sink: S,
         agent: &AgentConfig,
         sim: &'a SimConfig,
         house: &'a House,
@@ -46,7 +83,7 @@ impl<'a> SimRecorder<'a> {
         let labels = serde_json::to_string(&instructnav_sim::render::instance_labels(house))
             .expect("labels serialise");
         SimRecorder {
-            bag,
+            sink,
             ros: agent.ros.clone(),
             agent: agent.clone(),
             sim,
@@ -59,31 +96,30 @@ impl<'a> SimRecorder<'a> {
             step: 0,
             last: None,
             error: None,
+            base_s: CLOCK_BASE_S,
         }
     }
 
-    pub fn finish(self) -> Result<(), BagError> {
-        if let Some(e) = self.error {
-            return Err(e);
-        }
-        self.bag.finish()
+    /// The sink, for the next episode.
+    pub fn into_sink(self) -> S {
+        self.sink
     }
 
     fn topic(&self, t: &str) -> String {
         self.ros.resolve(t)
     }
 
-    fn write_start(&mut self, ep: &Episode, t: f64) -> Result<(), BagError> {
+    fn write_start(&mut self, ep: &Episode, t: f64) -> Result<(), S::Error> {
         let ns = ns(t);
         let topics = self.ros.topics.clone();
-        self.bag.write(
+        self.sink.put(
             &self.topic(&topics.instruction),
             ns,
             &StringMsg {
                 data: ep.instruction.clone(),
             },
         )?;
-        self.bag.write(
+        self.sink.put(
             &self.topic(&topics.label_names),
             ns,
             &StringMsg {
@@ -108,7 +144,7 @@ impl<'a> SimRecorder<'a> {
                 ),
             },
         };
-        self.bag.write(
+        self.sink.put(
             &self.topic(&topics.tf_static),
             ns,
             &TfMessage {
@@ -117,7 +153,7 @@ impl<'a> SimRecorder<'a> {
         )
     }
 
-    fn write_pose(&mut self, s: &RobotState, t: f64) -> Result<(), BagError> {
+    fn write_pose(&mut self, s: &RobotState, t: f64) -> Result<(), S::Error> {
         let (vx, wz) = match self.last {
             Some((lt, l)) if t > lt => {
                 let dt = (t - lt) as f32;
@@ -150,7 +186,7 @@ impl<'a> SimRecorder<'a> {
             },
         };
         let topics = self.ros.topics.clone();
-        self.bag.write(&self.topic(&topics.odom), ns(t), &odom)?;
+        self.sink.put(&self.topic(&topics.odom), ns(t), &odom)?;
         let tf = TfMessage {
             transforms: vec![TransformStamped {
                 header: Header::new(t, &self.ros.odom_frame),
@@ -165,7 +201,7 @@ impl<'a> SimRecorder<'a> {
                 },
             }],
         };
-        self.bag.write(&self.topic(&topics.tf), ns(t), &tf)
+        self.sink.put(&self.topic(&topics.tf), ns(t), &tf)
     }
 
     fn write_frame(
@@ -173,7 +209,7 @@ impl<'a> SimRecorder<'a> {
         s: &RobotState,
         given: Option<&SimFrame>,
         t: f64,
-    ) -> Result<(), BagError> {
+    ) -> Result<(), S::Error> {
         let f = match given {
             Some(f) => f,
             None => {
@@ -229,15 +265,15 @@ impl<'a> SimRecorder<'a> {
         };
         let topics = self.ros.topics.clone();
         let n = ns(t);
-        self.bag.write(&self.topic(&topics.camera_info), n, &info)?;
+        self.sink.put(&self.topic(&topics.camera_info), n, &info)?;
         if let Some(rgb) = rgb {
-            self.bag
-                .write(&self.topic(&topics.rgb), n, &image("rgb8", 3, rgb))?;
+            self.sink
+                .put(&self.topic(&topics.rgb), n, &image("rgb8", 3, rgb))?;
         }
-        self.bag
-            .write(&self.topic(&topics.labels), n, &image("mono16", 2, labels))?;
-        self.bag
-            .write(&self.topic(&topics.depth), n, &image("16UC1", 2, depth))
+        self.sink
+            .put(&self.topic(&topics.labels), n, &image("mono16", 2, labels))?;
+        self.sink
+            .put(&self.topic(&topics.depth), n, &image("16UC1", 2, depth))
     }
 }
 
@@ -245,12 +281,12 @@ fn ns(t: f64) -> u64 {
     (t * 1e9).round() as u64
 }
 
-impl StepObserver for SimRecorder<'_> {
+impl<S: MessageSink> StepObserver for SimRecorder<'_, S> {
     fn step(&mut self, ep: &Episode, state: &RobotState, frame: Option<&SimFrame>, t: f32) {
         if self.error.is_some() {
             return;
         }
-        let t = CLOCK_BASE_S + t as f64;
+        let t = self.base_s + t as f64;
         let mut r = Ok(());
         if self.step == 0 {
             r = self.write_start(ep, t);
@@ -279,7 +315,7 @@ impl StepObserver for SimRecorder<'_> {
         };
         let twist = Twist::planar(v as f64, w as f64);
         let topic = self.topic(&self.ros.topics.cmd_vel.clone());
-        if let Err(e) = self.bag.write(&topic, ns(CLOCK_BASE_S + t as f64), &twist) {
+        if let Err(e) = self.sink.put(&topic, ns(self.base_s + t as f64), &twist) {
             tracing::error!("recording stopped: {e}");
             self.error = Some(e);
         }

@@ -5,5 +5,7 @@
 pub mod adapter;
 pub mod export;
 pub mod policy;
+#[cfg(feature = "ros2")]
+pub mod serve;
 
 pub use adapter::*;
