@@ -409,3 +409,64 @@ fn the_agent_node_drives_the_simulator_over_dds() {
         report.decisions
     );
 }
+
+/// Interop with a second DDS vendor: a ROS 2 peer on Eclipse Cyclone DDS (`hil-tests/
+/// cyclone_peer.py`, PyPI `cyclonedds`, installed by `scripts/dds-tests`) streams the sensor topics
+/// and the instruction; our node (RustDDS) maps them, looks around and drives, and the peer reads
+/// its `cmd_vel`.
+#[test]
+#[ignore = "DDS: run inside a loopback-only network namespace via scripts/dds-tests"]
+fn a_cyclone_dds_peer_streams_sensors_and_reads_our_cmd_vel() {
+    let others = other_interfaces();
+    assert!(
+        others.is_empty(),
+        "refusing to run DDS discovery outside a loopback-only network namespace (found {others:?}); use scripts/dds-tests"
+    );
+    let python = std::env::var("INSTRUCTNAV_CYCLONE_PYTHON")
+        .unwrap_or_else(|_| "/var/tmp/instructnav-venv/bin/python".into());
+    let mut cfg = AgentConfig::embedded();
+    cfg.ros.domain_id = 39;
+    cfg.ros.only_loopback = true;
+    cfg.ros.semantics = instructnav_agent::config::SemanticsSource::None;
+    let stop = Arc::new(AtomicBool::new(false));
+    let agent = {
+        let (cfg, stop) = (cfg.clone(), stop.clone());
+        std::thread::spawn(move || {
+            run_node(
+                &cfg,
+                Box::new(|| Ok(Answerer::new(Box::new(HeuristicPlanner::default())))),
+                NodeOptions2::new(None, stop),
+            )
+        })
+    };
+    let peer = std::process::Command::new(&python)
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/cyclone_peer.py"))
+        .args(["--domain", "39", "--seconds", "10"])
+        .env(
+            "CYCLONEDDS_URI",
+            "<CycloneDDS><Domain><General><Interfaces><NetworkInterface name=\"lo\" multicast=\"true\"/></Interfaces></General></Domain></CycloneDDS>",
+        )
+        .output()
+        .unwrap_or_else(|e| panic!("{python}: {e} (scripts/dds-tests installs cyclonedds there)"));
+    stop.store(true, Ordering::SeqCst);
+    let (report, _) = agent.join().unwrap().unwrap();
+    let stderr = String::from_utf8_lossy(&peer.stderr);
+    assert!(peer.status.success(), "the Cyclone peer failed: {stderr}");
+    let out: serde_json::Value = serde_json::from_slice(&peer.stdout).unwrap_or_else(|e| {
+        panic!(
+            "peer output: {e}: {}",
+            String::from_utf8_lossy(&peer.stdout)
+        )
+    });
+    eprintln!(
+        "Cyclone DDS peer: {out}; our node: {} frames, {} poses, {} decisions",
+        report.frames_observed, report.ingest.poses, report.decisions
+    );
+    // Our node decoded what Cyclone wrote...
+    assert!(report.frames_observed >= 20, "{report:?}");
+    assert!(report.ingest.poses >= 40, "{report:?}");
+    assert!(report.decisions >= 1, "{report:?}");
+    // ...and Cyclone read what our node published: 20 Hz commands, the look-around's turn among them.
+    assert!(out["cmd_vel"].as_u64().unwrap() >= 100, "{out}");
+    assert!(out["max_w"].as_f64().unwrap() > 0.3, "{out}");
+}
