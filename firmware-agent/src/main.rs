@@ -19,8 +19,14 @@ struct Cli {
     /// Agent config (TOML); the compiled-in defaults when omitted.
     #[arg(long, global = true)]
     config: Option<PathBuf>,
-    /// Log filter (tracing EnvFilter syntax), e.g. `info` or `instructnav_agent=debug`.
-    #[arg(long, global = true, default_value = "warn")]
+    /// Log filter (tracing EnvFilter syntax), e.g. `info` or `instructnav_agent=debug`. RustDDS
+    /// warns about every datagram over 1500 bytes (each camera frame), so its sender is quiet by
+    /// default.
+    #[arg(
+        long,
+        global = true,
+        default_value = "warn,rustdds::network::udp_sender=error"
+    )]
     log: String,
     /// Prompt templates: DIR/dcon.txt and DIR/intuition.txt (each optional; the shipped
     /// `prompts/` otherwise). A file without its placeholders is an error naming it.

@@ -239,6 +239,7 @@ pub fn run_cmd(
                 let agent_cfg = instructnav_agent::io::sim::agent_config_for(cfg, agent_cfg);
                 let mut rec = SimRecorder::new(&mut **sink, &agent_cfg, cfg, house, scene);
                 rec.frame_every = (*frame_every).max(1);
+                rec.commands = false;
                 rec.base_s = instructnav_agent::io::ros2::now_s();
                 let r = run_episode(ep, house, scene, policy, mode, cfg, &mut rec)?;
                 if let Some(e) = rec.error {
@@ -386,6 +387,7 @@ pub fn agent_policy(
     without: &[String],
     maps: &str,
     out: &Path,
+    camera_every: usize,
 ) -> Result<Box<dyn RunnablePolicy>> {
     let (planner, embedder) = build_planner(dcon, backend, embedder)?;
     let (intuition, vlm) = match intuition {
@@ -429,7 +431,8 @@ pub fn agent_policy(
         maps,
         Some(out.join("maps")),
     )?
-    .with_embedder(embedder);
+    .with_embedder(embedder)
+    .with_camera_every(camera_every);
     let policy = match vlm {
         Some(v) => policy
             .with_vlm(v, intuition_views)
@@ -537,6 +540,10 @@ pub enum SimCmd {
         /// episodes: FILE-<episode>.mcap).
         #[arg(long)]
         record: Option<PathBuf>,
+        /// The agent takes a camera frame every this many steps (continuous robot: 2 = a 10 Hz
+        /// camera at the 20 Hz control rate, as `sim serve` publishes them).
+        #[arg(long, default_value_t = 1)]
+        camera_every: usize,
         /// With --record: a camera frame every this many steps (2 at 20 Hz = 10 Hz frames).
         #[arg(long, default_value_t = 1)]
         record_every: usize,
@@ -628,6 +635,7 @@ pub fn sim_cmd(
             perception,
             out,
             record,
+            camera_every,
             record_every,
             record_no_rgb,
         } => {
@@ -670,6 +678,7 @@ pub fn sim_cmd(
                             without,
                             maps,
                             out,
+                            *camera_every,
                         )?,
                         extra,
                     )

@@ -87,3 +87,38 @@ pub fn frame<'a>(
         semantics,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    /// `config/robots/sim.toml`, the robot file `instructnav run` takes to drive `sim serve`,
+    /// describes the robot the simulator serves: its camera mount, camera model and limits.
+    #[test]
+    fn the_sim_robot_file_describes_the_served_robot() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let sim = SimConfig::load(&root.join("config/sim/small.toml")).unwrap();
+        let file = AgentConfig::load(
+            &root.join("config/agent.toml"),
+            Some(&root.join("config/robots/sim.toml")),
+        )
+        .unwrap();
+        let served = agent_config_for(&sim, &file);
+        assert_eq!(file.camera.extrinsic, served.camera.extrinsic);
+        let (a, b) = (&file.camera, &served.camera);
+        assert_eq!((a.width, a.height), (b.width, b.height));
+        assert!(
+            (a.fx - b.fx).abs() < 0.01 && (a.cx - b.cx).abs() < 1e-6,
+            "{a:?} {b:?}"
+        );
+        assert_eq!(
+            (a.depth_min_m, a.depth_max_m),
+            (b.depth_min_m, b.depth_max_m)
+        );
+        assert_eq!(file.robot.radius_m, served.robot.radius_m);
+        assert_eq!(file.robot.max_linear_mps, served.robot.max_linear_mps);
+        assert_eq!(file.robot.max_angular_rps, served.robot.max_angular_rps);
+        assert_eq!(file.robot.control_rate_hz, served.robot.control_rate_hz);
+    }
+}

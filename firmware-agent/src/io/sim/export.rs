@@ -55,6 +55,9 @@ pub struct SimRecorder<'a, S: MessageSink = BagWriter> {
     labels: String,
     pub frame_every: usize,
     pub rgb: bool,
+    /// Also write the policy's commands on `cmd_vel` (a recording; not when serving over DDS,
+    /// where the commands come from the node).
+    pub commands: bool,
     step: usize,
     last: Option<(f64, RobotState)>,
     /// The first write error; recording stops there and the run reports it.
@@ -93,6 +96,7 @@ impl<'a, S: MessageSink> SimRecorder<'a, S> {
             labels,
             frame_every: 1,
             rgb: true,
+            commands: true,
             step: 0,
             last: None,
             error: None,
@@ -304,7 +308,7 @@ impl<S: MessageSink> StepObserver for SimRecorder<'_, S> {
     }
 
     fn command(&mut self, cmd: &Command, t: f32) {
-        if self.error.is_some() {
+        if self.error.is_some() || !self.commands {
             return;
         }
         let (v, w) = match *cmd {
