@@ -69,7 +69,8 @@ pub struct SessionReport {
     pub watchdog_trips: u64,
     pub pose_jumps: u64,
     pub stopped: bool,
-    /// Bumps, stalls, look-arounds and empty intuition answers (the runtime's counters).
+    /// Bumps, stalls, look-arounds and empty intuition answers (the runtime's counters; current
+    /// in [`Session::report`]).
     pub runtime: RuntimeStats,
     pub errors: Vec<String>,
 }
@@ -146,6 +147,12 @@ impl Session {
             status: None,
             report: SessionReport::default(),
         })
+    }
+
+    /// The run's report, with the runtime's counters as they are now.
+    pub fn report(&mut self) -> &SessionReport {
+        self.report.runtime.clone_from(&self.rt.stats);
+        &self.report
     }
 
     /// The navigator (the map, the agent, the decision records).
@@ -293,7 +300,6 @@ impl Session {
         };
         let t = self.rt.tick(now, self.frames, rgb);
         self.fresh_rgb = false;
-        self.report.runtime = self.rt.stats.clone();
         match t {
             Tick::Act(c) => Ticked::Cmd(self.command(now, c)),
             Tick::Decide(job) => Ticked::Decide(job),
@@ -357,7 +363,6 @@ impl Session {
         let rec = self.rt.nav.records.last().expect("a decision was recorded");
         self.report.decisions += 1;
         self.report.fallbacks += rec.fallback.is_some() as u64;
-        self.report.runtime = self.rt.stats.clone();
         let mut v = serde_json::to_value(rec).expect("decision records serialise");
         if let Some(o) = v.as_object_mut() {
             o.remove("latency_ms");

@@ -257,7 +257,7 @@ pub fn replay(
     summary.observe_ms_median = q50;
     summary.observe_ms_p99 = q99;
     summary.observe_ms_max = qmax;
-    summary.session = session.report.clone();
+    summary.session = session.report().clone();
     summary.session.observe_ms.clear();
     Ok(summary)
 }

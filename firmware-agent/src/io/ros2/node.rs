@@ -677,7 +677,7 @@ pub fn run_node(
     if let Some(w) = recorder {
         w.finish()?;
     }
-    let mut report = session.report.clone();
+    let mut report = session.report().clone();
     timings.observe_ms = std::mem::take(&mut report.observe_ms);
     Ok((report, timings))
 }

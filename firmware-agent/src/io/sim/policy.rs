@@ -56,7 +56,6 @@ pub struct AgentPolicy {
     answerer: Answerer,
     oracle: bool,
     intuition: IntuitionSource,
-    ablation: Ablation,
     maps: MapPictures,
     maps_dir: Option<PathBuf>,
     labels: Vec<&'static str>,
@@ -110,7 +109,6 @@ impl AgentPolicy {
             answerer: Answerer::new(planner),
             oracle,
             intuition,
-            ablation,
             maps,
             maps_dir,
             labels: Vec::new(),
@@ -246,7 +244,6 @@ impl Policy for AgentPolicy {
         self.mode = None;
         self.rt.reset(&ep.id, &ep.instruction, start, 0.0);
         self.waypoints.clear();
-        let _ = self.ablation;
     }
     fn act(&mut self, ctx: &StepContext) -> Command {
         if self.mode != Some(ctx.mode) {
