@@ -35,6 +35,38 @@ fn other_interfaces() -> Vec<String> {
         .unwrap_or_default()
 }
 
+/// Refuses to go on outside a network namespace that has only `lo` (DDS discovery multicasts).
+fn require_loopback_namespace() {
+    let others = other_interfaces();
+    assert!(
+        others.is_empty(),
+        "refusing to run DDS discovery outside a loopback-only network namespace (found {others:?}); use scripts/dds-tests"
+    );
+}
+
+/// The agent node with the heuristic planner on its own thread, until `stop` is set.
+fn heuristic_node(
+    cfg: &AgentConfig,
+    stop: &Arc<AtomicBool>,
+) -> std::thread::JoinHandle<
+    Result<
+        (
+            instructnav_agent::io::session::SessionReport,
+            instructnav_agent::io::ros2::NodeTimings,
+        ),
+        instructnav_agent::io::ros2::RosError,
+    >,
+> {
+    let (cfg, stop) = (cfg.clone(), stop.clone());
+    std::thread::spawn(move || {
+        run_node(
+            &cfg,
+            Box::new(|| Ok(Answerer::new(Box::new(HeuristicPlanner::default())))),
+            NodeOptions2::new(None, stop),
+        )
+    })
+}
+
 /// The heuristic planner, stuck for 1.5 s on its first answer (a slow model, a network stall).
 struct SlowFirst {
     inner: HeuristicPlanner,
@@ -67,11 +99,7 @@ fn shift(h: &mut Header, dt: f64) {
 #[test]
 #[ignore = "DDS: run inside a loopback-only network namespace via scripts/dds-tests"]
 fn fixture_played_over_dds_drives_the_agent_node() {
-    let others = other_interfaces();
-    assert!(
-        others.is_empty(),
-        "refusing to run DDS discovery outside a loopback-only network namespace (found {others:?}); use scripts/dds-tests"
-    );
+    require_loopback_namespace();
     let input = fixture("objnav-000.mcap");
     let mut cfg: AgentConfig = config_for(&input);
     cfg.ros.domain_id = 37;
@@ -326,11 +354,7 @@ fn the_agent_node_drives_the_simulator_over_dds() {
     use instructnav_agent::io::sim::serve::{DdsDriven, DdsSink};
     use instructnav_sim::policy::RobotMode;
     use instructnav_sim::runner::{run_episode, HouseCache};
-    let others = other_interfaces();
-    assert!(
-        others.is_empty(),
-        "refusing to run DDS discovery outside a loopback-only network namespace (found {others:?}); use scripts/dds-tests"
-    );
+    require_loopback_namespace();
     let mut sim = instructnav_sim::SimConfig::load(std::path::Path::new(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../config/sim/small.toml"
@@ -342,16 +366,7 @@ fn the_agent_node_drives_the_simulator_over_dds() {
     cfg.ros.domain_id = 38;
     cfg.ros.only_loopback = true;
     let stop = Arc::new(AtomicBool::new(false));
-    let agent = {
-        let (cfg, stop) = (cfg.clone(), stop.clone());
-        std::thread::spawn(move || {
-            run_node(
-                &cfg,
-                Box::new(|| Ok(Answerer::new(Box::new(HeuristicPlanner::default())))),
-                NodeOptions2::new(None, stop),
-            )
-        })
-    };
+    let agent = heuristic_node(&cfg, &stop);
     let ctx = context(&cfg).unwrap();
     let mut sink = DdsSink::new(node(&ctx, "/", "instructnav_sim").unwrap(), &cfg.ros);
     let mut policy = DdsDriven::new(sink.node_mut(), &cfg.ros).unwrap();
@@ -418,11 +433,7 @@ fn the_agent_node_drives_the_simulator_over_dds() {
 #[test]
 #[ignore = "DDS: run inside a loopback-only network namespace via scripts/dds-tests"]
 fn a_cyclone_dds_peer_streams_sensors_and_reads_our_cmd_vel() {
-    let others = other_interfaces();
-    assert!(
-        others.is_empty(),
-        "refusing to run DDS discovery outside a loopback-only network namespace (found {others:?}); use scripts/dds-tests"
-    );
+    require_loopback_namespace();
     let python = std::env::var("INSTRUCTNAV_CYCLONE_PYTHON")
         .unwrap_or_else(|_| "/var/tmp/instructnav-venv/bin/python".into());
     let mut cfg = AgentConfig::embedded();
@@ -430,16 +441,7 @@ fn a_cyclone_dds_peer_streams_sensors_and_reads_our_cmd_vel() {
     cfg.ros.only_loopback = true;
     cfg.ros.semantics = instructnav_agent::config::SemanticsSource::None;
     let stop = Arc::new(AtomicBool::new(false));
-    let agent = {
-        let (cfg, stop) = (cfg.clone(), stop.clone());
-        std::thread::spawn(move || {
-            run_node(
-                &cfg,
-                Box::new(|| Ok(Answerer::new(Box::new(HeuristicPlanner::default())))),
-                NodeOptions2::new(None, stop),
-            )
-        })
-    };
+    let agent = heuristic_node(&cfg, &stop);
     let peer = std::process::Command::new(&python)
         .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/cyclone_peer.py"))
         .args(["--domain", "39", "--seconds", "10"])

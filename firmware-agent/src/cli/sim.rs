@@ -336,6 +336,23 @@ pub fn run_cmd(
     Ok(value)
 }
 
+/// The episodes of `--episodes FILE` or `--suite NAME` (generated with `seed`), checked against
+/// the simulator config.
+fn load_suite(
+    suite: Option<&str>,
+    episodes: Option<&Path>,
+    seed: u64,
+    cfg: &SimConfig,
+) -> Result<instructnav_sim::Suite> {
+    let s = match (suite, episodes) {
+        (_, Some(f)) => instructnav_sim::Suite::load(f)?,
+        (Some(name), None) => instructnav_sim::Suite::generate(name, seed, cfg)?,
+        (None, None) => anyhow::bail!("give --suite NAME or --episodes FILE.json"),
+    };
+    s.validate(cfg)?;
+    Ok(s)
+}
+
 /// What watches the episodes besides the policy.
 pub enum Observe<'a> {
     Nothing,
@@ -575,12 +592,7 @@ pub fn sim_cmd(
         } => {
             use instructnav_agent::io::ros2::{context, node};
             use instructnav_agent::io::sim::serve::{DdsDriven, DdsSink};
-            let s = match (suite, episodes) {
-                (_, Some(f)) => instructnav_sim::Suite::load(f)?,
-                (Some(name), None) => instructnav_sim::Suite::generate(name, *seed, &cfg)?,
-                (None, None) => anyhow::bail!("give --suite NAME or --episodes FILE.json"),
-            };
-            s.validate(&cfg)?;
+            let s = load_suite(suite.as_deref(), episodes.as_deref(), *seed, &cfg)?;
             // What the robot node sees is what a TurtleBot publishes: ground-truth labels on the
             // label topic (the simulator's detector has no ROS output yet).
             cfg.perception.mode = PerceptionMode::Gt;
@@ -639,12 +651,7 @@ pub fn sim_cmd(
             record_every,
             record_no_rgb,
         } => {
-            let s = match (suite, episodes) {
-                (_, Some(f)) => instructnav_sim::Suite::load(f)?,
-                (Some(name), None) => instructnav_sim::Suite::generate(name, *seed, &cfg)?,
-                (None, None) => anyhow::bail!("give --suite NAME or --episodes FILE.json"),
-            };
-            s.validate(&cfg)?;
+            let s = load_suite(suite.as_deref(), episodes.as_deref(), *seed, &cfg)?;
             let asked = match perception.as_deref() {
                 None => cfg.perception.mode,
                 Some(p) => PerceptionMode::parse(p).with_context(|| {
