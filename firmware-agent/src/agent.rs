@@ -138,10 +138,6 @@ impl PlanningCore {
         self.weights = w;
     }
 
-    pub fn weights(&self) -> Weights {
-        self.weights
-    }
-
     /// The value maps of `d` on `map` for the robot at `robot`, the waypoint and the A* path to it.
     pub fn plan(&mut self, map: &WorldMap, robot: Pose2, d: &Decision) -> PlanOutcome {
         if self.astar_spec() != map.spec {

@@ -307,37 +307,22 @@ fn fixture_played_over_dds_drives_the_agent_node() {
     // Every decision was planned on the planning thread, on a snapshot of the map, and took the
     // injected 1.2 s; meanwhile the node's own 20 Hz cmd_vel never paused that long (a loop that
     // planned itself would leave a gap of at least the delay).
-    assert_eq!(
-        timings.plan_ms.len() as u64,
-        report.decisions,
-        "{timings:?}"
-    );
-    assert_eq!(timings.snapshot_ms.len() as u64, report.decisions);
+    assert_eq!(timings.plan_ms.count(), report.decisions, "{timings:?}");
+    assert_eq!(timings.snapshot_ms.count(), report.decisions);
     assert!(timings
         .decision_ms
+        .values()
         .iter()
         .all(|&ms| ms >= PLAN_DELAY_MS as f64));
-    let q = |v: &[f64]| {
-        let mut v = v.to_vec();
-        v.sort_by(f64::total_cmp);
-        let at = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
-        format!(
-            "median {:.2} p99 {:.2} max {:.2} (n {})",
-            at(0.5),
-            at(0.99),
-            at(1.0),
-            v.len()
-        )
-    };
     eprintln!(
         "node loop ms: tick {}; cmd_vel gap {}; snapshot {}; plan (planning thread, the injected delay left out) {}; observe {}",
-        q(&timings.tick_ms),
-        q(&timings.cmd_gap_ms),
-        q(&timings.snapshot_ms),
-        q(&timings.plan_ms),
-        q(&timings.observe_ms)
+        timings.tick_ms.summary(),
+        timings.cmd_gap_ms.summary(),
+        timings.snapshot_ms.summary(),
+        timings.plan_ms.summary(),
+        timings.observe_ms.summary()
     );
-    let node_gap = timings.cmd_gap_ms.iter().copied().fold(0.0, f64::max);
+    let node_gap = timings.cmd_gap_ms.summary().max;
     assert!(
         node_gap < PLAN_DELAY_MS as f64 * 0.8,
         "longest gap between the node's commands {node_gap:.0} ms"

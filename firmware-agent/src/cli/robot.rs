@@ -39,27 +39,8 @@ pub fn run_cmd(
     opts.record = record;
     opts.intuition_views = planner.views();
     let (report, timings) = run_node(cfg, factory, opts)?;
-    let q = |v: &[f64]| {
-        let mut v = v.to_vec();
-        v.sort_by(f64::total_cmp);
-        let at = |p: f64| {
-            v.get(((v.len().max(1) - 1) as f64 * p).round() as usize)
-                .copied()
-                .unwrap_or(0.0)
-        };
-        serde_json::json!({"n": v.len(), "median": at(0.5), "p99": at(0.99), "max": v.last().copied().unwrap_or(0.0)})
-    };
-    let summary = serde_json::json!({
-        "report": report,
-        "loop_ms": {
-            "tick": q(&timings.tick_ms),
-            "cmd_gap": q(&timings.cmd_gap_ms),
-            "snapshot": q(&timings.snapshot_ms),
-            "plan": q(&timings.plan_ms),
-            "decision": q(&timings.decision_ms),
-            "observe": q(&timings.observe_ms),
-        }
-    });
+    // Each loop timing as its count, median, p99 and max (ms).
+    let summary = serde_json::json!({ "report": report, "loop_ms": timings });
     println!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
 }

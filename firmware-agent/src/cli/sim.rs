@@ -336,21 +336,29 @@ pub fn run_cmd(
     Ok(value)
 }
 
-/// The episodes of `--episodes FILE` or `--suite NAME` (generated with `seed`), checked against
-/// the simulator config.
-fn load_suite(
-    suite: Option<&str>,
-    episodes: Option<&Path>,
+/// Which episodes: `--suite NAME` (generated with `--seed`) or `--episodes FILE`.
+#[derive(clap::Args)]
+pub struct EpisodeArgs {
+    #[arg(long)]
+    suite: Option<String>,
+    /// A suite file written by `sim episodes` (instead of --suite).
+    #[arg(long)]
+    episodes: Option<PathBuf>,
+    #[arg(long, default_value_t = 2024)]
     seed: u64,
-    cfg: &SimConfig,
-) -> Result<instructnav_sim::Suite> {
-    let s = match (suite, episodes) {
-        (_, Some(f)) => instructnav_sim::Suite::load(f)?,
-        (Some(name), None) => instructnav_sim::Suite::generate(name, seed, cfg)?,
-        (None, None) => anyhow::bail!("give --suite NAME or --episodes FILE.json"),
-    };
-    s.validate(cfg)?;
-    Ok(s)
+}
+
+impl EpisodeArgs {
+    /// The episodes, checked against the simulator config.
+    fn load(&self, cfg: &SimConfig) -> Result<instructnav_sim::Suite> {
+        let s = match (&self.suite, &self.episodes) {
+            (_, Some(f)) => instructnav_sim::Suite::load(f)?,
+            (Some(name), None) => instructnav_sim::Suite::generate(name, self.seed, cfg)?,
+            (None, None) => anyhow::bail!("give --suite NAME or --episodes FILE.json"),
+        };
+        s.validate(cfg)?;
+        Ok(s)
+    }
 }
 
 /// What watches the episodes besides the policy.
@@ -466,17 +474,13 @@ pub enum SimCmd {
     /// The simulator as a ROS 2 robot (feature `ros2`): each episode's camera, depth, camera
     /// info, odometry and TF go out on the robot file's topics at their rates, the continuous
     /// robot is stepped in real time by the `cmd_vel` it receives, and the episodes are scored
-    /// as `sim run` scores them. Drive it with `instructnav run` (same robot file and domain).
-    /// DDS discovery multicasts: run both inside a loopback-only network namespace.
+    /// as `sim run` scores them. Drive it with `instructnav run --robot config/robots/sim.toml`
+    /// on the same domain. DDS discovery multicasts: run both inside a loopback-only network
+    /// namespace (`scripts/dds-closed-loop`).
     #[cfg(feature = "ros2")]
     Serve {
-        #[arg(long)]
-        suite: Option<String>,
-        /// Episodes file (`sim episodes --out`), instead of --suite.
-        #[arg(long)]
-        episodes: Option<PathBuf>,
-        #[arg(long, default_value_t = 2024)]
-        seed: u64,
+        #[command(flatten)]
+        episodes: EpisodeArgs,
         /// A camera frame every this many control steps (2 at 20 Hz = 10 Hz).
         #[arg(long, default_value_t = 2)]
         frame_every: usize,
@@ -505,13 +509,8 @@ pub enum SimCmd {
     },
     /// Runs a policy over a suite and writes per-episode JSON, top-down PNGs and summary.json.
     Run {
-        #[arg(long)]
-        suite: Option<String>,
-        /// A suite file written by `sim episodes` (instead of --suite).
-        #[arg(long)]
-        episodes: Option<PathBuf>,
-        #[arg(long, default_value_t = 2024)]
-        seed: u64,
+        #[command(flatten)]
+        episodes: EpisodeArgs,
         /// A baseline instead of the agent: shortest-path (privileged upper bound) or random.
         #[arg(long)]
         policy: Option<String>,
@@ -584,15 +583,13 @@ pub fn sim_cmd(
         SimCmd::Episodes { suite, seed, out } => episodes_cmd(suite, *seed, out, &cfg)?,
         #[cfg(feature = "ros2")]
         SimCmd::Serve {
-            suite,
             episodes,
-            seed,
             frame_every,
             out,
         } => {
             use instructnav_agent::io::ros2::{context, node};
             use instructnav_agent::io::sim::serve::{DdsDriven, DdsSink};
-            let s = load_suite(suite.as_deref(), episodes.as_deref(), *seed, &cfg)?;
+            let s = episodes.load(&cfg)?;
             // What the robot node sees is what a TurtleBot publishes: ground-truth labels on the
             // label topic (the simulator's detector has no ROS output yet).
             cfg.perception.mode = PerceptionMode::Gt;
@@ -631,9 +628,7 @@ pub fn sim_cmd(
             );
         }
         SimCmd::Run {
-            suite,
             episodes,
-            seed,
             policy,
             dcon,
             backend,
@@ -651,7 +646,7 @@ pub fn sim_cmd(
             record_every,
             record_no_rgb,
         } => {
-            let s = load_suite(suite.as_deref(), episodes.as_deref(), *seed, &cfg)?;
+            let s = episodes.load(&cfg)?;
             let asked = match perception.as_deref() {
                 None => cfg.perception.mode,
                 Some(p) => PerceptionMode::parse(p).with_context(|| {
@@ -667,7 +662,9 @@ pub fn sim_cmd(
                 (Some(_), Some(_)) => {
                     anyhow::bail!("give --policy (a baseline) or --dcon (the agent), not both")
                 }
-                (Some(name), None) => (baseline_policy(name, *seed)?, serde_json::json!({})),
+                (Some(name), None) => {
+                    (baseline_policy(name, episodes.seed)?, serde_json::json!({}))
+                }
                 (None, d) => {
                     let d = d.as_deref().unwrap_or("heuristic");
                     let agent_cfg = agent_cfg()?;

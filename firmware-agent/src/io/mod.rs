@@ -6,6 +6,7 @@ pub mod mcap;
 pub mod ros;
 #[cfg(feature = "ros2")]
 pub mod ros2;
+pub mod samples;
 pub mod session;
 #[cfg(feature = "sim")]
 pub mod sim;

@@ -14,11 +14,12 @@ use crate::io::ros::msgs::{
 };
 use crate::io::ros::sync::{Ingest, IngestStats, Ingested};
 use crate::io::ros::topics::Input;
+use crate::io::samples::Samples;
 use crate::map::{Cell, WorldMap};
 use crate::runtime::episode::RuntimeStats;
 use crate::runtime::{
-    Answered, Command, DecisionJob, Event, Interpreted, IntuitionUse, Motion, Navigator, RgbView,
-    Runtime, Tick,
+    Answered, Command, DecisionJob, Event, IntuitionUse, Motion, Navigator, PendingDecision,
+    RgbView, Runtime, Tick,
 };
 use crate::values::ValueMaps;
 use crate::{Agent, AgentError, PlanOutcome};
@@ -61,7 +62,7 @@ pub struct SessionReport {
     /// Mapping counters (invalid depth, points used, objects) since the instruction.
     pub observe: crate::perception::ObserveStats,
     /// Wall-clock `Agent::observe` time per frame, milliseconds.
-    pub observe_ms: Vec<f64>,
+    pub observe_ms: Samples,
     pub decisions: u64,
     pub fallbacks: u64,
     pub ticks: u64,
@@ -73,22 +74,6 @@ pub struct SessionReport {
     /// in [`Session::report`]).
     pub runtime: RuntimeStats,
     pub errors: Vec<String>,
-}
-
-impl SessionReport {
-    /// (median, p99, max) of the per-frame observe time, ms.
-    pub fn observe_quantiles(&self) -> (f64, f64, f64) {
-        let mut v = self.observe_ms.clone();
-        v.sort_by(f64::total_cmp);
-        let q = |p: f64| {
-            if v.is_empty() {
-                0.0
-            } else {
-                v[((v.len() - 1) as f64 * p).round() as usize]
-            }
-        };
-        (q(0.5), q(0.99), v.last().copied().unwrap_or(0.0))
-    }
 }
 
 /// One control tick's result: the command, or a decision to answer before the command.
@@ -103,8 +88,6 @@ pub enum Ticked {
 /// A plan made off the control thread on a snapshot of the map.
 #[derive(Debug)]
 pub struct Planned {
-    /// The answer read, after the no-path fallback.
-    pub interpreted: Interpreted,
     pub outcome: PlanOutcome,
     pub path: Vec<Cell>,
     /// The fused value map of the plan, ready to publish.
@@ -313,11 +296,14 @@ impl Session {
     }
 
     fn command(&mut self, now: f64, c: Command) -> Output {
-        if self.rt.nav.agent.controller.watchdog_tripped() {
-            self.report.watchdog_trips += 1;
-        }
         let (v, w) = match c {
-            Command::Velocity(t) => (t.v, t.w),
+            // Every velocity came from a controller tick this tick; a stopped robot runs none.
+            Command::Velocity(t) => {
+                if self.rt.nav.agent.controller.watchdog_tripped() {
+                    self.report.watchdog_trips += 1;
+                }
+                (t.v, t.w)
+            }
             Command::Stop => {
                 if !self.report.stopped {
                     tracing::info!("target reached at t = {now:.3} s: stopping");
@@ -354,8 +340,15 @@ impl Session {
     }
 
     /// Completes `job` with a plan made on a snapshot of the map (the robot's planning thread).
-    pub fn adopt(&mut self, job: DecisionJob, a: Answered, p: Planned, stamp: f64) -> Vec<Output> {
-        self.rt.adopt(job, a, p.interpreted, p.outcome, &p.path);
+    /// `a` is the answer as planned (its `interpreted` after the no-path fallback).
+    pub fn adopt(
+        &mut self,
+        pending: PendingDecision,
+        a: Answered,
+        p: Planned,
+        stamp: f64,
+    ) -> Vec<Output> {
+        self.rt.adopt(pending, a, p.outcome, &p.path);
         self.outputs(p.grid, stamp)
     }
 
@@ -397,10 +390,6 @@ impl Session {
             stamp,
             json: json.to_string(),
         })
-    }
-
-    pub fn map_frame(&self) -> &str {
-        &self.map_frame
     }
 }
 

@@ -15,7 +15,6 @@ use crate::dcon::align::{align, Similarity};
 use crate::dcon::parse::parse_dcon;
 use crate::dcon::planner::{similarity_fn, Planner, PlannerError, SharedEmbedder, EMBED_THRESHOLD};
 use crate::dcon::NavAction;
-use crate::geom::Pose2;
 use crate::intuition::{DconStep, IntuitionJob, IntuitionModel, IntuitionOutcome};
 use crate::{Decision, PlanOutcome};
 use std::time::Instant;
@@ -24,8 +23,6 @@ use std::time::Instant;
 #[derive(Debug, Clone)]
 pub struct DecisionJob {
     pub pending: PendingDecision,
-    /// Where the robot was when the decision fell due.
-    pub pose: Pose2,
     /// The w/o-DCoN ablation's first answer, reused instead of asking.
     pub reuse: Option<String>,
     /// The intuition query, when a multimodal model is configured.

@@ -18,9 +18,9 @@
 //! not move it for 0.5 s is a stall, and a bump too when the smoother's own command was moving; once
 //! the target is reached it brakes within the smoother's limits and then stops.
 
-use super::decision::{plan_interpreted, Answered, DecisionJob, Interpreted};
+use super::decision::{plan_interpreted, Answered, DecisionJob};
 use super::look::{LookAround, LookEnd, LookRecord, LOOK_TURN_RPS};
-use super::navigator::{DecisionRecord, Event, Navigator, Trigger};
+use super::navigator::{DecisionRecord, Event, Navigator, PendingDecision, Trigger};
 use crate::control::Twist;
 use crate::geom::Pose2;
 use crate::intuition::{View, ViewSet};
@@ -86,7 +86,7 @@ pub struct RuntimeStats {
     pub bumps: u64,
     pub stalls: u64,
     pub looks: Vec<LookRecord>,
-    /// Decisions whose intuition query gave no direction (the map stayed empty), by reason.
+    /// Decisions whose intuition query gave no direction (the map stayed empty for them).
     pub intuition_empty: u64,
 }
 
@@ -109,8 +109,6 @@ pub struct Runtime {
     last_ref_v: f32,
     /// The command published last (the brake ramps down from it).
     published: Twist,
-    /// The smoother's command at the start of this tick.
-    tick_last: Twist,
     pub stats: RuntimeStats,
 }
 
@@ -131,7 +129,6 @@ impl Runtime {
             stalled_ticks: 0,
             last_ref_v: 0.0,
             published: Twist::ZERO,
-            tick_last: Twist::ZERO,
             stats: RuntimeStats::default(),
         }
     }
@@ -160,17 +157,9 @@ impl Runtime {
         self.views.is_some() && self.look.active()
     }
 
-    pub fn looking(&self) -> bool {
-        self.look.active()
-    }
-
     /// While held, no decision falls due (the triggers wait).
     pub fn hold_decisions(&mut self, hold: bool) {
         self.hold = hold;
-    }
-
-    pub fn awaiting(&self) -> bool {
-        self.awaiting
     }
 
     pub fn stopped(&self) -> bool {
@@ -237,7 +226,7 @@ impl Runtime {
     fn tick_continuous(&mut self, now: f64, step: usize, rgb: Option<RgbView>) -> Tick {
         let p = self.nav.agent.pose();
         let limits = *self.nav.agent.controller.limits();
-        self.tick_last = self.nav.agent.controller.last_command();
+        let last = self.nav.agent.controller.last_command();
         let moved = (p.x - self.last_pos[0]).hypot(p.y - self.last_pos[1]);
         self.last_pos = [p.x, p.y];
         // Stalled: the tracker wants to move but the robot does not (blocked, or held by the safety
@@ -247,7 +236,6 @@ impl Runtime {
             if self.stalled_ticks as f32 * limits.dt >= 0.5 {
                 // Commanded to move and did not: a real bump, ahead or (backing up) behind. Held by
                 // the safety layer: only the plan has to change.
-                let last = self.tick_last;
                 if last.v.abs() > 0.05 {
                     let mut b = p;
                     if last.v < 0.0 {
@@ -340,57 +328,37 @@ impl Runtime {
     pub fn complete(&mut self, job: DecisionJob, mut a: Answered) -> &DecisionRecord {
         let agent = &mut self.nav.agent;
         let out = plan_interpreted(&mut a.interpreted, a.intuition_yaw, |d| agent.apply(d));
-        self.record(
-            job,
-            a.interpreted,
-            out,
-            a.latency_ms,
-            a.who,
-            a.intuition,
-            a.intuition_yaw,
-        )
+        self.record(job.pending, a, out)
     }
 
-    /// Completes `job` with a plan made elsewhere on a snapshot of the map (`i` after its
-    /// fallbacks, the outcome and the path's cells).
+    /// Completes the decision `pending` with a plan made elsewhere on a snapshot of the map: `a`
+    /// as planned (after its fallbacks), the outcome and the path's cells.
     pub fn adopt(
         &mut self,
-        job: DecisionJob,
+        pending: PendingDecision,
         a: Answered,
-        i: Interpreted,
         out: PlanOutcome,
         path: &[Cell],
     ) -> &DecisionRecord {
         self.nav.agent.adopt(out, path);
-        self.record(
-            job,
-            i,
-            out,
-            a.latency_ms,
-            a.who,
-            a.intuition,
-            a.intuition_yaw,
-        )
+        self.record(pending, a, out)
     }
 
-    #[allow(clippy::too_many_arguments)]
     fn record(
         &mut self,
-        job: DecisionJob,
-        i: Interpreted,
+        pending: PendingDecision,
+        a: Answered,
         out: PlanOutcome,
-        latency_ms: f64,
-        who: (String, bool),
-        intuition: Option<crate::intuition::IntuitionOutcome>,
-        yaw: Option<f32>,
     ) -> &DecisionRecord {
         self.awaiting = false;
-        if intuition.as_ref().is_some_and(|o| o.yaw.is_none()) {
+        if a.intuition.as_ref().is_some_and(|o| o.yaw.is_none()) {
             self.stats.intuition_empty += 1;
         }
-        self.nav.finish(job.pending, i, out, latency_ms, who, yaw);
+        let yaw = a.intuition_yaw;
+        self.nav
+            .finish(pending, a.interpreted, out, a.latency_ms, a.who, yaw);
         let rec = self.nav.records.last_mut().expect("finish records");
-        rec.intuition = intuition;
+        rec.intuition = a.intuition;
         rec
     }
 
@@ -421,7 +389,6 @@ impl Runtime {
         self.awaiting = true;
         Tick::Decide(Box::new(DecisionJob {
             pending,
-            pose,
             reuse: self.nav.reused_answer().map(str::to_string),
             intuition,
             fixed_yaw: None,

@@ -447,7 +447,11 @@ impl Navigator {
         // otherwise re-plan at once).
         self.progress_since = f32::NAN;
         self.stuck = 0;
-        self.replan = None;
+        // The re-plan this decision answered is done; one reported while it was out (a late
+        // answer, a pose jump while the robot's planner thought) still stands.
+        if self.replan == Some(p.trigger) {
+            self.replan = None;
+        }
         self.records.push(DecisionRecord {
             episode: self.episode.clone(),
             step: p.step,
@@ -559,6 +563,21 @@ mod tests {
         at(&mut nav, 0.6, 45.0);
         at(&mut nav, 0.6, 54.0);
         assert_eq!(nav.replan, None, "9 s since the decision");
+    }
+
+    /// A re-plan reported while a decision was out (the robot's late answer) survives that
+    /// decision's completion; the decision that answers it clears it.
+    #[test]
+    fn a_replan_reported_while_a_decision_is_out_stands() {
+        let mut nav = corridor();
+        let answer = r#"{"Reason": "", "Action": "Explore", "Landmark": "", "Flag": false}"#;
+        let p = nav.request(Trigger::Start, 0, 0.0);
+        nav.report(Event::LateAnswer);
+        nav.complete(p, Ok(answer.into()), 0.0, ("test".into(), false), None);
+        assert_eq!(nav.trigger(), Some(Trigger::AfterLateAnswer));
+        let p = nav.request(Trigger::AfterLateAnswer, 1, 1.0);
+        nav.complete(p, Ok(answer.into()), 0.0, ("test".into(), false), None);
+        assert_eq!(nav.replan(), None);
     }
 
     /// Flagged approach from 0.95 m before the sofa. With a table between (x 8.8–9.45 m) no cell the

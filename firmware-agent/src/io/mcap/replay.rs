@@ -253,11 +253,10 @@ pub fn replay(
     summary.stream_start_s = first.unwrap_or(0.0);
     summary.stream_end_s = last;
     summary.wall_s = wall0.elapsed().as_secs_f64();
-    let (q50, q99, qmax) = session.report.observe_quantiles();
-    summary.observe_ms_median = q50;
-    summary.observe_ms_p99 = q99;
-    summary.observe_ms_max = qmax;
+    let q = session.report.observe_ms.summary();
+    summary.observe_ms_median = q.median;
+    summary.observe_ms_p99 = q.p99;
+    summary.observe_ms_max = q.max;
     summary.session = session.report().clone();
-    summary.session.observe_ms.clear();
     Ok(summary)
 }

@@ -24,10 +24,11 @@ use crate::io::mcap::outputs::write_output;
 use crate::io::ros::decode::apply_camera_info;
 use crate::io::ros::msgs::*;
 use crate::io::ros::topics::{Input, InputKind, TopicMap};
+use crate::io::samples::Samples;
 use crate::io::session::{value_map, Output, Planned, Session, SessionReport, Ticked};
 use crate::map::WorldMap;
 use crate::runtime::decision::{interpret, plan_interpreted};
-use crate::runtime::{Answered, Answerer, DecisionJob, Event, IntuitionUse};
+use crate::runtime::{Answered, Answerer, DecisionJob, Event, IntuitionUse, PendingDecision};
 use ros2_client::{
     Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
     Subscription,
@@ -322,7 +323,7 @@ impl Outputs {
 /// The answer thread: answers jobs in order.
 struct Worker {
     tx: mpsc::Sender<(u64, Box<DecisionJob>)>,
-    rx: mpsc::Receiver<(u64, Box<DecisionJob>, Answered)>,
+    rx: mpsc::Receiver<(u64, Answered)>,
     name: String,
 }
 
@@ -344,7 +345,7 @@ impl Worker {
             };
             for (id, job) in jobs {
                 let a = answerer.answer(&job);
-                if answers.send((id, job, a)).is_err() {
+                if answers.send((id, a)).is_err() {
                     break;
                 }
             }
@@ -360,7 +361,7 @@ impl Worker {
 /// A plan to make on the planning thread: the answer, the map snapshot (returned with the plan, so
 /// its buffers are reused) and the pose to plan from.
 struct PlanJob {
-    job: Box<DecisionJob>,
+    pending: PendingDecision,
     answered: Answered,
     map: Box<WorldMap>,
     pose: crate::geom::Pose2,
@@ -368,44 +369,42 @@ struct PlanJob {
 }
 
 struct PlanDone {
-    job: Box<DecisionJob>,
+    pending: PendingDecision,
     answered: Answered,
     planned: Planned,
     map: Box<WorldMap>,
     plan_ms: f64,
 }
 
-/// The planning thread: a planning core of its own, plans on snapshots.
+/// The planning thread: a planning core of its own (the config's weights, as the node's agent),
+/// plans on snapshots.
 fn start_planning(
     cfg: &AgentConfig,
     spec: crate::map::GridSpec,
-    weights_from: &crate::Agent,
     delay: Duration,
 ) -> (mpsc::Sender<PlanJob>, mpsc::Receiver<PlanDone>) {
     let (tx, jobs) = mpsc::channel::<PlanJob>();
     let (done_tx, done) = mpsc::channel();
     let mut core = PlanningCore::new(cfg, spec);
-    core.set_weights(weights_from.planning.weights());
     let frame = cfg.ros.odom_frame.clone();
     std::thread::spawn(move || {
-        for p in jobs {
+        for mut p in jobs {
             if !delay.is_zero() {
                 std::thread::sleep(delay);
             }
             let t0 = Instant::now();
-            let mut i = p.answered.interpreted.clone();
-            let outcome = plan_interpreted(&mut i, p.answered.intuition_yaw, |d| {
+            let yaw = p.answered.intuition_yaw;
+            let outcome = plan_interpreted(&mut p.answered.interpreted, yaw, |d| {
                 core.plan(&p.map, p.pose, d)
             });
             let planned = Planned {
-                interpreted: i,
                 outcome,
                 path: core.path().to_vec(),
                 grid: value_map(&p.map, &core.values, p.stamp, &frame),
             };
             let plan_ms = t0.elapsed().as_secs_f64() * 1e3;
             let d = PlanDone {
-                job: p.job,
+                pending: p.pending,
                 answered: p.answered,
                 planned,
                 map: p.map,
@@ -419,21 +418,36 @@ fn start_planning(
     (tx, done)
 }
 
-/// Wall-clock figures of the node's loop (reported at the end of the run).
+/// Wall-clock figures of the node's loop (reported at the end of the run; each a fixed ring).
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct NodeTimings {
     /// Per control tick: the loop's work for it (tick and any adoption), ms.
-    pub tick_ms: Vec<f64>,
+    pub tick_ms: Samples,
     /// Gaps between consecutive published `cmd_vel`, ms.
-    pub cmd_gap_ms: Vec<f64>,
+    pub cmd_gap_ms: Samples,
     /// Per decision: the map snapshot copy on the loop thread, ms.
-    pub snapshot_ms: Vec<f64>,
+    pub snapshot_ms: Samples,
     /// Per decision: value maps and A* on the planning thread, ms.
-    pub plan_ms: Vec<f64>,
+    pub plan_ms: Samples,
     /// Per decision: dispatch to adoption, ms.
-    pub decision_ms: Vec<f64>,
+    pub decision_ms: Samples,
     /// Per frame: `Agent::observe` on the loop thread, ms.
-    pub observe_ms: Vec<f64>,
+    pub observe_ms: Samples,
+}
+
+/// Where the decision that is out stands.
+enum Out {
+    None,
+    /// Sent to the answer thread at `sent`; `pending` is kept for a fallback at the deadline.
+    Asked {
+        id: u64,
+        sent: f64,
+        pending: PendingDecision,
+    },
+    /// Answered (or fallen back) and on the planning thread.
+    Planning {
+        sent: f64,
+    },
 }
 
 /// Runs the agent node until `opts.stop` is set; returns the run's report and loop timings.
@@ -509,25 +523,18 @@ pub fn run_node(
             .set_intuition(IntuitionUse::Model, n)
             .map_err(RosError::Planner)?;
     }
-    let (plan_tx, plan_rx) = start_planning(
-        &cfg,
-        session.nav().agent.map.spec,
-        &session.nav().agent,
-        opts.plan_delay,
-    );
+    let (plan_tx, plan_rx) = start_planning(&cfg, session.nav().agent.map.spec, opts.plan_delay);
     // The snapshot the planning thread plans on; it travels there and back.
     let mut spare: Option<Box<WorldMap>> = Some(Box::new(session.nav().agent.map.clone()));
     let deadline = cfg.ros.decision_deadline_s as f64;
-    // The decision out: its id, when it was sent, and whether it is being planned (answered or
-    // fallen back) rather than answered.
-    let mut inflight: Option<(u64, f64, bool)> = None;
-    let mut pending_job: Option<Box<DecisionJob>> = None;
+    let mut state = Out::None;
     let mut next_id = 0u64;
+    // The answer thread may still chew on a late answer after its decision fell back.
     let mut worker_busy = false;
-    let mut late_after_plan = false;
     let mut timings = NodeTimings::default();
     let mut last_cmd_wall: Option<Instant> = None;
     let mut inbox: Vec<(String, Input)> = early;
+    let mut out = Vec::new();
     while !opts.stop.load(Ordering::SeqCst) {
         for s in &subs {
             s.drain(&mut inbox);
@@ -542,54 +549,45 @@ pub fn run_node(
             }
             session.input(&topic, input);
         }
-        let mut out = Vec::new();
-        // Answers: the one awaited goes to the planning thread with a fresh snapshot; a late one
-        // (its decision already fell back at the deadline) frees the worker, and a fresh decision
-        // is taken at once.
-        let mut to_plan: Option<(Box<DecisionJob>, Answered)> = None;
-        while let Ok((aid, job, a)) = worker.rx.try_recv() {
+        out.clear();
+        // The answer awaited goes to the planning thread with a fresh snapshot; a late one (its
+        // decision already fell back at the deadline) frees the worker, and a fresh decision is
+        // taken at once.
+        let mut to_plan: Option<(PendingDecision, Answered, f64)> = None;
+        while let Ok((aid, a)) = worker.rx.try_recv() {
             worker_busy = false;
-            match inflight {
-                Some((id, _, false)) if id == aid => {
-                    pending_job = None;
-                    to_plan = Some((job, a));
-                }
-                _ => {
+            match std::mem::replace(&mut state, Out::None) {
+                Out::Asked { id, sent, pending } if id == aid => to_plan = Some((pending, a, sent)),
+                other => {
+                    state = other;
                     tracing::info!(
                         "late answer ({:.0} ms) discarded; deciding again",
                         a.latency_ms
                     );
-                    if inflight.is_some_and(|f| f.2) {
-                        // The fallback is still being planned: its adoption would clear the
-                        // re-plan, so it is reported after.
-                        late_after_plan = true;
-                    } else {
-                        session.nav_mut().report(Event::LateAnswer);
-                    }
+                    session.nav_mut().report(Event::LateAnswer);
                 }
             }
         }
-        if let Some((_, sent, false)) = inflight {
-            if now - sent > deadline && to_plan.is_none() {
-                if let Some(job) = pending_job.take() {
-                    let e = format!("no answer within the {deadline} s deadline");
-                    tracing::warn!("decision fell back to Explore: {e}");
-                    let err = crate::dcon::planner::PlannerError::Failed {
-                        name: worker.name.clone(),
-                        message: e,
-                    };
-                    let answered = Answered {
-                        interpreted: interpret(Err(err), &job.pending.request.observed, None),
-                        latency_ms: (now - sent) * 1e3,
-                        who: (worker.name.clone(), false),
-                        intuition: None,
-                        intuition_yaw: None,
-                    };
-                    to_plan = Some((job, answered));
-                }
+        if matches!(state, Out::Asked { sent, .. } if now - sent > deadline) {
+            if let Out::Asked { sent, pending, .. } = std::mem::replace(&mut state, Out::None) {
+                let e = format!("no answer within the {deadline} s deadline");
+                tracing::warn!("decision fell back to Explore: {e}");
+                let err = crate::dcon::planner::PlannerError::Failed {
+                    name: worker.name.clone(),
+                    message: e,
+                };
+                let answered = Answered {
+                    interpreted: interpret(Err(err), &pending.request.observed, None),
+                    latency_ms: (now - sent) * 1e3,
+                    who: (worker.name.clone(), false),
+                    intuition: None,
+                    intuition_yaw: None,
+                };
+                to_plan = Some((pending, answered, sent));
             }
         }
-        if let Some((job, answered)) = to_plan {
+        if let Some((pending, answered, sent)) = to_plan {
+            state = Out::Planning { sent };
             let mut map = spare
                 .take()
                 .expect("the snapshot is home while nothing is planned");
@@ -597,12 +595,9 @@ pub fn run_node(
             (*map).clone_from(&session.nav().agent.map);
             timings.snapshot_ms.push(t0.elapsed().as_secs_f64() * 1e3);
             let pose = session.nav().agent.pose();
-            if let Some(f) = inflight.as_mut() {
-                f.2 = true;
-            }
             if plan_tx
                 .send(PlanJob {
-                    job,
+                    pending,
                     answered,
                     map,
                     pose,
@@ -622,12 +617,16 @@ pub fn run_node(
                 Ticked::Cmd(o) => o,
                 Ticked::Decide(job) => {
                     next_id += 1;
-                    if worker.tx.send((next_id, job.clone())).is_err() {
+                    let pending = job.pending.clone();
+                    if worker.tx.send((next_id, job)).is_err() {
                         return Err(RosError::Planner("the planner thread ended".into()));
                     }
                     worker_busy = true;
-                    pending_job = Some(job);
-                    inflight = Some((next_id, now, false));
+                    state = Out::Asked {
+                        id: next_id,
+                        sent: now,
+                        pending,
+                    };
                     session.follow(now)
                 }
             };
@@ -639,14 +638,12 @@ pub fn run_node(
             }
         }
         while let Ok(d) = plan_rx.try_recv() {
-            let sent = inflight.take().map_or(now, |f| f.1);
-            timings.plan_ms.push(d.plan_ms);
-            timings.decision_ms.push((now_s() - sent) * 1e3);
-            spare = Some(d.map);
-            out.extend(session.adopt(*d.job, d.answered, d.planned, now));
-            if std::mem::take(&mut late_after_plan) {
-                session.nav_mut().report(Event::LateAnswer);
+            if let Out::Planning { sent } = std::mem::replace(&mut state, Out::None) {
+                timings.decision_ms.push((now_s() - sent) * 1e3);
             }
+            timings.plan_ms.push(d.plan_ms);
+            spare = Some(d.map);
+            out.extend(session.adopt(d.pending, d.answered, d.planned, now));
         }
         out.extend(session.status_change(now));
         if ticked {

@@ -104,11 +104,6 @@ impl<'a, S: MessageSink> SimRecorder<'a, S> {
         }
     }
 
-    /// The sink, for the next episode.
-    pub fn into_sink(self) -> S {
-        self.sink
-    }
-
     fn topic(&self, t: &str) -> String {
         self.ros.resolve(t)
     }

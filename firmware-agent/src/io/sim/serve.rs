@@ -143,11 +143,6 @@ impl DdsDriven {
         }
         out
     }
-
-    /// Wall-clock seconds at the episode's simulated time 0 (set when the episode starts).
-    pub fn wall0(&self) -> f64 {
-        self.wall0
-    }
 }
 
 impl Policy for DdsDriven {
