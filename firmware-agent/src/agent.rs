@@ -104,7 +104,7 @@ impl PlanningCore {
             values: ValueMaps::new(
                 spec,
                 cfg.robot.radius_m
-                    + cfg.control.safety_margin_m
+                    + cfg.control.safety.margin_m
                     + cfg.map.resolution_m
                     + cfg.plan.inflation_margin_m,
             ),
@@ -210,15 +210,7 @@ impl Agent {
     /// Allocates every arena from `cfg`; the grid is centred on the map-frame origin (see
     /// [`reset`](Self::reset) to centre it on a start pose).
     pub fn new(cfg: &AgentConfig) -> Result<Self, AgentError> {
-        let spec = GridSpec {
-            rows: cfg.map.rows,
-            cols: cfg.map.cols,
-            resolution: cfg.map.resolution_m,
-            origin: [
-                -(cfg.map.cols as f32) * cfg.map.resolution_m / 2.0,
-                -(cfg.map.rows as f32) * cfg.map.resolution_m / 2.0,
-            ],
-        };
+        let spec = cfg.map.spec();
         let projector = Projector::new(&cfg.camera, cfg.perception.pixel_stride);
         let points = projector.rays().len().min(cfg.arena.max_points_per_frame);
         let mut agent = Self {
@@ -677,11 +669,9 @@ impl Agent {
 /// See [`Agent::plan_params`].
 fn plan_params(cfg: &AgentConfig) -> PlanParams {
     PlanParams {
-        radius_m: cfg.robot.radius_m + cfg.control.safety_margin_m + cfg.map.resolution_m * 0.5,
-        margin_m: cfg.plan.inflation_margin_m,
-        inflation_cost: cfg.plan.inflation_cost,
-        value_cost: cfg.plan.value_cost,
+        radius_m: cfg.robot.radius_m + cfg.control.safety.margin_m + cfg.map.resolution_m * 0.5,
         lethal_cost: LETHAL_COST,
+        costs: cfg.plan,
     }
 }
 
@@ -769,4 +759,38 @@ fn mark_once(stamp: &mut [u32], i: usize, frame: u32, bit: u32) -> bool {
     }
     stamp[i] = (frame << 2) | cur | bit;
     true
+}
+
+/// Capacities of every arena allocated in `Agent::new`.
+#[derive(Debug, Clone, serde::Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ArenaConfig {
+    pub max_points_per_frame: usize,
+    pub max_objects: usize,
+    pub max_labels: usize,
+    pub max_trajectory: usize,
+    pub astar_open_capacity: usize,
+    pub max_path_cells: usize,
+}
+
+impl crate::params::Params for ArenaConfig {
+    fn validate(&self) -> Result<(), crate::params::ParamError> {
+        use crate::params::count_in_range;
+        count_in_range(
+            "max_points_per_frame",
+            self.max_points_per_frame,
+            1,
+            100_000_000,
+        )?;
+        count_in_range("max_objects", self.max_objects, 1, 65534)?;
+        count_in_range("max_labels", self.max_labels, 1, 65534)?;
+        count_in_range("max_trajectory", self.max_trajectory, 1, 10_000_000)?;
+        count_in_range(
+            "astar_open_capacity",
+            self.astar_open_capacity,
+            16,
+            100_000_000,
+        )?;
+        count_in_range("max_path_cells", self.max_path_cells, 2, 10_000_000)
+    }
 }

@@ -2,12 +2,25 @@
 //!
 //! Two files make one [`AgentConfig`]: the agent file (`config/agent.toml`: map, height bands,
 //! perception, arenas, value maps, planner) and the robot file it names (`config/robots/*.toml`:
-//! footprint, limits, camera). Unknown keys are rejected by serde (`deny_unknown_fields`) and every
-//! numeric value is range-checked by [`AgentConfig::validate`]; both errors name the file and the
-//! dotted key. The shipped files are also compiled in, so the binary runs with no files at all.
+//! footprint, limits, camera, ROS interface). Each table is one part's own parameter struct, declared
+//! and validated beside the code that reads it ([`crate::params`]); this module only reads the files,
+//! places the tables and names the file and the dotted key in every error (unknown keys are rejected
+//! by serde's `deny_unknown_fields`, values out of range by the part's `validate`). The types are
+//! re-exported here so callers can name them from one place. The shipped files are also compiled in,
+//! so the binary runs with no files at all.
 
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
+
+pub use crate::agent::ArenaConfig;
+pub use crate::control::controller::SmootherKind;
+pub use crate::control::{ControlConfig, RobotConfig};
+pub use crate::io::ros::config::{PoseSource, RosConfig, SemanticsSource, TopicsConfig};
+pub use crate::map::{BandsConfig, MapConfig};
+use crate::params::{nested, ParamError, Params};
+pub use crate::perception::{CameraConfig, ExtrinsicConfig, PerceptionConfig};
+pub use crate::plan::PlanCosts;
+pub use crate::values::{ValueProfile, ValuesConfig};
 
 /// The shipped agent file, compiled in.
 pub const EMBEDDED_AGENT_TOML: &str = include_str!("../../config/agent.toml");
@@ -24,13 +37,8 @@ pub enum ConfigError {
     },
     #[error("invalid config file {file}: {message}")]
     Parse { file: PathBuf, message: String },
-    #[error("{file}: key `{key}` = {value} is out of range: {expected}")]
-    OutOfRange {
-        file: PathBuf,
-        key: &'static str,
-        value: String,
-        expected: String,
-    },
+    #[error("{file}: {error}")]
+    OutOfRange { file: PathBuf, error: ParamError },
 }
 
 /// The whole agent configuration: agent file plus robot file.
@@ -41,7 +49,7 @@ pub struct AgentConfig {
     pub perception: PerceptionConfig,
     pub arena: ArenaConfig,
     pub values: ValuesConfig,
-    pub plan: PlanConfig,
+    pub plan: PlanCosts,
     pub control: ControlConfig,
     pub robot: RobotConfig,
     pub camera: CameraConfig,
@@ -65,7 +73,7 @@ struct AgentFile {
     perception: PerceptionConfig,
     arena: ArenaConfig,
     values: ValuesConfig,
-    plan: PlanConfig,
+    plan: PlanCosts,
     control: ControlConfig,
 }
 
@@ -77,322 +85,6 @@ struct RobotFile {
     camera: CameraConfig,
     #[serde(default)]
     ros: RosConfig,
-}
-
-/// Map grid geometry. The grid is centred on the start pose.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct MapConfig {
-    pub resolution_m: f32,
-    pub rows: usize,
-    pub cols: usize,
-}
-
-/// Height bands in the map frame (z up, floor at z = 0).
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct BandsConfig {
-    pub floor_min_m: f32,
-    pub floor_max_m: f32,
-    pub ceiling_m: f32,
-}
-
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct PerceptionConfig {
-    pub pixel_stride: usize,
-    pub object_min_cells: usize,
-    pub association_overlap: f32,
-    /// A detection box marks only its points within `[z_q − band[0], z_q + band[1]]` of the
-    /// box's depth quantile `z_q` (the object, not the wall behind it). Label images and masks
-    /// narrower than their box are unaffected.
-    #[serde(default = "default_box_depth_quantile")]
-    pub box_depth_quantile: f32,
-    #[serde(default = "default_box_depth_band")]
-    pub box_depth_band_m: [f32; 2],
-    /// Distinct frames an object instance needs before it counts as observed (1: at once).
-    #[serde(default = "default_object_min_frames")]
-    pub object_min_frames: u32,
-}
-
-fn default_object_min_frames() -> u32 {
-    3
-}
-
-fn default_box_depth_quantile() -> f32 {
-    0.25
-}
-
-fn default_box_depth_band() -> [f32; 2] {
-    [0.3, 0.8]
-}
-
-/// Capacities of every arena allocated in `Agent::new`.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct ArenaConfig {
-    pub max_points_per_frame: usize,
-    pub max_objects: usize,
-    pub max_labels: usize,
-    pub max_trajectory: usize,
-    pub astar_open_capacity: usize,
-    pub max_path_cells: usize,
-}
-
-/// Which formulation of the value maps to use.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum ValueProfile {
-    /// Eq. 1-4 of the paper, fused with the configured weights.
-    #[default]
-    Paper,
-    /// The authors' released code: weights 0.25, semantic cut-off 1.5 m, fused map clipped to [0.1, 1],
-    /// cells within 0.25 m of an obstacle zeroed.
-    ReferenceCode,
-}
-
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct ValuesConfig {
-    #[serde(default)]
-    pub profile: ValueProfile,
-    pub w_semantic: f32,
-    pub w_action: f32,
-    pub w_trajectory: f32,
-    pub w_intuition: f32,
-    /// Approach waypoints are chosen among the reachable cells this close to the landmark when
-    /// there are any (0: the argmax over the whole map, as the paper).
-    pub approach_radius_m: f32,
-}
-
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct PlanConfig {
-    pub value_cost: f32,
-    pub inflation_margin_m: f32,
-    pub inflation_cost: f32,
-}
-
-/// Which velocity smoother runs after the tracker.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
-#[serde(rename_all = "kebab-case")]
-pub enum SmootherKind {
-    /// The receding-horizon QP (clarabel).
-    Qp,
-    /// Per-axis clamping, like the Nav2 velocity smoother.
-    Clamp,
-}
-
-/// Tracker, smoother, safety layer and watchdog (see `control/`).
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct ControlConfig {
-    pub tracker: crate::control::tracker::TrackerMode,
-    pub smoother: SmootherKind,
-    pub horizon: usize,
-    pub lookahead_m: f32,
-    pub goal_tolerance_m: f32,
-    pub heading_tolerance_rad: f32,
-    /// Pure pursuit turns in place while the look-ahead point is more than this off the heading.
-    pub rotate_to_heading_rad: f32,
-    pub slow_radius_m: f32,
-    /// Pure pursuit slows on turns tighter than this radius, in proportion to the radius.
-    pub turn_min_radius_m: f32,
-    pub w_track_v: f32,
-    pub w_track_w: f32,
-    pub w_smooth_v: f32,
-    pub w_smooth_w: f32,
-    pub deadband_v: f32,
-    pub deadband_w: f32,
-    pub watchdog_timeout_s: f32,
-    pub overrun_factor: f32,
-    pub safety_margin_m: f32,
-    /// Forward motion held by the safety layer this long starts a recovery (backing up).
-    pub recovery_after_s: f32,
-    /// How far the recovery backs up, metres; 0 disables it.
-    pub recovery_backup_m: f32,
-}
-
-/// The mobile base: footprint and limits.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct RobotConfig {
-    pub radius_m: f32,
-    pub max_linear_mps: f32,
-    pub max_angular_rps: f32,
-    pub max_linear_accel: f32,
-    pub max_angular_accel: f32,
-    pub control_rate_hz: f32,
-}
-
-/// Pinhole intrinsics, depth range and the base_link -> camera_link extrinsic.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct CameraConfig {
-    pub width: usize,
-    pub height: usize,
-    pub fx: f32,
-    pub fy: f32,
-    pub cx: f32,
-    pub cy: f32,
-    pub depth_min_m: f32,
-    pub depth_max_m: f32,
-    pub extrinsic: ExtrinsicConfig,
-}
-
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct ExtrinsicConfig {
-    pub xyz: [f32; 3],
-    pub rpy: [f32; 3],
-}
-
-/// Where the robot pose comes from.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
-#[serde(rename_all = "snake_case")]
-pub enum PoseSource {
-    /// `nav_msgs/Odometry` on `topics.odom`.
-    Odom,
-    /// `odom -> base_link` from `tf2_msgs/TFMessage` on `topics.tf`.
-    Tf,
-}
-
-/// Where per-pixel semantics come from.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
-#[serde(rename_all = "snake_case")]
-pub enum SemanticsSource {
-    /// A `mono16` label image on `topics.labels` (pixel k > 0 = entry k-1 of the JSON list on
-    /// `topics.label_names`), registered to depth.
-    Labels,
-    /// `vision_msgs/Detection2DArray` on `topics.detections`; each box becomes a mask.
-    Detections,
-    /// No semantics: the map still grows, every decision explores.
-    None,
-}
-
-/// The ROS 2 interface (`[ros]` in the robot file). Sensor topics are subscribed best-effort and
-/// commands published reliable; `ROS_DOMAIN_ID` in the environment overrides `domain_id`.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields, default)]
-pub struct RosConfig {
-    pub node_name: String,
-    /// Prefix for every relative topic name (e.g. `/robot1` for a namespaced TurtleBot 4).
-    pub namespace: String,
-    pub domain_id: u16,
-    /// Publish `geometry_msgs/TwistStamped` instead of `Twist` on `topics.cmd_vel`.
-    pub twist_stamped: bool,
-    pub pose_source: PoseSource,
-    pub semantics: SemanticsSource,
-    pub odom_frame: String,
-    pub base_frame: String,
-    /// Restrict DDS to the loopback interface (tests, single-machine setups).
-    pub only_loopback: bool,
-    /// A decision not answered within this many seconds falls back to Explore.
-    pub decision_deadline_s: f32,
-    /// A depth frame waits at most this long for its semantics (same stamp) before it is used
-    /// without them.
-    pub sync_tolerance_s: f32,
-    pub topics: TopicsConfig,
-}
-
-impl Default for RosConfig {
-    fn default() -> Self {
-        RosConfig {
-            node_name: "instructnav".into(),
-            namespace: String::new(),
-            domain_id: 0,
-            twist_stamped: false,
-            pose_source: PoseSource::Odom,
-            semantics: SemanticsSource::Labels,
-            odom_frame: "odom".into(),
-            base_frame: "base_link".into(),
-            only_loopback: false,
-            decision_deadline_s: 10.0,
-            sync_tolerance_s: 0.1,
-            topics: TopicsConfig::default(),
-        }
-    }
-}
-
-/// Topic names (`[ros.topics]`); a name without a leading `/` is put under `namespace`.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields, default)]
-pub struct TopicsConfig {
-    pub rgb: String,
-    pub depth: String,
-    pub camera_info: String,
-    pub odom: String,
-    pub tf: String,
-    pub tf_static: String,
-    pub detections: String,
-    pub labels: String,
-    pub label_names: String,
-    pub instruction: String,
-    pub cmd_vel: String,
-    pub value_map: String,
-    pub path: String,
-    pub decision: String,
-    /// The navigation state (`std_msgs/String`, JSON `{"state": "navigating" | "stopped",
-    /// "instruction": ...}`, latched), published whenever it changes or an instruction starts.
-    pub status: String,
-}
-
-impl Default for TopicsConfig {
-    fn default() -> Self {
-        TopicsConfig {
-            rgb: "oakd/rgb/preview/image_raw".into(),
-            depth: "oakd/stereo/image_raw".into(),
-            camera_info: "oakd/rgb/preview/camera_info".into(),
-            odom: "odom".into(),
-            tf: "/tf".into(),
-            tf_static: "/tf_static".into(),
-            detections: "instructnav/detections".into(),
-            labels: "instructnav/semantic/image".into(),
-            label_names: "instructnav/semantic/labels".into(),
-            instruction: "instructnav/instruction".into(),
-            cmd_vel: "cmd_vel".into(),
-            value_map: "instructnav/value_map".into(),
-            path: "instructnav/path".into(),
-            decision: "instructnav/decision".into(),
-            status: "instructnav/status".into(),
-        }
-    }
-}
-
-impl RosConfig {
-    /// The fully qualified name of a configured topic.
-    pub fn resolve(&self, topic: &str) -> String {
-        if topic.starts_with('/') {
-            return topic.to_string();
-        }
-        let ns = self.namespace.trim_end_matches('/');
-        if ns.is_empty() {
-            format!("/{topic}")
-        } else if ns.starts_with('/') {
-            format!("{ns}/{topic}")
-        } else {
-            format!("/{ns}/{topic}")
-        }
-    }
-
-    /// The domain id to use: `ROS_DOMAIN_ID` when set and valid (0..=232), else the config's.
-    pub fn effective_domain_id(&self) -> u16 {
-        self.domain_id_with(std::env::var("ROS_DOMAIN_ID").ok().as_deref())
-    }
-
-    /// [`Self::effective_domain_id`] for a given `ROS_DOMAIN_ID` value.
-    pub fn domain_id_with(&self, env: Option<&str>) -> u16 {
-        env.and_then(|v| v.trim().parse::<u16>().ok())
-            .filter(|&d| d <= 232)
-            .unwrap_or(self.domain_id)
-    }
-}
-
-impl CameraConfig {
-    /// Horizontal field of view in radians, from the intrinsics.
-    pub fn hfov(&self) -> f32 {
-        2.0 * (self.width as f32 / (2.0 * self.fx)).atan()
-    }
 }
 
 fn parse<T: serde::de::DeserializeOwned>(text: &str, file: &Path) -> Result<T, ConfigError> {
@@ -469,259 +161,26 @@ impl AgentConfig {
         Ok(cfg)
     }
 
-    /// Checks every numeric value; the first violation is returned with its file and key.
+    /// Every part's [`Params::validate`], its keys under the part's table; the first violation is
+    /// returned with the file it belongs to.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let af = &self.agent_file;
-        let rf = &self.robot_file;
-        let c = &self.camera;
-        check(af, "map.resolution_m", self.map.resolution_m, 0.005, 1.0)?;
-        check(af, "map.rows", self.map.rows as f32, 8.0, 8192.0)?;
-        check(af, "map.cols", self.map.cols as f32, 8.0, 8192.0)?;
-        check(af, "bands.floor_min_m", self.bands.floor_min_m, -2.0, 0.0)?;
-        check(af, "bands.floor_max_m", self.bands.floor_max_m, 0.0, 0.5)?;
-        check(
-            af,
-            "bands.ceiling_m",
-            self.bands.ceiling_m,
-            self.bands.floor_max_m + 0.05,
-            10.0,
-        )?;
-        check(
-            af,
-            "perception.pixel_stride",
-            self.perception.pixel_stride as f32,
-            1.0,
-            64.0,
-        )?;
-        check(
-            af,
-            "perception.object_min_cells",
-            self.perception.object_min_cells as f32,
-            1.0,
-            1e6,
-        )?;
-        check(
-            af,
-            "perception.association_overlap",
-            self.perception.association_overlap,
-            0.0,
-            1.0,
-        )?;
-        let p = &self.perception;
-        check(
-            af,
-            "perception.box_depth_quantile",
-            p.box_depth_quantile,
-            0.0,
-            1.0,
-        )?;
-        check(
-            af,
-            "perception.object_min_frames",
-            p.object_min_frames as f32,
-            1.0,
-            1000.0,
-        )?;
-        check(
-            af,
-            "perception.box_depth_band_m[0]",
-            p.box_depth_band_m[0],
-            0.0,
-            100.0,
-        )?;
-        check(
-            af,
-            "perception.box_depth_band_m[1]",
-            p.box_depth_band_m[1],
-            0.0,
-            100.0,
-        )?;
-        let ar = &self.arena;
-        check(
-            af,
-            "arena.max_points_per_frame",
-            ar.max_points_per_frame as f32,
-            1.0,
-            1e8,
-        )?;
-        check(af, "arena.max_objects", ar.max_objects as f32, 1.0, 65534.0)?;
-        check(af, "arena.max_labels", ar.max_labels as f32, 1.0, 65534.0)?;
-        check(
-            af,
-            "arena.max_trajectory",
-            ar.max_trajectory as f32,
-            1.0,
-            1e7,
-        )?;
-        check(
-            af,
-            "arena.astar_open_capacity",
-            ar.astar_open_capacity as f32,
-            16.0,
-            1e8,
-        )?;
-        check(
-            af,
-            "arena.max_path_cells",
-            ar.max_path_cells as f32,
-            2.0,
-            1e7,
-        )?;
-        let v = &self.values;
-        for (key, w) in [
-            ("values.w_semantic", v.w_semantic),
-            ("values.w_action", v.w_action),
-            ("values.w_trajectory", v.w_trajectory),
-            ("values.w_intuition", v.w_intuition),
-        ] {
-            check(af, key, w, 0.0, 100.0)?;
-        }
-        check(
-            af,
-            "values.approach_radius_m",
-            v.approach_radius_m,
-            0.0,
-            100.0,
-        )?;
-        check(af, "plan.value_cost", self.plan.value_cost, 0.0, 1000.0)?;
-        check(
-            af,
-            "plan.inflation_margin_m",
-            self.plan.inflation_margin_m,
-            0.0,
-            5.0,
-        )?;
-        check(
-            af,
-            "plan.inflation_cost",
-            self.plan.inflation_cost,
-            0.0,
-            1000.0,
-        )?;
-        let k = &self.control;
-        check(af, "control.horizon", k.horizon as f32, 1.0, 200.0)?;
-        check(af, "control.lookahead_m", k.lookahead_m, 0.01, 10.0)?;
-        check(af, "control.goal_tolerance_m", k.goal_tolerance_m, 0.0, 5.0)?;
-        check(
-            af,
-            "control.heading_tolerance_rad",
-            k.heading_tolerance_rad,
-            0.0,
-            3.2,
-        )?;
-        check(
-            af,
-            "control.rotate_to_heading_rad",
-            k.rotate_to_heading_rad,
-            0.0,
-            3.2,
-        )?;
-        check(af, "control.slow_radius_m", k.slow_radius_m, 0.001, 10.0)?;
-        check(
-            af,
-            "control.turn_min_radius_m",
-            k.turn_min_radius_m,
-            0.0,
-            100.0,
-        )?;
-        for (key, w) in [
-            ("control.w_track_v", k.w_track_v),
-            ("control.w_track_w", k.w_track_w),
-            ("control.w_smooth_v", k.w_smooth_v),
-            ("control.w_smooth_w", k.w_smooth_w),
-        ] {
-            check(af, key, w, 0.0, 1e4)?;
-        }
-        check(
-            af,
-            "control.w_track_v",
-            k.w_track_v.min(k.w_track_w),
-            1e-6,
-            1e4,
-        )?;
-        check(af, "control.deadband_v", k.deadband_v, 0.0, 1.0)?;
-        check(af, "control.deadband_w", k.deadband_w, 0.0, 1.0)?;
-        check(
-            af,
-            "control.watchdog_timeout_s",
-            k.watchdog_timeout_s,
-            0.01,
-            60.0,
-        )?;
-        check(af, "control.overrun_factor", k.overrun_factor, 1.0, 100.0)?;
-        check(af, "control.safety_margin_m", k.safety_margin_m, 0.0, 1.0)?;
-        check(
-            af,
-            "control.recovery_after_s",
-            k.recovery_after_s,
-            0.05,
-            60.0,
-        )?;
-        check(
-            af,
-            "control.recovery_backup_m",
-            k.recovery_backup_m,
-            0.0,
-            2.0,
-        )?;
-        let r = &self.robot;
-        check(rf, "robot.radius_m", r.radius_m, 0.01, 5.0)?;
-        check(rf, "robot.max_linear_mps", r.max_linear_mps, 0.01, 10.0)?;
-        check(rf, "robot.max_angular_rps", r.max_angular_rps, 0.01, 20.0)?;
-        check(rf, "robot.max_linear_accel", r.max_linear_accel, 0.01, 50.0)?;
-        check(
-            rf,
-            "robot.max_angular_accel",
-            r.max_angular_accel,
-            0.01,
-            100.0,
-        )?;
-        check(rf, "robot.control_rate_hz", r.control_rate_hz, 1.0, 1000.0)?;
-        check(rf, "camera.width", c.width as f32, 1.0, 16384.0)?;
-        check(rf, "camera.height", c.height as f32, 1.0, 16384.0)?;
-        check(rf, "camera.fx", c.fx, 1.0, 1e5)?;
-        check(rf, "camera.fy", c.fy, 1.0, 1e5)?;
-        check(rf, "camera.cx", c.cx, 0.0, c.width as f32)?;
-        check(rf, "camera.cy", c.cy, 0.0, c.height as f32)?;
-        check(rf, "camera.depth_min_m", c.depth_min_m, 0.0, 100.0)?;
-        check(
-            rf,
-            "camera.depth_max_m",
-            c.depth_max_m,
-            c.depth_min_m + 0.01,
-            100.0,
-        )?;
-        for (i, key) in [
-            "camera.extrinsic.xyz[0]",
-            "camera.extrinsic.xyz[1]",
-            "camera.extrinsic.xyz[2]",
-        ]
-        .into_iter()
-        .enumerate()
-        {
-            check(rf, key, c.extrinsic.xyz[i], -10.0, 10.0)?;
-        }
-        for (i, key) in [
-            "camera.extrinsic.rpy[0]",
-            "camera.extrinsic.rpy[1]",
-            "camera.extrinsic.rpy[2]",
-        ]
-        .into_iter()
-        .enumerate()
-        {
-            check(rf, key, c.extrinsic.rpy[i], -7.0, 7.0)?;
-        }
-        let ros = &self.ros;
-        check(rf, "ros.domain_id", ros.domain_id as f32, 0.0, 232.0)?;
-        check(
-            rf,
-            "ros.decision_deadline_s",
-            ros.decision_deadline_s,
-            0.1,
-            600.0,
-        )?;
-        check(rf, "ros.sync_tolerance_s", ros.sync_tolerance_s, 0.0, 2.0)?;
-        Ok(())
+        let in_file = |file: &Path, table: &str, part: &dyn Params| {
+            nested(table, part).map_err(|error| ConfigError::OutOfRange {
+                file: file.to_path_buf(),
+                error,
+            })
+        };
+        let (af, rf) = (self.agent_file.as_path(), self.robot_file.as_path());
+        in_file(af, "map", &self.map)?;
+        in_file(af, "bands", &self.bands)?;
+        in_file(af, "perception", &self.perception)?;
+        in_file(af, "arena", &self.arena)?;
+        in_file(af, "values", &self.values)?;
+        in_file(af, "plan", &self.plan)?;
+        in_file(af, "control", &self.control)?;
+        in_file(rf, "robot", &self.robot)?;
+        in_file(rf, "camera", &self.camera)?;
+        in_file(rf, "ros", &self.ros)
     }
 
     /// Points per frame after the stride, for the configured camera.
@@ -729,19 +188,6 @@ impl AgentConfig {
         let s = self.perception.pixel_stride;
         self.camera.width.div_ceil(s) * self.camera.height.div_ceil(s)
     }
-}
-
-/// `value` must be finite and in `[lo, hi]`.
-fn check(file: &Path, key: &'static str, value: f32, lo: f32, hi: f32) -> Result<(), ConfigError> {
-    if value.is_finite() && value >= lo && value <= hi {
-        return Ok(());
-    }
-    Err(ConfigError::OutOfRange {
-        file: file.to_path_buf(),
-        key,
-        value: value.to_string(),
-        expected: format!("expected a finite value in [{lo}, {hi}]"),
-    })
 }
 
 #[cfg(test)]
@@ -825,6 +271,44 @@ mod tests {
         let msg = err.to_string();
         assert!(
             msg.contains("tb4.toml") && msg.contains("robot.radius_m"),
+            "{msg}"
+        );
+    }
+
+    /// A nested part's key is named by its full dotted path, under the file it is in.
+    #[test]
+    fn nested_part_keys_are_prefixed() {
+        let err = with_agent(|t| t.replace("lookahead_m = 0.4", "lookahead_m = -1.0")).unwrap_err();
+        let msg = err.to_string();
+        assert!(
+            msg.contains("agent.toml") && msg.contains("`control.tracker.lookahead_m` = -1"),
+            "{msg}"
+        );
+        let err =
+            with_agent(|t| t.replace("[control.qp]\n", "[control.qp]\nhorizn = 3\n")).unwrap_err();
+        assert!(err.to_string().contains("horizn"), "{err}");
+        let robot = |from: &str, to: &str| {
+            let text = EMBEDDED_ROBOT_TOML.replace(from, to);
+            assert_ne!(
+                text, EMBEDDED_ROBOT_TOML,
+                "{from} is in the shipped robot file"
+            );
+            let err = AgentConfig::from_strs(
+                EMBEDDED_AGENT_TOML,
+                Path::new("agent.toml"),
+                &text,
+                Path::new("tb4.toml"),
+            );
+            err.unwrap_err().to_string()
+        };
+        let msg = robot("xyz = [0.06,", "xyz = [60.0,");
+        assert!(
+            msg.contains("tb4.toml") && msg.contains("`camera.extrinsic.xyz[0]` = 60"),
+            "{msg}"
+        );
+        let msg = robot("domain_id = 0", "domain_id = 400");
+        assert!(
+            msg.contains("tb4.toml") && msg.contains("`ros.domain_id`"),
             "{msg}"
         );
     }

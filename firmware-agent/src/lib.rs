@@ -18,6 +18,7 @@ pub mod dcon;
 pub mod frame;
 pub mod geom;
 pub mod map;
+pub mod params;
 pub mod perception;
 pub mod plan;
 pub mod runtime;

@@ -286,7 +286,7 @@ fn run() -> Result<()> {
                 smoother,
                 robot,
             } => {
-                use instructnav_agent::control::qp::{QpParams, QpSmoother};
+                use instructnav_agent::control::qp::QpSmoother;
                 use instructnav_agent::control::Limits;
                 use instructnav_agent::inspect::smooth::{parse_refs, smooth_rows};
                 let cfg = load_config(&cli, robot.as_ref())?;
@@ -304,11 +304,11 @@ fn run() -> Result<()> {
                 let limits = Limits::from_robot(&cfg.robot);
                 let c = &cfg.control;
                 let mut qp = match smoother.as_str() {
-                    "qp" => Some(QpSmoother::new(QpParams::from_config(c), limits)?),
+                    "qp" => Some(QpSmoother::new(c.qp, limits)?),
                     "clamp" => None,
                     other => anyhow::bail!("unknown --smoother `{other}` (expected qp or clamp)"),
                 };
-                let csv = smooth_rows(&rows, qp.as_mut(), &limits, c.horizon);
+                let csv = smooth_rows(&rows, qp.as_mut(), &limits, c.qp.horizon);
                 std::fs::write(out, csv)
                     .with_context(|| format!("cannot write {}", out.display()))?;
                 println!(
@@ -344,6 +344,7 @@ fn run() -> Result<()> {
                     c.completion_tokens
                 );
             }
+            #[cfg(feature = "local-models")]
             DebugCmd::LlmBench {
                 backend,
                 json,
@@ -356,6 +357,12 @@ fn run() -> Result<()> {
                 *gen_tokens,
                 prompt_out.as_deref(),
             )?,
+            #[cfg(not(feature = "local-models"))]
+            DebugCmd::LlmBench { backend, .. } => anyhow::bail!(
+                "{}: debug llm-bench measures a local model, and this build has none \
+                 (rebuild with the `local-models` feature)",
+                backend.display()
+            ),
             DebugCmd::Memory { robot } => {
                 let cfg = load_config(&cli, robot.as_ref())?;
                 let agent = Agent::new(&cfg)?;

@@ -1,5 +1,6 @@
 //! MiniLM in the loop: the heuristic planner aligns a goal word that no keyword or synonym table knows
 //! ("dresser") to the observed `wardrobe`, and not to unrelated objects.
+#![cfg(feature = "local-models")]
 
 use instructnav_agent::dcon::parse::parse_dcon;
 use instructnav_agent::dcon::planner::{HeuristicPlanner, Planner};

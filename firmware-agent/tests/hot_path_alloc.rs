@@ -131,7 +131,7 @@ fn hot_path_does_not_allocate() {
 
     // The same with the clamp smoother: no allocation at all.
     let mut cfg2 = cfg.clone();
-    cfg2.control.smoother = instructnav_agent::config::SmootherKind::Clamp;
+    cfg2.control.smoother = instructnav_agent::control::controller::SmootherKind::Clamp;
     let mut agent = Agent::new(&cfg2).unwrap();
     agent.observe(&frame(0)).unwrap();
     agent.apply(&decisions[1]);

@@ -1,5 +1,6 @@
 //! The agent's LLM planner on the real local Gemma 3 270M (candle, CPU, offline): one DCoN decision
 //! whose grammar-constrained answer parses, names a DCoN action and an allowed landmark.
+#![cfg(feature = "local-models")]
 
 use instructnav_agent::dcon::parse::parse_dcon;
 use instructnav_agent::dcon::planner::{LlmPlanner, Planner};

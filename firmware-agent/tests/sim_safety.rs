@@ -21,7 +21,7 @@ fn continuous_robot_driving_at_a_wall_stops_before_contact() {
     .unwrap();
     let mut cfg = agent_config_for(&sim, &AgentConfig::embedded());
     // The safety layer alone: no back-up recovery, so the robot must come to rest and stay there.
-    cfg.control.recovery_backup_m = 0.0;
+    cfg.control.recovery.backup_m = 0.0;
     for seed in [3u64, 8, 21] {
         let house = House::generate(seed, &sim.house, sim.robot.radius_m);
         let scene = Scene::new(&house);

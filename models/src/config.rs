@@ -52,6 +52,43 @@ pub struct BackendConfig {
     pub local: Option<crate::local::LocalConfig>,
     #[serde(default)]
     pub local_vision: Option<LocalVisionConfig>,
+    /// Prices for the cost estimate of `instructnav bench` (`[price]`), US dollars per 1000 tokens.
+    #[serde(default)]
+    pub price: Option<Price>,
+}
+
+/// `[price]` in a backend file: what a provider charges, per 1000 tokens.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Price {
+    pub prompt_per_1k: f64,
+    pub completion_per_1k: f64,
+}
+
+impl Price {
+    /// The estimated cost of `prompt` + `completion` tokens.
+    pub fn cost(&self, prompt: u64, completion: u64) -> f64 {
+        (prompt as f64 * self.prompt_per_1k + completion as f64 * self.completion_per_1k) / 1000.0
+    }
+}
+
+impl BackendConfig {
+    /// How many requests threads sharing this backend may have in flight: one for a local model
+    /// (loaded once, taken in turns), `max_concurrency` for a remote endpoint, `jobs` for a
+    /// cassette (answers from memory).
+    pub fn concurrency(&self, jobs: usize) -> usize {
+        match self.kind {
+            Kind::Local | Kind::LocalVision => 1,
+            Kind::Remote => self.remote.as_ref().map_or(1, |r| r.max_concurrency.max(1)),
+            Kind::Cassette => jobs.max(1),
+        }
+    }
+
+    /// The environment variable this backend needs and that is not set, if any.
+    pub fn missing_key(&self) -> Option<String> {
+        let var = self.remote.as_ref()?.api_key_env.as_ref()?;
+        std::env::var_os(var).is_none().then(|| var.clone())
+    }
 }
 
 impl BackendConfig {
@@ -96,6 +133,12 @@ pub fn build_backend(file: &Path) -> Result<Box<dyn TextBackend>, BackendError> 
                 .ok_or_else(|| err("kind = \"cassette\" needs cassette = \"FILE.jsonl\""))?;
             Ok(Box::new(Replay::load(&dir.join(c))?))
         }
+        #[cfg(not(feature = "candle"))]
+        Kind::Local | Kind::LocalVision => Err(err(
+            "local models need instructnav built with the `local-models` feature \
+             (instructnav-models' `candle`); this build has remote and cassette backends only",
+        )),
+        #[cfg(feature = "candle")]
         Kind::Local => {
             let mut local = cfg
                 .local
@@ -108,6 +151,7 @@ pub fn build_backend(file: &Path) -> Result<Box<dyn TextBackend>, BackendError> 
                 None => Ok(Box::new(b)),
             }
         }
+        #[cfg(feature = "candle")]
         Kind::LocalVision => {
             let v = cfg
                 .local_vision
@@ -148,5 +192,18 @@ mod tests {
             n += 1;
         }
         assert!(n >= 7, "{n} backend files in {}", dir.display());
+    }
+
+    /// A build without candle reads a local backend file and refuses it with one clear line that
+    /// names the file and the feature, instead of failing to parse it.
+    #[cfg(not(feature = "candle"))]
+    #[test]
+    fn local_backends_are_refused_without_candle() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/backends");
+        for name in ["gemma3-270m.toml", "llava.toml"] {
+            let err = build_backend(&dir.join(name)).err().expect("refused");
+            let msg = err.to_string();
+            assert!(msg.contains(name) && msg.contains("local-models"), "{msg}");
+        }
     }
 }

@@ -6,12 +6,15 @@
 //! ([`cassette::Recorder`] records every request and response to JSONL, [`cassette::Replay`] answers
 //! from it by request hash), [`local::LocalBackend`] (Gemma 3 or Llama on candle, CPU, with
 //! grammar-constrained answers) and [`local::llava::LlavaBackend`] (LLaVA for text + images).
+//! The local models and the MiniLM embedder need the `candle` feature (default); without it only
+//! the remote and cassette backends and the [`embed::TextEmbedder`] contract are built.
 
 pub mod cassette;
 pub mod chat;
 pub mod config;
 pub mod embed;
 pub mod local;
+pub mod pool;
 pub mod remote;
 
 pub use chat::{ChatMessage, ChatRequest, Completion, GenerateOptions, Part, Role, TextBackend};

@@ -49,6 +49,13 @@ pub struct RemoteConfig {
     /// Send `response_format` with the JSON schema when the request has one.
     #[serde(default)]
     pub json_schema: bool,
+    /// Requests in flight at once when threads share the endpoint (`instructnav bench`).
+    #[serde(default = "default_concurrency")]
+    pub max_concurrency: usize,
+}
+
+fn default_concurrency() -> usize {
+    4
 }
 
 fn default_timeout() -> f64 {
@@ -204,6 +211,13 @@ impl RemoteBackend {
     }
 }
 
+/// `Retry-After` in delta-seconds (`"2"`, `"0.5"`); the HTTP-date form is not used by chat
+/// endpoints and counts as absent. Capped at a minute.
+fn parse_retry_after(v: &str) -> Option<Duration> {
+    let s: f64 = v.trim().parse().ok()?;
+    (s.is_finite() && s >= 0.0).then(|| Duration::from_secs_f64(s.min(60.0)))
+}
+
 #[derive(Deserialize)]
 struct WireResponse {
     choices: Vec<WireChoice>,
@@ -249,9 +263,15 @@ impl TextBackend for RemoteBackend {
                     Flavour::Azure => r.header("api-key", k),
                 };
             }
+            let mut retry_after = None;
             let retryable = match r.send_json(&body) {
                 Ok(mut resp) => {
                     let status = resp.status().as_u16();
+                    retry_after = resp
+                        .headers()
+                        .get("retry-after")
+                        .and_then(|v| v.to_str().ok())
+                        .and_then(parse_retry_after);
                     let text = resp.body_mut().read_to_string().unwrap_or_default();
                     if status == 200 {
                         let wire: WireResponse =
@@ -303,7 +323,10 @@ impl TextBackend for RemoteBackend {
                     message: e.to_string(),
                 },
             };
-            let wait = self.backoff(attempt - 1);
+            // The server's Retry-After (429 / 503) is a floor under our own backoff.
+            let wait = self
+                .backoff(attempt - 1)
+                .max(retry_after.unwrap_or_default());
             if attempt > self.cfg.max_retries || start.elapsed() + wait > req.options.deadline {
                 return Err(retryable);
             }

@@ -1,7 +1,7 @@
 //! The real all-MiniLM-L6-v2 (installed from PyPI by models/fetch-weights): unit embeddings, and
 //! "sofa" closer to "couch" than to "toilet".
 
-use instructnav_models::embed::Embedder;
+use instructnav_models::embed::{Embedder, TextEmbedder};
 
 #[test]
 fn minilm_ranks_sofa_closer_to_couch_than_to_toilet() {

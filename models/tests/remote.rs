@@ -14,6 +14,8 @@ use std::time::Duration;
 enum Reply {
     Ok,
     TooMany,
+    /// 429 with `Retry-After: 1`.
+    RetryAfter,
     Sleep(u64),
     Garbage,
 }
@@ -56,6 +58,10 @@ fn serve(script: Vec<Reply>) -> Server {
                 Reply::TooMany => tiny_http::Response::from_string(r#"{"error":"rate limited"}"#)
                     .with_status_code(429)
                     .with_header(json),
+                Reply::RetryAfter => tiny_http::Response::from_string(r#"{"error":"slow down"}"#)
+                    .with_status_code(429)
+                    .with_header(json)
+                    .with_header(tiny_http::Header::from_bytes("retry-after", "1").unwrap()),
                 Reply::Garbage => {
                     tiny_http::Response::from_string("<html>502 gateway</html>").with_header(json)
                 }
@@ -86,6 +92,7 @@ fn config(base: &str, timeout_s: f64) -> RemoteConfig {
         max_retries: 3,
         backoff_ms: 20,
         json_schema: true,
+        max_concurrency: 1,
     }
 }
 
@@ -123,6 +130,18 @@ fn remote_backend_against_a_real_loopback_server() {
     let mut b = RemoteBackend::new(config(&s.base, 5.0)).unwrap();
     assert!(b.generate(&request()).is_ok());
     assert_eq!(s.seen.lock().unwrap().len(), 3);
+
+    // 429 with Retry-After: the client waits the server's second, not its own 20 ms backoff.
+    let s = serve(vec![Reply::RetryAfter, Reply::Ok]);
+    let mut b = RemoteBackend::new(config(&s.base, 5.0)).unwrap();
+    let t0 = std::time::Instant::now();
+    assert!(b.generate(&request()).is_ok());
+    assert!(
+        t0.elapsed() >= Duration::from_millis(950),
+        "{:?}",
+        t0.elapsed()
+    );
+    assert_eq!(s.seen.lock().unwrap().len(), 2);
 
     // Always 429: a clear error after the bounded retries.
     let s = serve(vec![Reply::TooMany; 8]);

@@ -1,5 +1,6 @@
 //! Command implementations behind `main.rs`'s argument parsing.
 
+#[cfg(feature = "local-models")]
 pub mod llm_bench;
 pub mod planner;
 pub mod replay;

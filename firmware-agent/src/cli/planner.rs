@@ -4,6 +4,7 @@
 use anyhow::{Context, Result};
 use instructnav_agent::dcon::planner::{HeuristicPlanner, OraclePlanner, Planner, SharedEmbedder};
 use instructnav_agent::runtime::Answerer;
+use instructnav_models::TextBackend;
 use std::path::{Path, PathBuf};
 
 /// The planner and intuition model of `run` and `replay`.
@@ -70,6 +71,7 @@ impl PlannerArgs {
             &self.dcon,
             self.backend.as_deref(),
             self.embedder.as_deref(),
+            &Fresh,
         )?;
         let mut a = Answerer::new(planner);
         a.embedder = embedder;
@@ -85,16 +87,53 @@ impl PlannerArgs {
     }
 }
 
+/// Where the models behind the options come from: loaded afresh ([`Fresh`], one command, one
+/// agent), or shared by the threads of a bench (`cli::bench::Shared`: one local model per process,
+/// a bounded pool of clients per remote endpoint, token meters per episode runner).
+pub trait Loader {
+    /// The backend a `config/backends/*.toml` file describes.
+    fn backend(&self, file: &Path) -> Result<Box<dyn TextBackend>>;
+    /// The sentence-embedding model in `dir`.
+    fn embedder(&self, dir: &Path) -> Result<SharedEmbedder>;
+}
+
+/// Every call loads its model.
+pub struct Fresh;
+
+impl Loader for Fresh {
+    fn backend(&self, file: &Path) -> Result<Box<dyn TextBackend>> {
+        Ok(instructnav_models::build_backend(file)?)
+    }
+    fn embedder(&self, dir: &Path) -> Result<SharedEmbedder> {
+        load_embedder(dir)
+    }
+}
+
+/// The MiniLM embedder in `dir`.
+#[cfg(feature = "local-models")]
+pub fn load_embedder(dir: &Path) -> Result<SharedEmbedder> {
+    let e = instructnav_models::embed::Embedder::load(dir)?;
+    Ok(std::rc::Rc::new(std::cell::RefCell::new(e)))
+}
+
+#[cfg(not(feature = "local-models"))]
+pub fn load_embedder(dir: &Path) -> Result<SharedEmbedder> {
+    anyhow::bail!(
+        "--embedder {}: this build has no local models (rebuild with the `local-models` feature); \
+         leave --embedder out to align labels by exact match and the synonym table",
+        dir.display()
+    )
+}
+
 /// The planner for `--dcon` (and the embedder it and alignment share, when given).
 pub fn build_planner(
     dcon: &str,
     backend: Option<&Path>,
     embedder: Option<&Path>,
+    loader: &dyn Loader,
 ) -> Result<(Box<dyn Planner>, Option<SharedEmbedder>)> {
     let embedder = match embedder {
-        Some(dir) => Some(std::rc::Rc::new(std::cell::RefCell::new(
-            instructnav_models::embed::Embedder::load(dir)?,
-        ))),
+        Some(dir) => Some(loader.embedder(dir)?),
         None => None,
     };
     let planner: Box<dyn Planner> = match dcon {
@@ -102,7 +141,7 @@ pub fn build_planner(
         "oracle" => Box::new(OraclePlanner::default()),
         "remote" | "cassette" | "local" => {
             let file = backend.with_context(|| format!("--dcon {dcon} needs --backend FILE.toml (see config/backends/; local: gemma3-270m.toml)"))?;
-            let b = instructnav_models::build_backend(file)?;
+            let b = loader.backend(file)?;
             Box::new(instructnav_agent::dcon::planner::LlmPlanner::new(b, dcon))
         }
         other => anyhow::bail!(

@@ -1,6 +1,7 @@
 //! `instructnav sim ...`: render a house, write a suite, run a policy over a suite.
 
 pub use super::planner::build_planner;
+use super::planner::Loader;
 use anyhow::{Context, Result};
 use clap::Subcommand;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -413,8 +414,9 @@ pub fn agent_policy(
     maps: &str,
     out: &Path,
     camera_every: usize,
+    loader: &dyn Loader,
 ) -> Result<Box<dyn RunnablePolicy>> {
-    let (planner, embedder) = build_planner(dcon, backend, embedder)?;
+    let (planner, embedder) = build_planner(dcon, backend, embedder, loader)?;
     let (intuition, vlm) = match intuition {
         "none" => (IntuitionSource::None, None),
         "oracle" => (IntuitionSource::Oracle, None),
@@ -422,7 +424,7 @@ pub fn agent_policy(
             let file = intuition_backend.with_context(|| {
                 format!("--intuition {intuition} needs --intuition-backend FILE.toml")
             })?;
-            let b = instructnav_models::build_backend(file)?;
+            let b = loader.backend(file)?;
             let v = instructnav_agent::intuition::IntuitionModel::new(b);
             (IntuitionSource::Vlm, Some(v))
         }
@@ -683,6 +685,7 @@ pub fn sim_cmd(
                             maps,
                             out,
                             *camera_every,
+                            &super::planner::Fresh,
                         )?,
                         extra,
                     )

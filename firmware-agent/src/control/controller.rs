@@ -1,19 +1,19 @@
 //! One control tick: watchdog → tracker → smoother → safety → sanitize, in that order.
 //!
-//! Recovery: when the safety layer has held the tracker's forward motion for `recovery_after_s`
+//! Recovery: when the safety layer has held the tracker's forward motion for `recovery.after_s`
 //! (the path grazes an obstacle, or pure pursuit cuts a corner into one), the references become a
-//! straight back-up at [`BACKUP_SPEED_MPS`] for `recovery_backup_m`, still through the smoother and
+//! straight back-up at [`BACKUP_SPEED_MPS`] for `recovery.backup_m`, still through the smoother and
 //! the safety layer, then tracking resumes from the new pose. Without it a robot held in front of a
 //! corner waits for ever: turning in place does not change a round footprint's clearance, and the
 //! tracker keeps asking for the same arc.
 
 use super::clamp::clamp_step;
-use super::qp::{QpBuildError, QpParams, QpSmoother, SmoothStatus};
+use super::qp::{QpBuildError, QpSmoother, SmoothStatus};
 use super::safety::{SafetyLayer, SafetyVerdict};
-use super::tracker::{Tracker, TrackerParams};
+use super::tracker::Tracker;
 use super::watchdog::{Watchdog, WatchdogTrip};
 use super::{Limits, Twist};
-use crate::config::{AgentConfig, SmootherKind};
+use crate::config::AgentConfig;
 use crate::geom::Pose2;
 use crate::map::WorldMap;
 
@@ -31,6 +31,34 @@ pub struct ControlOutput {
     pub goal_reached: bool,
     /// The references were the recovery's back-up, not the tracker's.
     pub recovering: bool,
+}
+
+/// Which velocity smoother runs after the tracker (`[control] smoother`).
+#[derive(Debug, Clone, Copy, serde::Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum SmootherKind {
+    /// The receding-horizon QP (clarabel).
+    Qp,
+    /// Per-axis clamping, like the Nav2 velocity smoother.
+    Clamp,
+}
+
+/// `[control.recovery]`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecoveryParams {
+    /// Forward motion held by the safety layer this long (seconds) starts a back-up ...
+    pub after_s: f32,
+    /// ... of this many metres (0 disables the recovery), then tracking resumes.
+    pub backup_m: f32,
+}
+
+impl crate::params::Params for RecoveryParams {
+    fn validate(&self) -> Result<(), crate::params::ParamError> {
+        use crate::params::in_range;
+        in_range("after_s", self.after_s, 0.05, 60.0)?;
+        in_range("backup_m", self.backup_m, 0.0, 2.0)
+    }
 }
 
 /// Reverse speed of the recovery's back-up, m/s.
@@ -65,43 +93,26 @@ impl Controller {
         let c = &cfg.control;
         let limits = Limits::from_robot(&cfg.robot);
         let smoother = match c.smoother {
-            SmootherKind::Qp => {
-                Smoother::Qp(Box::new(QpSmoother::new(QpParams::from_config(c), limits)?))
-            }
+            SmootherKind::Qp => Smoother::Qp(Box::new(QpSmoother::new(c.qp, limits)?)),
             SmootherKind::Clamp => Smoother::Clamp,
         };
         Ok(Self {
-            tracker: Tracker::new(
-                TrackerParams {
-                    mode: c.tracker,
-                    lookahead_m: c.lookahead_m,
-                    goal_tolerance_m: c.goal_tolerance_m,
-                    heading_tolerance_rad: c.heading_tolerance_rad,
-                    rotate_to_heading_rad: c.rotate_to_heading_rad,
-                    slow_radius_m: c.slow_radius_m,
-                    turn_min_radius_m: c.turn_min_radius_m,
-                },
-                cfg.arena.max_path_cells,
-            ),
+            tracker: Tracker::new(c.tracker, cfg.arena.max_path_cells),
             smoother,
             safety: SafetyLayer::new(
                 cfg.robot.radius_m,
-                c.safety_margin_m,
+                c.safety.margin_m,
                 cfg.map.resolution_m,
                 limits,
             ),
-            watchdog: Watchdog::new(
-                c.watchdog_timeout_s as f64,
-                c.overrun_factor as f64,
-                limits.dt as f64,
-            ),
+            watchdog: Watchdog::new(c.watchdog, limits.dt as f64),
             limits,
             last: Twist::ZERO,
-            refs: vec![Twist::ZERO; c.horizon],
-            clamp_plan: vec![Twist::ZERO; c.horizon],
+            refs: vec![Twist::ZERO; c.qp.horizon],
+            clamp_plan: vec![Twist::ZERO; c.qp.horizon],
             held_ticks: 0,
-            recovery_after_ticks: (c.recovery_after_s / limits.dt).ceil().max(1.0) as usize,
-            backup_ticks: (c.recovery_backup_m / BACKUP_SPEED_MPS / limits.dt).ceil() as usize,
+            recovery_after_ticks: (c.recovery.after_s / limits.dt).ceil().max(1.0) as usize,
+            backup_ticks: (c.recovery.backup_m / BACKUP_SPEED_MPS / limits.dt).ceil() as usize,
             backing: 0,
             tripped: false,
         })
@@ -126,11 +137,7 @@ impl Controller {
         self.last = Twist::ZERO;
         self.held_ticks = 0;
         self.backing = 0;
-        self.watchdog = Watchdog::new(
-            self.watchdog.timeout_s,
-            self.watchdog.overrun_factor,
-            self.watchdog.period_s,
-        );
+        self.watchdog.reset();
     }
 
     /// One tick at time `now` for the robot at `pose`, with the stamps of the newest sensor frame and
@@ -270,8 +277,8 @@ mod tests {
         out
     }
 
-    /// Held in front of the wall, the robot backs up `recovery_backup_m` once the safety layer has
-    /// held it `recovery_after_s`, within the limits and without touching the wall; with the
+    /// Held in front of the wall, the robot backs up `recovery.backup_m` once the safety layer has
+    /// held it `recovery.after_s`, within the limits and without touching the wall; with the
     /// recovery disabled it stays held.
     #[test]
     fn held_by_the_safety_layer_it_backs_up_then_tracks_again() {
@@ -303,7 +310,7 @@ mod tests {
             .expect("the safety layer holds the robot");
         let after = (first - held_from) as f32 * l.dt;
         assert!(
-            (after - cfg.control.recovery_after_s).abs() <= 2.0 * l.dt,
+            (after - cfg.control.recovery.after_s).abs() <= 2.0 * l.dt,
             "recovery {after} s after the hold"
         );
         let end = first
@@ -314,7 +321,7 @@ mod tests {
         let x_start = run[first].1.x;
         let backed = x_start - run[end..].iter().map(|(_, p)| p.x).fold(x_start, f32::min);
         assert!(
-            (backed - cfg.control.recovery_backup_m).abs() < 0.05,
+            (backed - cfg.control.recovery.backup_m).abs() < 0.05,
             "backed up {backed} m"
         );
         assert!(
@@ -323,7 +330,7 @@ mod tests {
         );
 
         let mut off = cfg.clone();
-        off.control.recovery_backup_m = 0.0;
+        off.control.recovery.backup_m = 0.0;
         let run = drive(&off, 400);
         assert!(run.iter().all(|(o, _)| !o.recovering));
         assert!(run[300..].iter().all(|(o, _)| o.twist.v == 0.0));

@@ -49,7 +49,60 @@ pub(crate) fn wall_map() -> crate::map::WorldMap {
 
 pub use controller::{ControlOutput, Controller};
 
-use crate::config::RobotConfig;
+use crate::params::{in_range, nested, ParamError, Params};
+use controller::{RecoveryParams, SmootherKind};
+use qp::QpParams;
+use safety::SafetyParams;
+use tracker::TrackerParams;
+use watchdog::WatchdogParams;
+
+/// The `[control]` table: which smoother, and each stage's own table (`[control.tracker]`,
+/// `[control.qp]`, `[control.safety]`, `[control.watchdog]`, `[control.recovery]`).
+#[derive(Debug, Clone, serde::Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ControlConfig {
+    pub smoother: SmootherKind,
+    pub tracker: TrackerParams,
+    /// The QP's weights and deadband, and the horizon both smoothers plan over (and the safety
+    /// layer sweeps).
+    pub qp: QpParams,
+    pub safety: SafetyParams,
+    pub watchdog: WatchdogParams,
+    pub recovery: RecoveryParams,
+}
+
+impl Params for ControlConfig {
+    fn validate(&self) -> Result<(), ParamError> {
+        nested("tracker", &self.tracker)?;
+        nested("qp", &self.qp)?;
+        nested("safety", &self.safety)?;
+        nested("watchdog", &self.watchdog)?;
+        nested("recovery", &self.recovery)
+    }
+}
+
+/// The mobile base (`[robot]` in the robot file): footprint and limits.
+#[derive(Debug, Clone, serde::Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    pub radius_m: f32,
+    pub max_linear_mps: f32,
+    pub max_angular_rps: f32,
+    pub max_linear_accel: f32,
+    pub max_angular_accel: f32,
+    pub control_rate_hz: f32,
+}
+
+impl Params for RobotConfig {
+    fn validate(&self) -> Result<(), ParamError> {
+        in_range("radius_m", self.radius_m, 0.01, 5.0)?;
+        in_range("max_linear_mps", self.max_linear_mps, 0.01, 10.0)?;
+        in_range("max_angular_rps", self.max_angular_rps, 0.01, 20.0)?;
+        in_range("max_linear_accel", self.max_linear_accel, 0.01, 50.0)?;
+        in_range("max_angular_accel", self.max_angular_accel, 0.01, 100.0)?;
+        in_range("control_rate_hz", self.control_rate_hz, 1.0, 1000.0)
+    }
+}
 
 /// A velocity command in `base_link`: forward speed (m/s) and yaw rate (rad/s, counter-clockwise).
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]

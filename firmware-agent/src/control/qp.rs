@@ -22,8 +22,9 @@ use clarabel::solver::{
 };
 use std::time::Instant;
 
-/// QP weights and horizon.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// QP weights and horizon (`[control.qp]`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct QpParams {
     pub horizon: usize,
     pub w_track_v: f64,
@@ -60,18 +61,23 @@ impl SmoothStatus {
     }
 }
 
-impl QpParams {
-    /// The `[control]` section's horizon, weights and deadband.
-    pub fn from_config(c: &crate::config::ControlConfig) -> Self {
-        Self {
-            horizon: c.horizon,
-            w_track_v: c.w_track_v as f64,
-            w_track_w: c.w_track_w as f64,
-            w_smooth_v: c.w_smooth_v as f64,
-            w_smooth_w: c.w_smooth_w as f64,
-            deadband_v: c.deadband_v,
-            deadband_w: c.deadband_w,
+impl crate::params::Params for QpParams {
+    fn validate(&self) -> Result<(), crate::params::ParamError> {
+        use crate::params::{count_in_range, in_range};
+        count_in_range("horizon", self.horizon, 1, 200)?;
+        for (key, w) in [
+            ("w_track_v", self.w_track_v),
+            ("w_track_w", self.w_track_w),
+            ("w_smooth_v", self.w_smooth_v),
+            ("w_smooth_w", self.w_smooth_w),
+        ] {
+            in_range(key, w as f32, 0.0, 1e4)?;
         }
+        // The Hessian must stay positive definite: some tracking weight on each axis.
+        in_range("w_track_v", self.w_track_v as f32, 1e-6, 1e4)?;
+        in_range("w_track_w", self.w_track_w as f32, 1e-6, 1e4)?;
+        in_range("deadband_v", self.deadband_v, 0.0, 1.0)?;
+        in_range("deadband_w", self.deadband_w, 0.0, 1.0)
     }
 }
 

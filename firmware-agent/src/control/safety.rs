@@ -40,6 +40,20 @@ pub struct SafetyVerdict {
     pub stopped: bool,
 }
 
+/// `[control.safety]`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetyParams {
+    /// Footprint inflation for the collision check, metres (slows to a creep, never holds).
+    pub margin_m: f32,
+}
+
+impl crate::params::Params for SafetyParams {
+    fn validate(&self) -> Result<(), crate::params::ParamError> {
+        crate::params::in_range("margin_m", self.margin_m, 0.0, 1.0)
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct SafetyLayer {
     /// Footprint plus margin.

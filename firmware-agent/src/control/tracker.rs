@@ -29,8 +29,11 @@ pub enum TrackerMode {
     RotateThenForward,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// `[control.tracker]`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TrackerParams {
+    /// `"pure-pursuit"` or `"rotate-then-forward"` (the authors' discrete-robot style).
     pub mode: TrackerMode,
     pub lookahead_m: f32,
     pub goal_tolerance_m: f32,
@@ -38,6 +41,28 @@ pub struct TrackerParams {
     pub rotate_to_heading_rad: f32,
     pub slow_radius_m: f32,
     pub turn_min_radius_m: f32,
+}
+
+impl crate::params::Params for TrackerParams {
+    fn validate(&self) -> Result<(), crate::params::ParamError> {
+        use crate::params::in_range;
+        in_range("lookahead_m", self.lookahead_m, 0.01, 10.0)?;
+        in_range("goal_tolerance_m", self.goal_tolerance_m, 0.0, 5.0)?;
+        in_range(
+            "heading_tolerance_rad",
+            self.heading_tolerance_rad,
+            0.0,
+            3.2,
+        )?;
+        in_range(
+            "rotate_to_heading_rad",
+            self.rotate_to_heading_rad,
+            0.0,
+            3.2,
+        )?;
+        in_range("slow_radius_m", self.slow_radius_m, 0.001, 10.0)?;
+        in_range("turn_min_radius_m", self.turn_min_radius_m, 0.0, 100.0)
+    }
 }
 
 /// Proportional gain of in-place and heading-correction turns, 1/s.

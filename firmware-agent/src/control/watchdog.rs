@@ -11,6 +11,24 @@ pub enum WatchdogTrip {
     Overrun { gap_s: f64 },
 }
 
+/// `[control.watchdog]`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WatchdogParams {
+    /// Zero command when the newest sensor frame or pose is older than this, seconds.
+    pub timeout_s: f32,
+    /// ... or when a control tick comes later than this many periods.
+    pub overrun_factor: f32,
+}
+
+impl crate::params::Params for WatchdogParams {
+    fn validate(&self) -> Result<(), crate::params::ParamError> {
+        use crate::params::in_range;
+        in_range("timeout_s", self.timeout_s, 0.01, 60.0)?;
+        in_range("overrun_factor", self.overrun_factor, 1.0, 100.0)
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct Watchdog {
     pub timeout_s: f64,
@@ -20,13 +38,18 @@ pub struct Watchdog {
 }
 
 impl Watchdog {
-    pub fn new(timeout_s: f64, overrun_factor: f64, period_s: f64) -> Self {
+    pub fn new(params: WatchdogParams, period_s: f64) -> Self {
         Self {
-            timeout_s,
-            overrun_factor,
+            timeout_s: params.timeout_s as f64,
+            overrun_factor: params.overrun_factor as f64,
             period_s,
             last_tick: None,
         }
+    }
+
+    /// Forgets the previous tick (a new episode: the first tick is never an overrun).
+    pub fn reset(&mut self) {
+        self.last_tick = None;
     }
 
     /// Call once per control tick with the clock and the stamps of the newest inputs.
@@ -75,7 +98,13 @@ mod tests {
 
     #[test]
     fn trips_on_stale_inputs_and_overruns() {
-        let mut w = Watchdog::new(0.5, 2.0, 0.05);
+        let mut w = Watchdog::new(
+            WatchdogParams {
+                timeout_s: 0.5,
+                overrun_factor: 2.0,
+            },
+            0.05,
+        );
         assert_eq!(w.check(0.0, None, None), Some(WatchdogTrip::NoData));
         assert_eq!(w.check(0.05, Some(0.0), Some(0.0)), None);
         assert!(matches!(

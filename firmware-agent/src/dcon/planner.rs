@@ -38,7 +38,8 @@ fn answer_json(reason: &str, action: &str, landmark: &str, flag: bool) -> String
 }
 
 /// Sentence-embedding similarity shared by the planner and the alignment step (MiniLM).
-pub type SharedEmbedder = std::rc::Rc<std::cell::RefCell<instructnav_models::embed::Embedder>>;
+pub type SharedEmbedder =
+    std::rc::Rc<std::cell::RefCell<dyn instructnav_models::embed::TextEmbedder>>;
 
 /// Cosine similarity above which an embedding match counts. Measured with all-MiniLM-L6-v2 on single
 /// words: true synonyms 0.67-0.96 (stove~oven 0.676, dresser~wardrobe 0.706, cupboard~cabinet 0.735,

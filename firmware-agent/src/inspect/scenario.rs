@@ -232,12 +232,14 @@ impl Scenario {
         };
         let params = PlanParams {
             radius_m: file.robot_radius_m,
-            margin_m: 0.15,
-            inflation_cost: 2.0,
-            value_cost: 1.0,
             lethal_cost: LETHAL_COST,
+            costs: crate::plan::PlanCosts {
+                value_cost: 1.0,
+                inflation_margin_m: 0.15,
+                inflation_cost: 2.0,
+            },
         };
-        let mut values = ValueMaps::new(spec, params.radius_m + params.margin_m);
+        let mut values = ValueMaps::new(spec, params.radius_m + params.costs.inflation_margin_m);
         let mut planner = AStar::new(spec, spec.len() * 8, spec.len());
         let outcome = plan_decision(&mut values, &mut planner, &map, &q, &params);
         Ok(Scenario {

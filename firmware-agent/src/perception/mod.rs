@@ -10,11 +10,15 @@
 //! camera's range are skipped and counted.
 
 pub mod boxes;
+pub mod camera;
 pub mod objects;
 pub mod projector;
 pub mod synthetic;
 
+pub use camera::{CameraConfig, ExtrinsicConfig};
 pub use projector::Projector;
+
+use crate::params::{count_in_range, in_range, ParamError, Params};
 
 /// Counters for one frame (and, summed, for a run).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
@@ -76,5 +80,53 @@ pub fn for_line(a: (usize, usize), b: (usize, usize), mut f: impl FnMut(usize, u
             err += dc;
             r += sr;
         }
+    }
+}
+
+/// `[perception]`: how depth and semantics become map cells and object instances.
+#[derive(Debug, Clone, serde::Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PerceptionConfig {
+    pub pixel_stride: usize,
+    pub object_min_cells: usize,
+    pub association_overlap: f32,
+    /// A detection box marks only its points within `[z_q − band[0], z_q + band[1]]` of the
+    /// box's depth quantile `z_q` (the object, not the wall behind it). Label images and masks
+    /// narrower than their box are unaffected.
+    #[serde(default = "default_box_depth_quantile")]
+    pub box_depth_quantile: f32,
+    #[serde(default = "default_box_depth_band")]
+    pub box_depth_band_m: [f32; 2],
+    /// Distinct frames an object instance needs before it counts as observed (1: at once).
+    #[serde(default = "default_object_min_frames")]
+    pub object_min_frames: u32,
+}
+
+fn default_object_min_frames() -> u32 {
+    3
+}
+
+fn default_box_depth_quantile() -> f32 {
+    0.25
+}
+
+fn default_box_depth_band() -> [f32; 2] {
+    [0.3, 0.8]
+}
+
+impl Params for PerceptionConfig {
+    fn validate(&self) -> Result<(), ParamError> {
+        count_in_range("pixel_stride", self.pixel_stride, 1, 64)?;
+        count_in_range("object_min_cells", self.object_min_cells, 1, 1_000_000)?;
+        in_range("association_overlap", self.association_overlap, 0.0, 1.0)?;
+        in_range("box_depth_quantile", self.box_depth_quantile, 0.0, 1.0)?;
+        count_in_range(
+            "object_min_frames",
+            self.object_min_frames as usize,
+            1,
+            1000,
+        )?;
+        in_range("box_depth_band_m[0]", self.box_depth_band_m[0], 0.0, 100.0)?;
+        in_range("box_depth_band_m[1]", self.box_depth_band_m[1], 0.0, 100.0)
     }
 }

@@ -87,13 +87,33 @@ impl OpenTest {
     }
 }
 
+/// The step-cost terms (`[plan]` in the agent file): a step into cell `j` costs
+/// `step · (1 + inflation(d_j) + value_cost · (1 − m_j / max m))`, with `inflation` rising linearly
+/// from 0 at `radius + inflation_margin_m` to `inflation_cost` at the footprint's radius.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanCosts {
+    pub value_cost: f32,
+    pub inflation_margin_m: f32,
+    pub inflation_cost: f32,
+}
+
+impl crate::params::Params for PlanCosts {
+    fn validate(&self) -> Result<(), crate::params::ParamError> {
+        use crate::params::in_range;
+        in_range("value_cost", self.value_cost, 0.0, 1000.0)?;
+        in_range("inflation_margin_m", self.inflation_margin_m, 0.0, 5.0)?;
+        in_range("inflation_cost", self.inflation_cost, 0.0, 1000.0)
+    }
+}
+
+/// One search's parameters: the footprint radius it keeps clear (closer is `lethal_cost`) and the
+/// configured cost terms.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlanParams {
     pub radius_m: f32,
-    pub margin_m: f32,
-    pub inflation_cost: f32,
-    pub value_cost: f32,
     pub lethal_cost: f32,
+    pub costs: PlanCosts,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error, serde::Serialize)]
@@ -288,14 +308,15 @@ impl AStar {
                 }
                 let len = if diagonal { diag_len } else { orth_len };
                 let d = obstacle_dist[j];
+                let (margin, costs) = (p.costs.inflation_margin_m, &p.costs);
                 let inflation = if d < p.radius_m {
                     p.lethal_cost
-                } else if p.margin_m > 0.0 && d < p.radius_m + p.margin_m {
-                    p.inflation_cost * (1.0 - (d - p.radius_m) / p.margin_m)
+                } else if margin > 0.0 && d < p.radius_m + margin {
+                    costs.inflation_cost * (1.0 - (d - p.radius_m) / margin)
                 } else {
                     0.0
                 };
-                let value_term = p.value_cost * (1.0 - (fused[j] * inv_vmax).clamp(0.0, 1.0));
+                let value_term = costs.value_cost * (1.0 - (fused[j] * inv_vmax).clamp(0.0, 1.0));
                 let ng = gi_here + len * (1.0 + value_term + inflation);
                 if node.stamp == open_stamp && ng >= node.g {
                     continue;
@@ -362,10 +383,12 @@ mod tests {
     fn params() -> PlanParams {
         PlanParams {
             radius_m: 0.0,
-            margin_m: 0.0,
-            inflation_cost: 0.0,
-            value_cost: 0.0,
             lethal_cost: 0.0,
+            costs: PlanCosts {
+                value_cost: 0.0,
+                inflation_margin_m: 0.0,
+                inflation_cost: 0.0,
+            },
         }
     }
 
@@ -453,10 +476,8 @@ mod tests {
             fused[m.spec.index(0, c)] = 1.0;
         }
         let mut a = AStar::new(m.spec, 64, 64);
-        let p = PlanParams {
-            value_cost: 10.0,
-            ..params()
-        };
+        let mut p = params();
+        p.costs.value_cost = 10.0;
         let (nv, d) = (nav(&m), vec![f32::INFINITY; n]);
         let path = a
             .plan(grid(&nv, &fused, &d, &m), (0, 0), (0, 4), &p)
@@ -478,10 +499,12 @@ mod tests {
         let mut rnd = crate::xorshift(0x2545_f491_4f6c_dd1du64);
         let p = PlanParams {
             radius_m: 0.1,
-            margin_m: 0.1,
-            inflation_cost: 2.0,
-            value_cost: 1.5,
             lethal_cost: 20.0,
+            costs: PlanCosts {
+                value_cost: 1.5,
+                inflation_margin_m: 0.1,
+                inflation_cost: 2.0,
+            },
         };
         // Closer than 0.08 m only within 2 cells of the start.
         let footprint = Footprint {
@@ -519,14 +542,15 @@ mod tests {
             let vmax = fused.iter().cloned().fold(0.0f32, f32::max);
             let cost = |j: usize, len: f64| {
                 let d = clear[j];
+                let (margin, costs) = (p.costs.inflation_margin_m, &p.costs);
                 let infl = if d < p.radius_m {
                     p.lethal_cost
-                } else if d < p.radius_m + p.margin_m {
-                    p.inflation_cost * (1.0 - (d - p.radius_m) / p.margin_m)
+                } else if d < p.radius_m + margin {
+                    costs.inflation_cost * (1.0 - (d - p.radius_m) / margin)
                 } else {
                     0.0
                 };
-                let v = p.value_cost * (1.0 - (fused[j] / vmax).clamp(0.0, 1.0));
+                let v = costs.value_cost * (1.0 - (fused[j] / vmax).clamp(0.0, 1.0));
                 len * (1.0 + v as f64 + infl as f64)
             };
             let (sr, sc) = spec.cell_of_index(s);

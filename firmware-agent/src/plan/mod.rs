@@ -2,4 +2,4 @@
 
 pub mod astar;
 
-pub use astar::{AStar, Footprint, PlanError, PlanGrid, PlanParams};
+pub use astar::{AStar, Footprint, PlanCosts, PlanError, PlanGrid, PlanParams};

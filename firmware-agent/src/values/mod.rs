@@ -17,10 +17,10 @@ pub mod reach;
 pub mod semantic;
 pub mod trajectory;
 
-use crate::config::ValueProfile;
 use crate::dcon::NavAction;
 use crate::geom::Pose2;
 use crate::map::{GridSpec, LabelId, Window, WorldMap};
+use crate::params::{in_range, ParamError, Params};
 pub use crate::plan::Footprint;
 use edt::EdtScratch;
 
@@ -728,5 +728,46 @@ mod tests {
         assert!(
             Cone::new(std::f32::consts::FRAC_PI_2, std::f32::consts::FRAC_PI_4).contains(-2.0, 2.0)
         );
+    }
+}
+
+/// Which formulation of the value maps to use.
+#[derive(Debug, Clone, Copy, serde::Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ValueProfile {
+    /// Eq. 1-4 of the paper, fused with the configured weights.
+    #[default]
+    Paper,
+    /// The authors' released code: weights 0.25, semantic cut-off 1.5 m, fused map clipped to [0.1, 1],
+    /// cells within 0.25 m of an obstacle zeroed.
+    ReferenceCode,
+}
+
+/// `[values]`: the value-map formulation, the fusion weights and the approach radius.
+#[derive(Debug, Clone, serde::Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ValuesConfig {
+    #[serde(default)]
+    pub profile: ValueProfile,
+    pub w_semantic: f32,
+    pub w_action: f32,
+    pub w_trajectory: f32,
+    pub w_intuition: f32,
+    /// Approach waypoints are chosen among the reachable cells this close to the landmark when
+    /// there are any (0: the argmax over the whole map, as the paper).
+    pub approach_radius_m: f32,
+}
+
+impl Params for ValuesConfig {
+    fn validate(&self) -> Result<(), ParamError> {
+        for (key, w) in [
+            ("w_semantic", self.w_semantic),
+            ("w_action", self.w_action),
+            ("w_trajectory", self.w_trajectory),
+            ("w_intuition", self.w_intuition),
+        ] {
+            in_range(key, w, 0.0, 100.0)?;
+        }
+        in_range("approach_radius_m", self.approach_radius_m, 0.0, 100.0)
     }
 }

@@ -274,10 +274,12 @@ mod tests {
         };
         let params = PlanParams {
             radius_m: 0.12,
-            margin_m: 0.1,
-            inflation_cost: 2.0,
-            value_cost: 1.0,
             lethal_cost: 50.0,
+            costs: crate::plan::PlanCosts {
+                value_cost: 1.0,
+                inflation_margin_m: 0.1,
+                inflation_cost: 2.0,
+            },
         };
         let mut rnd = crate::xorshift(0x9e37_79b9_7f4a_7c15u64);
         let mut scratch = ReachScratch::new(&spec);

@@ -2,15 +2,32 @@
 //! generally) with the GGUF's own tokenizer (SentencePiece or byte-level BPE), prefix-cached
 //! prompts and grammar-constrained answers.
 
+//!
+//! Everything but [`LocalConfig`] needs the `candle` feature (on by default).
+
+pub mod config;
+pub use config::LocalConfig;
+
+#[cfg(feature = "candle")]
 pub mod backend;
+#[cfg(feature = "candle")]
 pub mod common;
+#[cfg(feature = "candle")]
 pub mod gemma3;
+#[cfg(feature = "candle")]
 pub mod grammar;
+#[cfg(feature = "candle")]
 pub mod linear;
+#[cfg(feature = "candle")]
 pub mod llama;
+#[cfg(feature = "candle")]
 pub mod llava;
+#[cfg(feature = "candle")]
 pub mod model;
+#[cfg(feature = "candle")]
 pub mod q8;
+#[cfg(feature = "candle")]
 pub mod tokenizer;
 
-pub use backend::{LocalBackend, LocalConfig};
+#[cfg(feature = "candle")]
+pub use backend::LocalBackend;

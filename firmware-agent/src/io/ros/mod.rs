@@ -3,6 +3,7 @@
 //! pairing of depth and semantics, pose lookup, drops counted (`sync`).
 
 pub mod cdr;
+pub mod config;
 pub mod decode;
 pub mod msgs;
 pub mod sync;

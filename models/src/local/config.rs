@@ -1,0 +1,50 @@
+//! `[local]` in a backend file: which GGUF, which chat template, the kernels. Parsed in every build,
+//! so a backend file naming a local model is read (and refused with a clear error) by a build
+//! without the `candle` feature too.
+
+use serde::Deserialize;
+use std::path::PathBuf;
+
+/// `[local]` in a backend file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LocalConfig {
+    /// GGUF file, or a Hugging Face Llama checkpoint (directory or `.safetensors` file with
+    /// `config.json` and `tokenizer.json`), relative to the backend file.
+    pub model: PathBuf,
+    /// `gemma3` or `llama3` (instruct models) or `plain` (base models).
+    #[serde(default = "default_template")]
+    pub template: String,
+    /// Positions the model may use (RoPE tables and masks are sized to this).
+    #[serde(default = "default_context")]
+    pub context: usize,
+    /// Re-quantize Q5_0 tensors to Q8_0 at load (faster on CPU; same greedy output).
+    #[serde(default = "yes")]
+    pub requantize: bool,
+    /// Kernels for Q8_0 weights: `auto` (ours at the best level this CPU runs: AVX-512 VNNI,
+    /// AVX-VNNI or AVX2, chosen at run time; candle's on other CPUs), a level by name
+    /// (`avx512-vnni`, `avx-vnni`, `avx2`; to compare levels on one machine), or `candle`.
+    #[serde(default = "default_kernels")]
+    pub kernels: String,
+    #[serde(default = "yes")]
+    pub prefix_cache: bool,
+    /// Token budget of a constrained free-text field (the DCoN `Reason`).
+    #[serde(default = "default_reason_tokens")]
+    pub reason_tokens: usize,
+}
+
+fn default_template() -> String {
+    "gemma3".into()
+}
+fn default_context() -> usize {
+    2048
+}
+fn yes() -> bool {
+    true
+}
+fn default_kernels() -> String {
+    "auto".into()
+}
+fn default_reason_tokens() -> usize {
+    32
+}
