@@ -90,6 +90,13 @@ enum Cmd {
         #[arg(long, default_value = "fused")]
         maps_which: String,
     },
+    /// Benchmarks: a plan of suites x planners x intuition x ablations x perception x seeds, run
+    /// in parallel, sharded and restartable, and reported in the paper's table layouts.
+    #[cfg(feature = "sim")]
+    Bench {
+        #[command(subcommand)]
+        what: cli::bench::BenchCmd,
+    },
     /// The simulator: procedural houses, episodes, baselines.
     #[cfg(feature = "sim")]
     Sim {
@@ -253,6 +260,8 @@ fn run() -> Result<()> {
                 maps_which,
             )?;
         }
+        #[cfg(feature = "sim")]
+        Cmd::Bench { what } => cli::bench::bench_cmd(what, || load_config(&cli, None))?,
         #[cfg(feature = "sim")]
         Cmd::Sim { sim_config, what } => {
             let cfg = cli::sim::load_sim_config(sim_config.as_deref())?;

@@ -31,6 +31,11 @@ impl BackendPool {
         })
     }
 
+    /// The backend's label (its first instance's [`TextBackend::name`]).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
     /// How many requests may be in flight at once.
     pub fn size(&self) -> usize {
         self.size

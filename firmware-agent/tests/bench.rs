@@ -1,0 +1,194 @@
+//! `instructnav bench` end to end, through the binary: four shards merged equal the unsharded run
+//! episode for episode; a killed run resumes and loses nothing already written; a cut line is
+//! reported by number and the rest kept; two shards writing the same episode are caught at merge.
+#![cfg(feature = "sim")]
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn instructnav(args: &[&str]) -> std::process::Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_instructnav"))
+        .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
+        .args(args)
+        .output()
+        .expect("the binary runs");
+    out
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = instructnav(args);
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "instructnav {args:?} failed:\n{text}");
+    text
+}
+
+/// The deterministic part of every line of the results files in `dir`, by (cell, episode).
+fn episodes(dir: &Path) -> BTreeMap<(String, String), serde_json::Value> {
+    let mut out = BTreeMap::new();
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        let name = p.file_name().unwrap().to_string_lossy().into_owned();
+        if !(name.starts_with("results") && name.ends_with(".jsonl")) {
+            continue;
+        }
+        for line in std::fs::read_to_string(&p).unwrap().lines() {
+            let Ok(mut v) = serde_json::from_str::<serde_json::Value>(line) else {
+                continue;
+            };
+            let o = v.as_object_mut().unwrap();
+            o.remove("wall_s");
+            o.remove("latency_ms");
+            let key = (
+                o["cell"].as_str().unwrap().to_string(),
+                o["episode"].as_str().unwrap().to_string(),
+            );
+            assert!(
+                out.insert(key.clone(), v).is_none(),
+                "{key:?} twice in {dir:?}"
+            );
+        }
+    }
+    out
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn shards_merge_to_the_unsharded_run_and_runs_resume() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (all, sharded, report): (PathBuf, PathBuf, PathBuf) = (
+        tmp.path().join("all"),
+        tmp.path().join("sharded"),
+        tmp.path().join("report"),
+    );
+    let plan = "bench/smoke.toml";
+    ok(&[
+        "bench",
+        "run",
+        "--plan",
+        plan,
+        "--out",
+        s(&all),
+        "--jobs",
+        "2",
+    ]);
+    for i in 0..4 {
+        let shard = format!("{i}/4");
+        ok(&[
+            "bench",
+            "run",
+            "--plan",
+            plan,
+            "--out",
+            s(&sharded),
+            "--jobs",
+            "1",
+            "--shard",
+            &shard,
+        ]);
+    }
+    let (a, b) = (episodes(&all), episodes(&sharded));
+    assert_eq!(a.len(), 12, "2 suites x 3 episodes x 2 planners");
+    assert_eq!(
+        a, b,
+        "the merged shards are the unsharded run, episode for episode"
+    );
+
+    // The reports of both agree (the layout table has no wall-clock figures).
+    ok(&["bench", "report", s(&all), "--out", s(&report.join("a"))]);
+    ok(&[
+        "bench",
+        "report",
+        s(&sharded),
+        "--out",
+        s(&report.join("b")),
+    ]);
+    let table = |d: &str| std::fs::read_to_string(report.join(d).join("table.csv")).unwrap();
+    assert_eq!(table("a"), table("b"));
+    let md = std::fs::read_to_string(report.join("a/report.md")).unwrap();
+    assert!(
+        md.contains("### objnav-mini") && md.contains("| heuristic |"),
+        "{md}"
+    );
+
+    // Two shards writing the same episode: caught at merge, naming both files.
+    std::fs::copy(
+        sharded.join("results-0-of-4.jsonl"),
+        sharded.join("results-copy.jsonl"),
+    )
+    .unwrap();
+    let out = instructnav(&[
+        "bench",
+        "report",
+        s(&sharded),
+        "--out",
+        s(&report.join("c")),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("results-copy.jsonl"),
+        "{err}"
+    );
+
+    // Rerunning into a directory with results needs --resume.
+    let out = instructnav(&["bench", "run", "--plan", plan, "--out", s(&all)]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--resume"));
+
+    // A run killed after five episodes, in the middle of writing the sixth line.
+    let file = all.join("results.jsonl");
+    let text = std::fs::read_to_string(&file).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let cut = format!(
+        "{}\n{}",
+        lines[..5].join("\n"),
+        &lines[5][..lines[5].len() / 2]
+    );
+    std::fs::write(&file, cut).unwrap();
+    let log = ok(&[
+        "bench",
+        "run",
+        "--plan",
+        plan,
+        "--out",
+        s(&all),
+        "--jobs",
+        "2",
+        "--resume",
+    ]);
+    assert!(
+        log.contains("line 6"),
+        "the cut line is reported by number:\n{log}"
+    );
+    assert!(log.contains("5 already done"), "{log}");
+    assert_eq!(episodes(&all), a, "nothing lost, nothing run twice");
+    let log = ok(&["bench", "report", s(&all), "--out", s(&report.join("d"))]);
+    assert!(log.contains("line 6"), "{log}");
+    assert_eq!(table("d"), table("a"));
+}
+
+#[test]
+fn bad_plans_are_refused_before_anything_runs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plan = tmp.path().join("plan.toml");
+    std::fs::write(
+        &plan,
+        "table = \"table1\"\nsuites = [\"objnav-mini\"]\n[[planner]]\nname = \"x\"\ndcon = \"local\"\nbackend = \"missing-backend.toml\"\n",
+    )
+    .unwrap();
+    let out_dir = tmp.path().join("out");
+    let out = instructnav(&["bench", "run", "--plan", s(&plan), "--out", s(&out_dir)]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("missing-backend.toml"),
+        "{err}"
+    );
+    assert!(!out_dir.exists(), "nothing ran");
+}
