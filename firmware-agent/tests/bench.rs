@@ -101,6 +101,52 @@ fn shards_merge_to_the_unsharded_run_and_runs_resume() {
         "the merged shards are the unsharded run, episode for episode"
     );
 
+    // The Slurm job file and a Kubernetes Indexed Job's index variables pick the same shards.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let slurm = tmp.path().join("slurm");
+    let st = Command::new(root.join("bench/slurm.sbatch"))
+        .current_dir(&root)
+        .env("INSTRUCTNAV", env!("CARGO_BIN_EXE_instructnav"))
+        .env("PLAN", plan)
+        .env("OUT", &slurm)
+        .env("SLURM_ARRAY_TASK_ID", "1")
+        .env("SLURM_ARRAY_TASK_COUNT", "4")
+        .env("SLURM_CPUS_PER_TASK", "1")
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let k8s = tmp.path().join("k8s");
+    let st = Command::new(env!("CARGO_BIN_EXE_instructnav"))
+        .current_dir(&root)
+        .args([
+            "bench",
+            "run",
+            "--plan",
+            plan,
+            "--out",
+            s(&k8s),
+            "--jobs",
+            "1",
+        ])
+        .env("JOB_COMPLETION_INDEX", "2")
+        .env("INSTRUCTNAV_SHARDS", "4")
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let read = |f: PathBuf| {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::copy(&f, d.path().join("results.jsonl")).unwrap_or_else(|e| panic!("{f:?}: {e}"));
+        episodes(d.path())
+    };
+    assert_eq!(
+        read(slurm.join("results-1-of-4.jsonl")),
+        read(sharded.join("results-1-of-4.jsonl"))
+    );
+    assert_eq!(
+        read(k8s.join("results-2-of-4.jsonl")),
+        read(sharded.join("results-2-of-4.jsonl"))
+    );
+
     // The reports of both agree (the layout table has no wall-clock figures).
     ok(&["bench", "report", s(&all), "--out", s(&report.join("a"))]);
     ok(&[

@@ -10,19 +10,7 @@ use instructnav_models::local::LocalBackend;
 use instructnav_models::{ChatMessage, ChatRequest, GenerateOptions, Role, TextBackend};
 use std::path::Path;
 
-/// Peak resident memory of this process (VmHWM), MiB.
-fn peak_rss_mib() -> Option<f64> {
-    let s = std::fs::read_to_string("/proc/self/status").ok()?;
-    let kb: f64 = s
-        .lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))?
-        .trim()
-        .trim_end_matches("kB")
-        .trim()
-        .parse()
-        .ok()?;
-    Some(kb / 1024.0)
-}
+use super::peak_rss_mib;
 
 /// A realistic decision: mid-episode, a few labels seen.
 fn sample_request(step: usize) -> DecisionRequest {

@@ -9,3 +9,56 @@ pub mod replay;
 pub mod robot;
 #[cfg(feature = "sim")]
 pub mod sim;
+
+/// Peak resident memory of this process (VmHWM), MiB.
+#[cfg_attr(not(any(feature = "sim", feature = "local-models")), allow(dead_code))]
+pub fn peak_rss_mib() -> Option<f64> {
+    proc_status_mib("VmHWM:")
+}
+
+/// Resident memory now (VmRSS), MiB.
+#[cfg_attr(not(feature = "sim"), allow(dead_code))]
+pub fn rss_mib() -> Option<f64> {
+    proc_status_mib("VmRSS:")
+}
+
+#[cfg_attr(not(any(feature = "sim", feature = "local-models")), allow(dead_code))]
+fn proc_status_mib(key: &str) -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let kb: f64 = s
+        .lines()
+        .find_map(|l| l.strip_prefix(key))?
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()?;
+    Some(kb / 1024.0)
+}
+
+/// The CPU's model name and the widest int8 instruction set it has, for figures.
+#[cfg_attr(not(feature = "sim"), allow(dead_code))]
+pub fn cpu_description() -> String {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let model = info
+        .lines()
+        .find_map(|l| l.strip_prefix("model name"))
+        .and_then(|l| l.split_once(':'))
+        .map(|(_, m)| m.trim().to_string())
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    let flags = info
+        .lines()
+        .find_map(|l| l.strip_prefix("flags"))
+        .unwrap_or("");
+    let has = |f: &str| flags.split_whitespace().any(|x| x == f);
+    let isa = if has("avx512_vnni") {
+        "AVX-512 VNNI"
+    } else if has("avx_vnni") {
+        "AVX-VNNI"
+    } else if has("avx2") {
+        "AVX2"
+    } else {
+        "no AVX2"
+    };
+    format!("{model}, {isa}")
+}
