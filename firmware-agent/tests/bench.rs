@@ -7,24 +7,37 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn instructnav(args: &[&str]) -> std::process::Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_instructnav"))
-        .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
-        .args(args)
-        .output()
-        .expect("the binary runs");
-    out
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-fn ok(args: &[&str]) -> String {
-    let out = instructnav(args);
+/// Runs `program` in the repository root with `env` added; fails the test unless it succeeds.
+fn run_ok(program: &Path, args: &[&str], env: &[(&str, &str)]) -> String {
+    let out = Command::new(program)
+        .current_dir(root())
+        .args(args)
+        .envs(env.iter().copied())
+        .output()
+        .expect("the program runs");
     let text = format!(
         "{}{}",
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(out.status.success(), "instructnav {args:?} failed:\n{text}");
+    assert!(out.status.success(), "{program:?} {args:?} failed:\n{text}");
     text
+}
+
+fn instructnav(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_instructnav"))
+        .current_dir(root())
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    run_ok(Path::new(env!("CARGO_BIN_EXE_instructnav")), args, &[])
 }
 
 /// The deterministic part of every line of the results files in `dir`, by (cell, episode).
@@ -102,23 +115,24 @@ fn shards_merge_to_the_unsharded_run_and_runs_resume() {
     );
 
     // The Slurm job file and a Kubernetes Indexed Job's index variables pick the same shards.
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let slurm = tmp.path().join("slurm");
-    let st = Command::new(root.join("bench/slurm.sbatch"))
-        .current_dir(&root)
-        .env("INSTRUCTNAV", env!("CARGO_BIN_EXE_instructnav"))
-        .env("PLAN", plan)
-        .env("OUT", &slurm)
-        .env("SLURM_ARRAY_TASK_ID", "1")
-        .env("SLURM_ARRAY_TASK_COUNT", "4")
-        .env("SLURM_CPUS_PER_TASK", "1")
-        .status()
-        .unwrap();
-    assert!(st.success());
+    let bin = env!("CARGO_BIN_EXE_instructnav");
+    run_ok(
+        &root().join("bench/slurm.sbatch"),
+        &[],
+        &[
+            ("INSTRUCTNAV", bin),
+            ("PLAN", plan),
+            ("OUT", s(&slurm)),
+            ("SLURM_ARRAY_TASK_ID", "1"),
+            ("SLURM_ARRAY_TASK_COUNT", "4"),
+            ("SLURM_CPUS_PER_TASK", "1"),
+        ],
+    );
     let k8s = tmp.path().join("k8s");
-    let st = Command::new(env!("CARGO_BIN_EXE_instructnav"))
-        .current_dir(&root)
-        .args([
+    run_ok(
+        Path::new(bin),
+        &[
             "bench",
             "run",
             "--plan",
@@ -127,12 +141,9 @@ fn shards_merge_to_the_unsharded_run_and_runs_resume() {
             s(&k8s),
             "--jobs",
             "1",
-        ])
-        .env("JOB_COMPLETION_INDEX", "2")
-        .env("INSTRUCTNAV_SHARDS", "4")
-        .status()
-        .unwrap();
-    assert!(st.success());
+        ],
+        &[("JOB_COMPLETION_INDEX", "2"), ("INSTRUCTNAV_SHARDS", "4")],
+    );
     let read = |f: PathBuf| {
         let d = tempfile::tempdir().unwrap();
         std::fs::copy(&f, d.path().join("results.jsonl")).unwrap_or_else(|e| panic!("{f:?}: {e}"));

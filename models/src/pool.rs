@@ -75,6 +75,15 @@ pub struct Usage {
     pub errors: u64,
 }
 
+impl std::ops::AddAssign for Usage {
+    fn add_assign(&mut self, u: Usage) {
+        self.requests += u.requests;
+        self.prompt_tokens += u.prompt_tokens;
+        self.completion_tokens += u.completion_tokens;
+        self.errors += u.errors;
+    }
+}
+
 impl Usage {
     /// What was used between `earlier` and `self`.
     pub fn since(&self, earlier: &Usage) -> Usage {

@@ -112,7 +112,7 @@ pub const SUITES: [&str; 12] = [
 ];
 
 /// The house spec of a suite's houses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Houses {
     /// `[house]`.
@@ -308,6 +308,17 @@ impl Suite {
             hard,
             salt,
         })
+    }
+
+    /// What `asked` means for this suite: `auto` resolved by [`Suite::default_perception`].
+    pub fn perception(
+        &self,
+        asked: crate::detector::PerceptionMode,
+    ) -> crate::detector::PerceptionMode {
+        match asked {
+            crate::detector::PerceptionMode::Auto => self.default_perception(),
+            m => m,
+        }
     }
 
     /// The perception a run of this suite uses unless told otherwise: the detector model for the

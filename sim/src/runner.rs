@@ -16,14 +16,16 @@ use std::collections::HashMap;
 /// Houses and scenes by seed, so a suite builds each house once.
 #[derive(Default)]
 pub struct HouseCache {
-    houses: HashMap<u64, (House, Scene)>,
+    /// By house spec and seed: one seed makes a different house under `[house]` and
+    /// `[hard_house]`, and one cache may serve suites of both (a bench worker).
+    houses: HashMap<(crate::episodes::Houses, u64), (House, Scene)>,
 }
 
 impl HouseCache {
     /// The house of `seed` in `suite` (its house spec from `cfg`).
     pub fn get(&mut self, seed: u64, suite: &Suite, cfg: &SimConfig) -> &(House, Scene) {
         let spec = *suite.house_spec(cfg);
-        self.houses.entry(seed).or_insert_with(|| {
+        self.houses.entry((suite.houses, seed)).or_insert_with(|| {
             let h = House::generate(seed, &spec, cfg.robot.radius_m);
             let s = Scene::new(&h);
             (h, s)
@@ -246,4 +248,29 @@ pub fn run_suite(
         &results,
     );
     Ok((results, summary))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::episodes::Houses;
+
+    /// One cache serving suites of both house specs (a bench worker) keeps their houses apart: the
+    /// same seed makes a larger house under `[hard_house]`.
+    #[test]
+    fn house_cache_keys_by_spec_and_seed() {
+        let cfg = SimConfig::default();
+        let standard = Suite::generate("objnav-mini", 2024, &cfg).unwrap();
+        let mut hard = standard.clone();
+        hard.houses = match standard.houses {
+            Houses::Standard => Houses::Hard,
+            Houses::Hard => Houses::Standard,
+        };
+        let seed = standard.episodes[0].house_seed;
+        let mut cache = HouseCache::default();
+        let a = cache.get(seed, &standard, &cfg).0.size;
+        let b = cache.get(seed, &hard, &cfg).0.size;
+        assert_ne!(a, b, "two specs, one seed: two houses");
+        assert_eq!(cache.get(seed, &standard, &cfg).0.size, a);
+    }
 }

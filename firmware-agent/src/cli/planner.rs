@@ -7,6 +7,14 @@ use instructnav_agent::runtime::Answerer;
 use instructnav_models::TextBackend;
 use std::path::{Path, PathBuf};
 
+/// The planners `--dcon` names.
+pub const DCON: [&str; 5] = ["heuristic", "oracle", "local", "remote", "cassette"];
+/// The intuition sources `sim run --intuition` names (`oracle` only in the simulator).
+#[cfg(feature = "sim")]
+pub const INTUITION_SOURCES: [&str; 5] = ["none", "oracle", "local", "remote", "cassette"];
+/// The planner kinds and intuition sources that need a backend file.
+pub const MODEL_KINDS: [&str; 3] = ["local", "remote", "cassette"];
+
 /// The planner and intuition model of `run` and `replay`.
 #[derive(clap::Args, Clone)]
 pub struct PlannerArgs {
@@ -44,7 +52,7 @@ impl PlannerArgs {
         }
         match self.intuition.as_str() {
             "none" => {}
-            "local" | "remote" | "cassette" => {
+            s if MODEL_KINDS.contains(&s) => {
                 if self.intuition_backend.is_none() {
                     anyhow::bail!(
                         "--intuition {} needs --intuition-backend FILE.toml",
@@ -88,8 +96,8 @@ impl PlannerArgs {
 }
 
 /// Where the models behind the options come from: loaded afresh ([`Fresh`], one command, one
-/// agent), or shared by the threads of a bench (`cli::bench::Shared`: one local model per process,
-/// a bounded pool of clients per remote endpoint, token meters per episode runner).
+/// agent), or shared by the threads of a bench (`bench run`'s worker loader: one local model per
+/// process, a bounded pool of clients per remote endpoint, token meters per worker).
 pub trait Loader {
     /// The backend a `config/backends/*.toml` file describes.
     fn backend(&self, file: &Path) -> Result<Box<dyn TextBackend>>;
@@ -139,13 +147,14 @@ pub fn build_planner(
     let planner: Box<dyn Planner> = match dcon {
         "heuristic" => Box::new(HeuristicPlanner::with_embedder(embedder.clone())),
         "oracle" => Box::new(OraclePlanner::default()),
-        "remote" | "cassette" | "local" => {
+        d if MODEL_KINDS.contains(&d) => {
             let file = backend.with_context(|| format!("--dcon {dcon} needs --backend FILE.toml (see config/backends/; local: gemma3-270m.toml)"))?;
             let b = loader.backend(file)?;
             Box::new(instructnav_agent::dcon::planner::LlmPlanner::new(b, dcon))
         }
         other => anyhow::bail!(
-            "unknown --dcon `{other}` (expected heuristic, oracle, remote, cassette or local)"
+            "unknown --dcon `{other}` (expected one of {})",
+            DCON.join(", ")
         ),
     };
     Ok((planner, embedder))

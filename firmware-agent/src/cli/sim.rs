@@ -183,11 +183,19 @@ impl RunnablePolicy for instructnav_agent::io::sim::policy::AgentPolicy {
     }
 }
 
+/// The baselines `--policy` names.
+pub const BASELINES: [&str; 2] = ["shortest-path", "random"];
+/// What `--without` can leave out (paper Table 4).
+pub const ABLATIONS: [&str; 5] = ["dcon", "semantic", "action", "trajectory", "intuition"];
+
 pub fn baseline_policy(name: &str, seed: u64) -> Result<Box<dyn RunnablePolicy>> {
     Ok(match name {
         "shortest-path" => Box::new(ShortestPath::default()),
         "random" => Box::new(RandomPolicy::new(seed)),
-        other => anyhow::bail!("unknown --policy `{other}` (expected shortest-path or random)"),
+        other => anyhow::bail!(
+            "unknown --policy `{other}` (expected one of {})",
+            BASELINES.join(", ")
+        ),
     })
 }
 
@@ -199,7 +207,27 @@ pub fn parse_robot(name: &str) -> Result<RobotMode> {
     })
 }
 
-/// Runs `policy` over `suite`, writing `episodes/<id>.json`, `topdown/<id>.png` and `summary.json`.
+/// What decision records add up to (`sim run`'s summary, a bench line).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DecisionTally {
+    pub decisions: usize,
+    pub fallbacks: usize,
+    pub parse_failures: usize,
+    /// Each decision's wall-clock latency, ms.
+    pub latency_ms: Vec<f64>,
+}
+
+impl DecisionTally {
+    pub fn add(&mut self, rec: &serde_json::Value) {
+        let present = |k: &str| rec.get(k).is_some_and(|v| !v.is_null());
+        self.decisions += 1;
+        self.fallbacks += present("fallback") as usize;
+        self.parse_failures += present("parse_error") as usize;
+        self.latency_ms
+            .extend(rec.get("latency_ms").and_then(|l| l.as_f64()));
+    }
+}
+
 /// Runs `policy` over `suite`, writing `episodes/<id>.json`, `topdown/<id>.png`, `decisions.jsonl`
 /// (agent policies) and `summary.json`; returns the summary as written.
 pub fn run_cmd(
@@ -229,7 +257,7 @@ pub fn run_cmd(
         std::fs::File::create(&log_path)
             .with_context(|| format!("cannot write {}", log_path.display()))?,
     );
-    let (mut decisions, mut fallbacks, mut latencies) = (0usize, 0usize, Vec::new());
+    let mut tally = DecisionTally::default();
     let mut overflowed = 0usize;
     for ep in &suite.episodes {
         let (house, scene) = cache.get(ep.house_seed, suite, cfg);
@@ -262,9 +290,7 @@ pub fn run_cmd(
             }
         };
         for rec in policy.take_records() {
-            decisions += 1;
-            fallbacks += rec.get("fallback").is_some_and(|f| !f.is_null()) as usize;
-            latencies.extend(rec.get("latency_ms").and_then(|l| l.as_f64()));
+            tally.add(&rec);
             writeln!(log, "{rec}")
                 .with_context(|| format!("cannot write {}", log_path.display()))?;
         }
@@ -311,6 +337,7 @@ pub fn run_cmd(
         &results,
     );
     let mut value = serde_json::to_value(&summary)?;
+    let mut latencies = tally.latency_ms;
     latencies.sort_by(f64::total_cmp);
     let obj = value.as_object_mut().expect("summary is an object");
     obj.insert("robot".into(), serde_json::to_value(mode)?);
@@ -321,8 +348,8 @@ pub fn run_cmd(
         "none"
     };
     obj.insert("perception".into(), perception.into());
-    obj.insert("decisions".into(), decisions.into());
-    obj.insert("fallbacks".into(), fallbacks.into());
+    obj.insert("decisions".into(), tally.decisions.into());
+    obj.insert("fallbacks".into(), tally.fallbacks.into());
     obj.insert("episodes_with_full_map_arenas".into(), overflowed.into());
     obj.insert(
         "decision_latency_ms_median".into(),
@@ -420,7 +447,7 @@ pub fn agent_policy(
     let (intuition, vlm) = match intuition {
         "none" => (IntuitionSource::None, None),
         "oracle" => (IntuitionSource::Oracle, None),
-        "local" | "remote" | "cassette" => {
+        s if super::planner::MODEL_KINDS.contains(&s) => {
             let file = intuition_backend.with_context(|| {
                 format!("--intuition {intuition} needs --intuition-backend FILE.toml")
             })?;
@@ -429,7 +456,8 @@ pub fn agent_policy(
             (IntuitionSource::Vlm, Some(v))
         }
         other => anyhow::bail!(
-            "unknown --intuition `{other}` (expected none, oracle, local, remote or cassette)"
+            "unknown --intuition `{other}` (expected one of {})",
+            super::planner::INTUITION_SOURCES.join(", ")
         ),
     };
     let mut ablation = Ablation::default();
@@ -440,7 +468,10 @@ pub fn agent_policy(
             "action" => ablation.action = true,
             "trajectory" => ablation.trajectory = true,
             "intuition" => ablation.intuition = true,
-            other => anyhow::bail!("unknown --without `{other}` (expected dcon, semantic, action, trajectory or intuition)"),
+            other => anyhow::bail!(
+                "unknown --without `{other}` (expected one of {})",
+                ABLATIONS.join(", ")
+            ),
         }
     }
     let maps = match maps {
@@ -655,10 +686,7 @@ pub fn sim_cmd(
                     format!("unknown --perception `{p}` (expected gt, detector or auto)")
                 })?,
             };
-            cfg.perception.mode = match asked {
-                PerceptionMode::Auto => s.default_perception(),
-                m => m,
-            };
+            cfg.perception.mode = s.perception(asked);
             let mode = parse_robot(robot)?;
             let (mut p, extra) = match (policy, dcon) {
                 (Some(_), Some(_)) => {

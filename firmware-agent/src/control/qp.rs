@@ -65,17 +65,11 @@ impl crate::params::Params for QpParams {
     fn validate(&self) -> Result<(), crate::params::ParamError> {
         use crate::params::{count_in_range, in_range};
         count_in_range("horizon", self.horizon, 1, 200)?;
-        for (key, w) in [
-            ("w_track_v", self.w_track_v),
-            ("w_track_w", self.w_track_w),
-            ("w_smooth_v", self.w_smooth_v),
-            ("w_smooth_w", self.w_smooth_w),
-        ] {
-            in_range(key, w as f32, 0.0, 1e4)?;
-        }
         // The Hessian must stay positive definite: some tracking weight on each axis.
         in_range("w_track_v", self.w_track_v as f32, 1e-6, 1e4)?;
         in_range("w_track_w", self.w_track_w as f32, 1e-6, 1e4)?;
+        in_range("w_smooth_v", self.w_smooth_v as f32, 0.0, 1e4)?;
+        in_range("w_smooth_w", self.w_smooth_w as f32, 0.0, 1e4)?;
         in_range("deadband_v", self.deadband_v, 0.0, 1.0)?;
         in_range("deadband_w", self.deadband_w, 0.0, 1.0)
     }

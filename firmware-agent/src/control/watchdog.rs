@@ -16,23 +16,23 @@ pub enum WatchdogTrip {
 #[serde(deny_unknown_fields)]
 pub struct WatchdogParams {
     /// Zero command when the newest sensor frame or pose is older than this, seconds.
-    pub timeout_s: f32,
+    pub timeout_s: f64,
     /// ... or when a control tick comes later than this many periods.
-    pub overrun_factor: f32,
+    pub overrun_factor: f64,
 }
 
 impl crate::params::Params for WatchdogParams {
     fn validate(&self) -> Result<(), crate::params::ParamError> {
         use crate::params::in_range;
-        in_range("timeout_s", self.timeout_s, 0.01, 60.0)?;
-        in_range("overrun_factor", self.overrun_factor, 1.0, 100.0)
+        in_range("timeout_s", self.timeout_s as f32, 0.01, 60.0)?;
+        in_range("overrun_factor", self.overrun_factor as f32, 1.0, 100.0)
     }
 }
 
 #[derive(Debug, Clone)]
 pub struct Watchdog {
-    pub timeout_s: f64,
-    pub overrun_factor: f64,
+    pub params: WatchdogParams,
+    /// The control period, seconds.
     pub period_s: f64,
     last_tick: Option<f64>,
 }
@@ -40,8 +40,7 @@ pub struct Watchdog {
 impl Watchdog {
     pub fn new(params: WatchdogParams, period_s: f64) -> Self {
         Self {
-            timeout_s: params.timeout_s as f64,
-            overrun_factor: params.overrun_factor as f64,
+            params,
             period_s,
             last_tick: None,
         }
@@ -66,20 +65,20 @@ impl Watchdog {
         };
         // A stamp from the future (clock jump, bad recording) counts as stale too.
         let age = |t: f64| {
-            if t > now + self.timeout_s {
+            if t > now + self.params.timeout_s {
                 f64::INFINITY
             } else {
                 now - t
             }
         };
-        if !within(age(s), self.timeout_s) {
+        if !within(age(s), self.params.timeout_s) {
             return Some(WatchdogTrip::StaleSensor { age_s: age(s) });
         }
-        if !within(age(p), self.timeout_s) {
+        if !within(age(p), self.params.timeout_s) {
             return Some(WatchdogTrip::StalePose { age_s: age(p) });
         }
         match gap {
-            Some(g) if !within(g, self.overrun_factor * self.period_s) => {
+            Some(g) if !within(g, self.params.overrun_factor * self.period_s) => {
                 Some(WatchdogTrip::Overrun { gap_s: g })
             }
             _ => None,

@@ -265,6 +265,7 @@ impl AStar {
         let step: [(isize, isize, isize); 8] =
             NEIGHBOURS.map(|(dr, dc)| (dr * cols + dc, dr * cols, dc));
         let (diag_len, orth_len) = (res * std::f32::consts::SQRT_2, res);
+        let (margin, costs) = (p.costs.inflation_margin_m, p.costs);
 
         self.nodes[si] = Node {
             g: 0.0,
@@ -308,7 +309,6 @@ impl AStar {
                 }
                 let len = if diagonal { diag_len } else { orth_len };
                 let d = obstacle_dist[j];
-                let (margin, costs) = (p.costs.inflation_margin_m, &p.costs);
                 let inflation = if d < p.radius_m {
                     p.lethal_cost
                 } else if margin > 0.0 && d < p.radius_m + margin {

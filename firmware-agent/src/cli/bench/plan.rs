@@ -31,14 +31,15 @@
 //! the key. A backend whose API key variable is not set is not an error: its cells are skipped with
 //! one line each ([`Cell::skip`]).
 
+use crate::cli::planner::{DCON, INTUITION_SOURCES, MODEL_KINDS};
+use crate::cli::sim::{parse_robot, ABLATIONS, BASELINES};
 use anyhow::{Context, Result};
-use instructnav_models::config::BackendConfig;
+use instructnav_models::config::{BackendConfig, Price};
 use instructnav_sim::detector::PerceptionMode;
+use instructnav_sim::policy::RobotMode;
 use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-
-/// The ablations `--without` knows (paper Table 4).
-pub const ABLATIONS: [&str; 5] = ["dcon", "semantic", "action", "trajectory", "intuition"];
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -92,27 +93,27 @@ fn default_intuition() -> Vec<IntuitionSpec> {
 }
 
 /// A `[[planner]]` row: a baseline policy, or the agent with a DCoN planner.
-#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct PlannerSpec {
     pub name: String,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default)]
     pub policy: Option<String>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default)]
     pub dcon: Option<String>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default)]
     pub backend: Option<PathBuf>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default)]
     pub embedder: Option<PathBuf>,
 }
 
 /// An `[[intuition]]` row: where the intuition map's direction comes from.
-#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct IntuitionSpec {
     pub name: String,
     pub source: String,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default)]
     pub backend: Option<PathBuf>,
     #[serde(default = "default_views")]
     pub views: usize,
@@ -122,8 +123,16 @@ fn default_views() -> usize {
     instructnav_agent::intuition::DEFAULT_SHOWN
 }
 
+/// What a backend file means for the cells that use it, read once per file.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct BackendCheck {
+    /// Why it cannot run here (its key variable is unset), if so.
+    pub skip: Option<String>,
+    pub price: Option<Price>,
+}
+
 /// One configuration that runs every episode of its suite.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Cell {
     /// Stable across runs and shards: `suite/s<seed>/<planner>/<intuition>/<ablation>/<perception>`.
     pub id: String,
@@ -132,15 +141,13 @@ pub struct Cell {
     pub planner: PlannerSpec,
     pub intuition: IntuitionSpec,
     pub without: Vec<String>,
-    pub perception: String,
-    pub robot: String,
+    pub perception: PerceptionMode,
+    pub robot: RobotMode,
     pub camera_every: usize,
     /// Why it cannot run here (a backend's key variable is unset), if so.
-    #[serde(skip)]
     pub skip: Option<String>,
     /// Prices from the backend files, for the cost estimate.
-    #[serde(skip)]
-    pub price: Vec<(PathBuf, instructnav_models::config::Price)>,
+    pub price: Vec<(PathBuf, Price)>,
 }
 
 impl Cell {
@@ -154,13 +161,6 @@ impl Cell {
             s += &format!(" w/o {}", self.without.join(", "));
         }
         s
-    }
-
-    /// The backend files this cell's models come from.
-    pub fn backends(&self) -> Vec<&Path> {
-        let mut v: Vec<&Path> = self.planner.backend.iter().map(|p| p.as_path()).collect();
-        v.extend(self.intuition.backend.as_deref());
-        v
     }
 }
 
@@ -176,9 +176,6 @@ pub struct Plan {
 }
 
 const TABLES: [&str; 3] = ["table1", "table4", "table5"];
-const POLICIES: [&str; 2] = ["shortest-path", "random"];
-const DCON: [&str; 5] = ["heuristic", "oracle", "local", "remote", "cassette"];
-const SOURCES: [&str; 5] = ["none", "oracle", "local", "remote", "cassette"];
 
 impl Plan {
     /// Reads and checks `file`; paths in it are made relative to its directory.
@@ -201,7 +198,7 @@ impl Plan {
             }
         };
         one_of("table", &p.table, &TABLES)?;
-        one_of("robot", &p.robot, &["discrete", "continuous"])?;
+        let robot = parse_robot(&p.robot).map_err(|e| bad("robot", e.to_string()))?;
         if p.suites.is_empty() || p.planner.is_empty() {
             return Err(bad(
                 "suites / planner",
@@ -211,20 +208,44 @@ impl Plan {
         for s in &p.suites {
             one_of("suites", s, &instructnav_sim::episodes::SUITES)?;
         }
-        for m in &p.perception {
-            if PerceptionMode::parse(m).is_none() {
-                return Err(bad(
-                    "perception",
-                    format!("unknown `{m}` (expected auto, gt or detector)"),
-                ));
-            }
-        }
+        let perception = p
+            .perception
+            .iter()
+            .map(|m| {
+                PerceptionMode::parse(m).ok_or_else(|| {
+                    bad(
+                        "perception",
+                        format!("unknown `{m}` (expected auto, gt or detector)"),
+                    )
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
         for a in p.ablations.iter().flatten() {
             one_of("ablations", a, &ABLATIONS)?;
         }
         if p.camera_every == 0 {
             return Err(bad("camera_every", "must be at least 1".into()));
         }
+        // Every backend file is read once, here, and its problems named by the key that names it.
+        let mut backends: HashMap<PathBuf, BackendCheck> = HashMap::new();
+        let mut check_backend = |key: &str, b: &mut Option<PathBuf>| -> Result<()> {
+            resolve(dir, b);
+            let Some(b) = b else { return Ok(()) };
+            if !backends.contains_key(b.as_path()) {
+                let cfg = BackendConfig::load(b).map_err(|e| bad(key, e.to_string()))?;
+                let skip = cfg
+                    .missing_key()
+                    .map(|var| format!("{} needs the environment variable {var}", b.display()));
+                backends.insert(
+                    b.clone(),
+                    BackendCheck {
+                        skip,
+                        price: cfg.price,
+                    },
+                );
+            }
+            Ok(())
+        };
         let mut names = std::collections::HashSet::new();
         let mut planners = p.planner.clone();
         for (i, pl) in planners.iter_mut().enumerate() {
@@ -232,46 +253,41 @@ impl Plan {
             if !names.insert(pl.name.clone()) {
                 return Err(bad(&key, format!("the name `{}` is used twice", pl.name)));
             }
-            match (&pl.policy.clone(), &pl.dcon.clone()) {
-                (Some(_), Some(_)) => {
+            if let Some(pol) = &pl.policy {
+                if pl.dcon.is_some() {
                     return Err(bad(
                         &key,
                         "give policy (a baseline) or dcon (the agent), not both".into(),
-                    ))
-                }
-                (Some(pol), None) => one_of(&format!("{key}.policy"), pol, &POLICIES)?,
-                (None, d) => {
-                    let d = d.as_deref().unwrap_or("heuristic");
-                    one_of(&format!("{key}.dcon"), d, &DCON)?;
-                    pl.dcon = Some(d.into());
-                    if ["local", "remote", "cassette"].contains(&d) && pl.backend.is_none() {
-                        return Err(bad(
-                            &format!("{key}.backend"),
-                            format!("dcon = \"{d}\" needs a backend file"),
-                        ));
-                    }
-                }
-            }
-            resolve(dir, &mut pl.backend);
-            resolve(dir, &mut pl.embedder);
-            if let Some(e) = &pl.embedder {
-                if !e.is_dir() {
-                    return Err(bad(
-                        &format!("{key}.embedder"),
-                        format!(
-                            "{} is not a directory (run models/fetch-weights)",
-                            e.display()
-                        ),
                     ));
                 }
+                one_of(&format!("{key}.policy"), pol, &BASELINES)?;
+            } else {
+                let d = pl.dcon.get_or_insert_with(|| "heuristic".into()).clone();
+                one_of(&format!("{key}.dcon"), &d, &DCON)?;
+                if MODEL_KINDS.contains(&d.as_str()) && pl.backend.is_none() {
+                    return Err(bad(
+                        &format!("{key}.backend"),
+                        format!("dcon = \"{d}\" needs a backend file"),
+                    ));
+                }
+            }
+            check_backend(&format!("{key}.backend"), &mut pl.backend)?;
+            resolve(dir, &mut pl.embedder);
+            if let Some(e) = pl.embedder.as_ref().filter(|e| !e.is_dir()) {
+                return Err(bad(
+                    &format!("{key}.embedder"),
+                    format!(
+                        "{} is not a directory (run models/fetch-weights)",
+                        e.display()
+                    ),
+                ));
             }
         }
         let mut intuitions = p.intuition.clone();
         for (i, it) in intuitions.iter_mut().enumerate() {
             let key = format!("intuition[{i}]");
-            one_of(&format!("{key}.source"), &it.source, &SOURCES)?;
-            if ["local", "remote", "cassette"].contains(&it.source.as_str()) && it.backend.is_none()
-            {
+            one_of(&format!("{key}.source"), &it.source, &INTUITION_SOURCES)?;
+            if MODEL_KINDS.contains(&it.source.as_str()) && it.backend.is_none() {
                 return Err(bad(
                     &format!("{key}.backend"),
                     format!("source = \"{}\" needs a backend file", it.source),
@@ -279,73 +295,64 @@ impl Plan {
             }
             instructnav_agent::intuition::ViewSet::new(it.views)
                 .map_err(|e| bad(&format!("{key}.views"), e.to_string()))?;
-            resolve(dir, &mut it.backend);
+            check_backend(&format!("{key}.backend"), &mut it.backend)?;
         }
         let mut sim_config = p.sim_config.clone();
         resolve(dir, &mut sim_config);
+        // The agent runs every intuition x ablation x perception combination; a baseline takes no
+        // model and no ablation: one cell per suite and seed, with the first perception mode.
+        let agent_variants: Vec<(&IntuitionSpec, &Vec<String>, PerceptionMode)> = intuitions
+            .iter()
+            .flat_map(|it| p.ablations.iter().map(move |w| (it, w)))
+            .flat_map(|(it, w)| perception.iter().map(move |&m| (it, w, m)))
+            .collect();
+        let (none, no_ablation) = (default_intuition().remove(0), Vec::new());
+        let baseline_variant = [(&none, &no_ablation, perception[0])];
         let mut cells = Vec::new();
         for suite in &p.suites {
             for &seed in &p.seeds {
                 for pl in &planners {
-                    let baseline = pl.policy.is_some();
-                    for it in &intuitions {
-                        for without in &p.ablations {
-                            for perception in &p.perception {
-                                // A baseline takes no model and no ablation: one cell per suite
-                                // and seed.
-                                if baseline
-                                    && (it.source != intuitions[0].source
-                                        || without != &p.ablations[0]
-                                        || perception != &p.perception[0])
-                                {
-                                    continue;
-                                }
-                                let ablation = if without.is_empty() {
-                                    "full".to_string()
-                                } else {
-                                    format!("wo-{}", without.join("+"))
-                                };
-                                let id = format!(
-                                    "{suite}/s{seed}/{}/{}/{ablation}/{perception}",
-                                    pl.name, it.name
-                                );
-                                cells.push(Cell {
-                                    id,
-                                    suite: suite.clone(),
-                                    seed,
-                                    planner: pl.clone(),
-                                    intuition: it.clone(),
-                                    without: without.clone(),
-                                    perception: perception.clone(),
-                                    robot: p.robot.clone(),
-                                    camera_every: p.camera_every,
-                                    skip: None,
-                                    price: Vec::new(),
-                                });
-                            }
-                        }
+                    let variants: &[_] = if pl.policy.is_some() {
+                        &baseline_variant
+                    } else {
+                        &agent_variants
+                    };
+                    for &(it, without, perception) in variants {
+                        let ablation = if without.is_empty() {
+                            "full".to_string()
+                        } else {
+                            format!("wo-{}", without.join("+"))
+                        };
+                        let id = format!(
+                            "{suite}/s{seed}/{}/{}/{ablation}/{}",
+                            pl.name,
+                            it.name,
+                            perception.name()
+                        );
+                        let checks: Vec<(&PathBuf, &BackendCheck)> = [&pl.backend, &it.backend]
+                            .into_iter()
+                            .flatten()
+                            .map(|b| (b, &backends[b]))
+                            .collect();
+                        cells.push(Cell {
+                            skip: checks.iter().find_map(|(_, c)| {
+                                c.skip.as_ref().map(|why| format!("skipped {id}: {why}"))
+                            }),
+                            price: checks
+                                .iter()
+                                .filter_map(|(b, c)| c.price.map(|p| ((*b).clone(), p)))
+                                .collect(),
+                            id,
+                            suite: suite.clone(),
+                            seed,
+                            planner: pl.clone(),
+                            intuition: it.clone(),
+                            without: without.clone(),
+                            perception,
+                            robot,
+                            camera_every: p.camera_every,
+                        });
                     }
-                }
-            }
-        }
-        for c in &mut cells {
-            for b in c
-                .backends()
-                .into_iter()
-                .map(Path::to_path_buf)
-                .collect::<Vec<_>>()
-            {
-                let cfg = BackendConfig::load(&b)
-                    .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
-                if let Some(var) = cfg.missing_key() {
-                    c.skip = Some(format!(
-                        "skipped {}: {} needs the environment variable {var}",
-                        c.id,
-                        b.display()
-                    ));
-                }
-                if let Some(price) = cfg.price {
-                    c.price.push((b, price));
                 }
             }
         }

@@ -8,6 +8,7 @@
 use super::results::{read_results, EpisodeLine};
 use super::stats::{bootstrap_mean, mcnemar_exact, mean, quantile, wilson, Z95};
 use anyhow::{Context, Result};
+use instructnav_sim::EpisodeKind;
 use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -45,7 +46,7 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Vec<EpisodeLine>> {
         for b in &r.bad {
             eprintln!("{b} (skipped; the other lines are kept)");
         }
-        for (l, at) in r.lines.into_iter().zip(r.at) {
+        for (at, l) in r.lines {
             let key = (l.cell.clone(), l.episode.clone());
             if let Some((f0, at0)) = seen.get(&key) {
                 clashes.push(format!(
@@ -76,7 +77,7 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Vec<EpisodeLine>> {
 pub struct RowStats {
     pub table: String,
     pub suite: String,
-    pub task: String,
+    pub task: EpisodeKind,
     pub row: String,
     pub privileged: bool,
     pub episodes: usize,
@@ -107,33 +108,36 @@ pub struct RowStats {
     pub parse_failure_rate: f64,
 }
 
-/// Rows in order of first appearance, per (table, suite).
-pub fn row_stats(lines: &[EpisodeLine]) -> Vec<RowStats> {
-    let mut order: Vec<(String, String, String)> = Vec::new();
-    let mut groups: HashMap<(String, String, String), Vec<&EpisodeLine>> = HashMap::new();
-    for l in lines {
-        let key = (l.table.clone(), l.suite.clone(), l.row.clone());
-        groups
-            .entry(key.clone())
-            .or_insert_with(|| {
-                order.push(key.clone());
-                Vec::new()
-            })
-            .push(l);
-    }
-    // Suites in order of first appearance, each suite's rows together.
-    let mut suites: Vec<(String, String)> = Vec::new();
-    for (t, s, _) in &order {
-        if !suites.contains(&(t.clone(), s.clone())) {
-            suites.push((t.clone(), s.clone()));
+/// The distinct keys of `items`, in order of first appearance.
+fn in_order<T, K: PartialEq>(items: impl IntoIterator<Item = T>, key: impl Fn(&T) -> K) -> Vec<K> {
+    let mut out = Vec::new();
+    for x in items {
+        let k = key(&x);
+        if !out.contains(&k) {
+            out.push(k);
         }
     }
+    out
+}
+
+/// One row per (table, suite, row label) in order of first appearance, a suite's rows together;
+/// each compared with its suite's first row.
+pub fn row_stats(lines: &[EpisodeLine]) -> Vec<RowStats> {
+    let mut groups: HashMap<(&str, &str, &str), Vec<&EpisodeLine>> = HashMap::new();
+    for l in lines {
+        groups
+            .entry((&l.table, &l.suite, &l.row))
+            .or_default()
+            .push(l);
+    }
+    let rows = in_order(lines, |l| {
+        (l.table.as_str(), l.suite.as_str(), l.row.as_str())
+    });
     let mut out = Vec::new();
-    for (t, s) in &suites {
-        let rows: Vec<&(String, String, String)> =
-            order.iter().filter(|(a, b, _)| a == t && b == s).collect();
-        let reference = &groups[rows[0]];
-        for (i, key) in rows.into_iter().enumerate() {
+    for (t, s) in in_order(&rows, |&&(t, s, _)| (t, s)) {
+        let suite_rows: Vec<_> = rows.iter().filter(|(a, b, _)| (*a, *b) == (t, s)).collect();
+        let reference = &groups[suite_rows[0]];
+        for (i, key) in suite_rows.into_iter().enumerate() {
             out.push(stats_of(key, &groups[key], (i > 0).then_some(reference)));
         }
     }
@@ -141,7 +145,7 @@ pub fn row_stats(lines: &[EpisodeLine]) -> Vec<RowStats> {
 }
 
 fn stats_of(
-    (table, suite, row): &(String, String, String),
+    &(table, suite, row): &(&str, &str, &str),
     g: &[&EpisodeLine],
     reference: Option<&Vec<&EpisodeLine>>,
 ) -> RowStats {
@@ -165,10 +169,10 @@ fn stats_of(
     };
     let costs: Vec<f64> = g.iter().filter_map(|l| l.cost_usd).collect();
     let mut s = RowStats {
-        table: table.clone(),
-        suite: suite.clone(),
-        task: g[0].task.clone(),
-        row: row.clone(),
+        table: table.to_string(),
+        suite: suite.to_string(),
+        task: g[0].task,
+        row: row.to_string(),
         privileged: g.iter().any(|l| l.privileged),
         episodes: n,
         sr: k as f64 / n.max(1) as f64,
@@ -227,11 +231,11 @@ fn stats_of(
 }
 
 /// The paper's Table 1 columns for a task.
-fn table1_columns(task: &str) -> &'static [&'static str] {
+fn table1_columns(task: EpisodeKind) -> &'static [&'static str] {
     match task {
-        "objnav" => &["NE", "SR", "SPL"],
-        "vln" => &["TL", "NE", "OSR", "SR", "SPL"],
-        _ => &["TL", "SR", "SPL"],
+        EpisodeKind::Objnav => &["NE", "SR", "SPL"],
+        EpisodeKind::Vln => &["TL", "NE", "OSR", "SR", "SPL"],
+        EpisodeKind::Ddn => &["TL", "SR", "SPL"],
     }
 }
 
@@ -263,23 +267,9 @@ fn opt(x: Option<f64>, digits: usize) -> String {
 pub fn render(stats: &[RowStats]) -> (String, String) {
     let mut md = String::new();
     let mut csv = String::from("table,suite,row,metric,value,lo,hi\n");
-    let tables: Vec<String> = {
-        let mut t: Vec<String> = Vec::new();
-        for s in stats {
-            if !t.contains(&s.table) {
-                t.push(s.table.clone());
-            }
-        }
-        t
-    };
-    for t in &tables {
-        let rows: Vec<&RowStats> = stats.iter().filter(|s| &s.table == t).collect();
-        let mut suites: Vec<(&str, &str)> = Vec::new();
-        for s in &rows {
-            if !suites.iter().any(|(x, _)| *x == s.suite) {
-                suites.push((&s.suite, &s.task));
-            }
-        }
+    for t in in_order(stats, |s| s.table.as_str()) {
+        let rows: Vec<&RowStats> = stats.iter().filter(|s| s.table == t).collect();
+        let suites = in_order(&rows, |s| (s.suite.as_str(), s.task));
         let _ = writeln!(md, "## {t}\n");
         let _ = writeln!(
             md,
@@ -287,7 +277,7 @@ pub fn render(stats: &[RowStats]) -> (String, String) {
         );
         if t == "table1" {
             for (suite, task) in &suites {
-                let cols = table1_columns(task);
+                let cols = table1_columns(*task);
                 let _ = writeln!(
                     md,
                     "### {suite}\n\n| | {} |\n|---|{}",
@@ -309,12 +299,7 @@ pub fn render(stats: &[RowStats]) -> (String, String) {
             }
         } else {
             // Table 4 / 5: one row per configuration, SR / SPL per suite.
-            let mut labels: Vec<String> = Vec::new();
-            for s in &rows {
-                if !labels.contains(&label(s)) {
-                    labels.push(label(s));
-                }
-            }
+            let labels = in_order(&rows, |s| label(s));
             let head: Vec<String> = suites
                 .iter()
                 .flat_map(|(s, _)| [format!("{s} SR"), format!("{s} SPL")])
@@ -431,24 +416,25 @@ pub fn bench_report(dirs: &[PathBuf], out: &Path) -> Result<()> {
     for d in dirs {
         for e in std::fs::read_dir(d).into_iter().flatten().flatten() {
             let p = e.path();
-            if p.to_string_lossy().ends_with(".run.json") {
-                if let Ok(v) = std::fs::read_to_string(&p)
-                    .map_err(anyhow::Error::from)
-                    .and_then(|t| Ok(serde_json::from_str::<serde_json::Value>(&t)?))
-                {
-                    let _ = writeln!(
-                        runs,
-                        "- {}: {} episodes in {:.0} s ({:.0} per hour, {} jobs), peak RSS {} MiB, {}",
-                        p.display(),
-                        v["episodes_run"],
-                        v["wall_s"].as_f64().unwrap_or(0.0),
-                        v["episodes_per_hour"].as_f64().unwrap_or(0.0),
-                        v["jobs"],
-                        opt(v["peak_rss_mib"].as_f64(), 0),
-                        v["cpu"].as_str().unwrap_or("?")
-                    );
-                }
+            if !p.to_string_lossy().ends_with(".run.json") {
+                continue;
             }
+            let text = std::fs::read_to_string(&p).unwrap_or_default();
+            let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+                eprintln!("{}: not a run summary (skipped)", p.display());
+                continue;
+            };
+            let _ = writeln!(
+                runs,
+                "- {}: {} episodes in {:.0} s ({:.0} per hour, {} jobs), peak RSS {} MiB, {}",
+                p.display(),
+                v["episodes_run"],
+                v["wall_s"].as_f64().unwrap_or(0.0),
+                v["episodes_per_hour"].as_f64().unwrap_or(0.0),
+                v["jobs"],
+                opt(v["peak_rss_mib"].as_f64(), 0),
+                v["cpu"].as_str().unwrap_or("?")
+            );
         }
     }
     let text = format!(

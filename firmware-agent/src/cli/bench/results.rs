@@ -3,10 +3,13 @@
 //! nothing but the files.
 
 use super::plan::{Cell, Plan};
-use crate::cli::sim::RunnablePolicy;
+use crate::cli::sim::{DecisionTally, RunnablePolicy};
 use anyhow::{Context, Result};
 use instructnav_models::pool::Usage;
+use instructnav_sim::detector::PerceptionMode;
 use instructnav_sim::metrics::EpisodeResult;
+use instructnav_sim::policy::RobotMode;
+use instructnav_sim::EpisodeKind;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -18,15 +21,14 @@ pub struct EpisodeLine {
     /// The row label within its suite ([`Cell::row`]).
     pub row: String,
     pub suite: String,
-    /// `objnav`, `vln` or `ddn`.
-    pub task: String,
+    pub task: EpisodeKind,
     pub seed: u64,
     pub planner: String,
     pub intuition: String,
     pub without: Vec<String>,
     /// What the agent perceived (`gt` or `detector`).
-    pub perception: String,
-    pub robot: String,
+    pub perception: PerceptionMode,
+    pub robot: RobotMode,
     /// Reads simulator state: an upper bound, not a result.
     pub privileged: bool,
     pub episode: String,
@@ -63,28 +65,23 @@ impl EpisodeLine {
         cell: &Cell,
         policy: &dyn RunnablePolicy,
         r: &EpisodeResult,
-        records: &[serde_json::Value],
+        tally: DecisionTally,
         usage: Usage,
         cost_usd: Option<f64>,
         wall_s: f64,
     ) -> Self {
-        let present = |rec: &serde_json::Value, k: &str| rec.get(k).is_some_and(|v| !v.is_null());
-        let task = serde_json::to_value(r.kind)
-            .ok()
-            .and_then(|v| v.as_str().map(str::to_string))
-            .unwrap_or_default();
         EpisodeLine {
             table: plan.table.clone(),
             cell: cell.id.clone(),
             row: cell.row(),
             suite: cell.suite.clone(),
-            task,
+            task: r.kind,
             seed: cell.seed,
             planner: cell.planner.name.clone(),
             intuition: cell.intuition.name.clone(),
             without: cell.without.clone(),
-            perception: r.perception.name().to_string(),
-            robot: cell.robot.clone(),
+            perception: r.perception,
+            robot: cell.robot,
             privileged: policy.privileged(),
             episode: r.id.clone(),
             success: r.success,
@@ -98,13 +95,10 @@ impl EpisodeLine {
             steps: r.steps,
             collisions: r.collisions,
             failure: r.failure.map(|f| f.name().to_string()),
-            decisions: records.len(),
-            fallbacks: records.iter().filter(|x| present(x, "fallback")).count(),
-            parse_failures: records.iter().filter(|x| present(x, "parse_error")).count(),
-            latency_ms: records
-                .iter()
-                .filter_map(|x| x.get("latency_ms").and_then(|l| l.as_f64()))
-                .collect(),
+            decisions: tally.decisions,
+            fallbacks: tally.fallbacks,
+            parse_failures: tally.parse_failures,
+            latency_ms: tally.latency_ms,
             requests: usage.requests,
             prompt_tokens: usage.prompt_tokens,
             completion_tokens: usage.completion_tokens,
@@ -115,12 +109,11 @@ impl EpisodeLine {
     }
 }
 
-/// A results file as read: the good lines, and one message per bad line (file and line number).
+/// A results file as read: the good lines with their numbers, and one message per bad line (file
+/// and line number).
 #[derive(Debug, Default)]
 pub struct ReadResults {
-    pub lines: Vec<EpisodeLine>,
-    /// `(line number, text)` of each good line, parallel to `lines`.
-    pub at: Vec<usize>,
+    pub lines: Vec<(usize, EpisodeLine)>,
     pub bad: Vec<String>,
 }
 
@@ -134,10 +127,7 @@ pub fn read_results(file: &Path) -> Result<ReadResults> {
             continue;
         }
         match serde_json::from_str::<EpisodeLine>(line) {
-            Ok(l) => {
-                out.lines.push(l);
-                out.at.push(i + 1);
-            }
+            Ok(l) => out.lines.push((i + 1, l)),
             Err(e) => out.bad.push(format!(
                 "{} line {}: not an episode result: {e}",
                 file.display(),

@@ -12,7 +12,7 @@
 use super::plan::{Cell, Plan, Shard};
 use super::results::{read_results, EpisodeLine};
 use crate::cli::planner::{load_embedder, Loader};
-use crate::cli::sim::{agent_policy, baseline_policy, parse_robot, RunnablePolicy};
+use crate::cli::sim::{agent_policy, baseline_policy, DecisionTally, RunnablePolicy};
 use crate::cli::{cpu_description, peak_rss_mib, rss_mib};
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -21,7 +21,6 @@ use instructnav_agent::dcon::planner::SharedEmbedder;
 use instructnav_models::config::BackendConfig;
 use instructnav_models::pool::{BackendPool, Meter, Usage};
 use instructnav_models::TextBackend;
-use instructnav_sim::detector::PerceptionMode;
 use instructnav_sim::runner::{run_episode, HouseCache};
 use instructnav_sim::{SimConfig, Suite};
 use std::cell::RefCell;
@@ -42,10 +41,12 @@ struct PoolEntry {
 #[derive(Default)]
 pub struct Shared {
     jobs: usize,
-    pools: Mutex<HashMap<PathBuf, Arc<PoolEntry>>>,
+    pools: Mutex<HashMap<PathBuf, PoolEntry>>,
 }
 
 impl Shared {
+    /// The pool of `file`, loading its model on first use (under the lock, so two workers never
+    /// load one model twice).
     fn pool(&self, file: &Path) -> Result<Arc<BackendPool>> {
         let mut pools = self.pools.lock().unwrap_or_else(|p| p.into_inner());
         if let Some(e) = pools.get(file) {
@@ -70,7 +71,7 @@ impl Shared {
             entry.load_s
         );
         let pool = Arc::clone(&entry.pool);
-        pools.insert(file.to_path_buf(), Arc::new(entry));
+        pools.insert(file.to_path_buf(), entry);
         Ok(pool)
     }
 
@@ -137,11 +138,7 @@ struct Item {
 /// The simulator config of a cell: the plan's file with the cell's perception mode.
 fn sim_config_for(base: &SimConfig, cell: &Cell, suite: &Suite) -> SimConfig {
     let mut cfg = base.clone();
-    let mode = PerceptionMode::parse(&cell.perception).expect("checked by the plan");
-    cfg.perception.mode = match mode {
-        PerceptionMode::Auto => suite.default_perception(),
-        m => m,
-    };
+    cfg.perception.mode = suite.perception(cell.perception);
     cfg
 }
 
@@ -200,7 +197,7 @@ pub fn bench_run(
         done.extend(
             read.lines
                 .iter()
-                .map(|l| (l.cell.clone(), l.episode.clone())),
+                .map(|(_, l)| (l.cell.clone(), l.episode.clone())),
         );
     }
     for c in plan.cells.iter().filter_map(|c| c.skip.as_ref()) {
@@ -398,25 +395,17 @@ fn run_item(
         .collect();
     let t0 = Instant::now();
     let (house, scene) = houses.get(ep.house_seed, suite, sim);
-    let r = run_episode(
-        ep,
-        house,
-        scene,
-        policy.as_mut(),
-        parse_robot(&cell.robot)?,
-        sim,
-        &mut (),
-    )?;
+    let r = run_episode(ep, house, scene, policy.as_mut(), cell.robot, sim, &mut ())?;
     let wall_s = t0.elapsed().as_secs_f64();
-    let records = policy.take_records();
+    let mut tally = DecisionTally::default();
+    for rec in policy.take_records() {
+        tally.add(&rec);
+    }
     let mut usage = Usage::default();
     let mut cost = None::<f64>;
     for ((file, m), b) in loader.meters.borrow().iter().zip(&before) {
         let u = m.usage().since(b);
-        usage.requests += u.requests;
-        usage.prompt_tokens += u.prompt_tokens;
-        usage.completion_tokens += u.completion_tokens;
-        usage.errors += u.errors;
+        usage += u;
         if let Some((_, price)) = cell.price.iter().find(|(f, _)| f == file) {
             *cost.get_or_insert(0.0) += price.cost(u.prompt_tokens, u.completion_tokens);
         }
@@ -426,7 +415,7 @@ fn run_item(
         cell,
         policy.as_ref(),
         &r,
-        &records,
+        tally,
         usage,
         cost,
         wall_s,

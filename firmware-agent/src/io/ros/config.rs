@@ -146,8 +146,8 @@ impl RosConfig {
 
 impl crate::params::Params for RosConfig {
     fn validate(&self) -> Result<(), crate::params::ParamError> {
-        use crate::params::in_range;
-        in_range("domain_id", self.domain_id as f32, 0.0, 232.0)?;
+        use crate::params::{count_in_range, in_range};
+        count_in_range("domain_id", self.domain_id as usize, 0, 232)?;
         in_range("decision_deadline_s", self.decision_deadline_s, 0.1, 600.0)?;
         in_range("sync_tolerance_s", self.sync_tolerance_s, 0.0, 2.0)
     }
