@@ -244,8 +244,8 @@ fn metric(s: &RowStats, m: &str) -> String {
         "NE" => format!("{:.2}", s.ne),
         "TL" => format!("{:.2}", s.tl),
         "OSR" => format!("{:.3}", s.osr),
-        "SR" => format!("{:.3} [{:.2}, {:.2}]", s.sr, s.sr_lo, s.sr_hi),
-        "SPL" => format!("{:.3} [{:.2}, {:.2}]", s.spl, s.spl_lo, s.spl_hi),
+        "SR" => format!("{:.3} [{:.3}, {:.3}]", s.sr, s.sr_lo, s.sr_hi),
+        "SPL" => format!("{:.3} [{:.3}, {:.3}]", s.spl, s.spl_lo, s.spl_hi),
         _ => String::new(),
     }
 }
@@ -346,6 +346,7 @@ pub fn render(stats: &[RowStats]) -> (String, String) {
         let _ = writeln!(md, "| suite | row | n | ΔSR (p) | ΔSPL [95 %] | latency p50 / p95 ms | decisions / ep | tokens in / out per ep | cost / ep | fallbacks | parse failures |\n|---|---|---|---|---|---|---|---|---|---|---|");
         for s in &rows {
             let dsr = match (s.d_sr, s.mcnemar_p) {
+                (Some(d), Some(p)) if p < 0.001 => format!("{d:+.3} (p < 0.001)"),
                 (Some(d), Some(p)) => format!("{d:+.3} (p {p:.3})"),
                 _ => "reference".into(),
             };
