@@ -174,6 +174,27 @@ fn shards_merge_to_the_unsharded_run_and_runs_resume() {
         md.contains("### objnav-mini") && md.contains("| heuristic |"),
         "{md}"
     );
+    // The plots: real PNGs with ink on them, named in report.md, inlined in index.html.
+    for name in [
+        "table1-objnav-mini-sr-spl.png",
+        "table1-vln-mini-latency.png",
+    ] {
+        let file = report.join("a").join(name);
+        let d = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&file).unwrap()));
+        let mut r = d.read_info().unwrap();
+        let mut buf = vec![0; r.output_buffer_size().unwrap()];
+        let info = r.next_frame(&mut buf).unwrap();
+        assert!(info.width >= 400 && info.height >= 100, "{name}: {info:?}");
+        let ink = buf.iter().filter(|&&b| b < 200).count();
+        assert!(ink > buf.len() / 50, "{name} is nearly blank");
+        assert!(md.contains(&format!("]({name})")), "report.md shows {name}");
+    }
+    let html = std::fs::read_to_string(report.join("a/index.html")).unwrap();
+    assert!(html.contains("<table>") && html.contains("data:image/png;base64,"));
+    assert!(
+        !html.contains(".png\""),
+        "index.html needs no file beside it"
+    );
 
     // Two shards writing the same episode: caught at merge, naming both files.
     std::fs::copy(

@@ -45,14 +45,7 @@ fn record_agent_episode(file: &Path, seconds: f32) {
         None,
     )
     .unwrap();
-    let mut rec = SimRecorder::new(
-        BagWriter::create(file).unwrap(),
-        &agent_cfg,
-        &cfg,
-        house,
-        scene,
-    );
-    rec.frame_every = 2;
+    let mut rec = SimRecorder::new(BagWriter::create(file).unwrap(), &agent_cfg, &cfg, house);
     run_episode(
         ep,
         house,

@@ -359,8 +359,7 @@ fn the_agent_node_drives_the_simulator_over_dds() {
     let mut results = Vec::new();
     for ep in &suite.episodes {
         let (house, scene) = cache.get(ep.house_seed, &suite, &sim);
-        let mut rec = SimRecorder::new(&mut sink, &cfg, &sim, house, scene);
-        rec.frame_every = 2;
+        let mut rec = SimRecorder::new(&mut sink, &cfg, &sim, house);
         rec.commands = false;
         rec.base_s = now_s();
         let r = run_episode(

@@ -89,6 +89,49 @@ impl BackendConfig {
         let var = self.remote.as_ref()?.api_key_env.as_ref()?;
         std::env::var_os(var).is_none().then(|| var.clone())
     }
+
+    /// Why a remote endpoint cannot be reached from here (nothing accepts a TCP connection at its
+    /// host and port within `timeout`), if so: a llama.cpp or vLLM server that was not started
+    /// is then one clear line, not a run of failed decisions. `None` for other kinds.
+    pub fn unreachable(&self, timeout: std::time::Duration) -> Option<String> {
+        let r = self.remote.as_ref()?;
+        let url = match r.flavour {
+            crate::remote::Flavour::Openai => r.base_url.as_deref()?,
+            crate::remote::Flavour::Azure => r.endpoint.as_deref()?,
+        };
+        let (scheme, rest) = url.split_once("://")?;
+        let authority = rest.split(['/', '?']).next().unwrap_or(rest);
+        let authority = authority.rsplit('@').next().unwrap_or(authority);
+        let has_port = authority
+            .rsplit_once(':')
+            .is_some_and(|(_, p)| p.parse::<u16>().is_ok() && !authority.ends_with(']'));
+        let target = if has_port {
+            authority.to_string()
+        } else {
+            let port = if scheme.eq_ignore_ascii_case("https") {
+                443
+            } else {
+                80
+            };
+            format!("{authority}:{port}")
+        };
+        use std::net::ToSocketAddrs;
+        let addrs = match target.to_socket_addrs() {
+            Ok(a) => a.collect::<Vec<_>>(),
+            Err(e) => return Some(format!("cannot resolve {target}: {e}")),
+        };
+        let mut last = None;
+        for a in &addrs {
+            match std::net::TcpStream::connect_timeout(a, timeout) {
+                Ok(_) => return None,
+                Err(e) => last = Some(e),
+            }
+        }
+        Some(match last {
+            Some(e) => format!("nothing answers at {target}: {e}"),
+            None => format!("{target} resolves to no address"),
+        })
+    }
 }
 
 impl BackendConfig {
@@ -192,6 +235,33 @@ mod tests {
             n += 1;
         }
         assert!(n >= 7, "{n} backend files in {}", dir.display());
+    }
+
+    /// A server that listens is reachable; a port nobody listens on, and a host that does not
+    /// resolve, are named with the reason; other kinds are never probed.
+    #[test]
+    fn unreachable_endpoints_are_named() {
+        let at = |url: &str| {
+            let text = format!("kind = \"remote\"\n[remote]\nflavour = \"openai\"\nbase_url = \"{url}\"\nmodel = \"m\"\n");
+            toml::from_str::<BackendConfig>(&text).unwrap()
+        };
+        let t = std::time::Duration::from_secs(2);
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = listener.local_addr().unwrap().port();
+        assert_eq!(
+            at(&format!("http://127.0.0.1:{port}/v1")).unreachable(t),
+            None
+        );
+        drop(listener);
+        let why = at(&format!("http://127.0.0.1:{port}/v1"))
+            .unreachable(t)
+            .unwrap();
+        assert!(why.contains(&format!("127.0.0.1:{port}")), "{why}");
+        let why = at("http://no-such-host.invalid/v1").unreachable(t).unwrap();
+        assert!(why.contains("no-such-host.invalid:80"), "{why}");
+        let cassette: BackendConfig =
+            toml::from_str("kind = \"cassette\"\ncassette = \"x.jsonl\"\n").unwrap();
+        assert_eq!(cassette.unreachable(t), None);
     }
 
     /// A build without candle reads a local backend file and refuses it with one clear line that

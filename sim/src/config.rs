@@ -57,9 +57,25 @@ pub struct CameraSpec {
     pub depth_max_m: f32,
     pub depth_noise_std_m: f32,
     pub rgb_noise: u8,
+    /// Frames per second on the continuous robot (the OAK-D preview runs at 10 Hz); control
+    /// ticks between two frames see none. The discrete robot gets a frame after every action.
+    #[serde(default = "CameraSpec::default_rate_hz")]
+    pub rate_hz: f32,
 }
 
 impl CameraSpec {
+    pub const DEFAULT_RATE_HZ: f32 = 10.0;
+
+    fn default_rate_hz() -> f32 {
+        Self::DEFAULT_RATE_HZ
+    }
+
+    /// Control ticks per camera frame at control rate `control_hz`: `round(control_hz /
+    /// rate_hz)`, at least 1 (a camera faster than control gives a frame every tick).
+    pub fn ticks_per_frame(&self, control_hz: f32) -> usize {
+        ((control_hz / self.rate_hz).round() as usize).max(1)
+    }
+
     /// Focal length in pixels (square pixels).
     pub fn focal(&self) -> f32 {
         self.width as f32 / 2.0 / (self.hfov_deg.to_radians() / 2.0).tan()
@@ -154,6 +170,7 @@ impl SimConfig {
             0.0,
             1.0,
         )?;
+        check(f, "camera.rate_hz", cam.rate_hz as f64, 0.1, 1000.0)?;
         let r = &c.robot;
         check(f, "robot.radius_m", r.radius_m as f64, 0.05, 0.5)?;
         check(

@@ -7,12 +7,13 @@
 //! Images: depth (f32 metres), instance ids (object k → k + 1, door frame of door d →
 //! objects + d + 1, 0 for walls, floor and ceiling), category ids ([`Frame::category_names`]) and RGB
 //! (per-category colour, Lambert shading from a sun and a head lamp, mild per-pixel texture noise).
-//! Rows render in parallel with rayon; output is identical for any thread count.
+//! Each column's boxes are found once ([`Scene::column`]); rows render in parallel with rayon;
+//! output is identical for any thread count.
 
 use crate::categories::{CATEGORIES, DOORWAY};
 use crate::config::CameraSpec;
 use crate::house::House;
-use crate::scene::{albedo, Scene, Surface};
+use crate::scene::{albedo, Column, Scene, Surface};
 use rayon::prelude::*;
 
 /// One rendered frame.
@@ -109,6 +110,16 @@ pub fn render(
     };
     let n_obj = house.objects.len() as u16;
     let far = 40.0;
+    let columns: Vec<Column> = (0..w)
+        .into_par_iter()
+        .map(|u| {
+            let a = -(u as f32 - cx) / f;
+            let mut col = Column::default();
+            let dir = [fwd[0] + left[0] * a, fwd[1] + left[1] * a];
+            scene.column([px, py], dir, far, &mut col);
+            col
+        })
+        .collect();
     frame
         .depth
         .par_chunks_mut(w)
@@ -121,7 +132,7 @@ pub fn render(
             for u in 0..w {
                 let a = -(u as f32 - cx) / f;
                 let dir = [fwd[0] + left[0] * a, fwd[1] + left[1] * a, b];
-                let Some(hit) = scene.cast(origin, dir, far) else {
+                let Some(hit) = scene.cast_in(&columns[u], origin[2], b, far) else {
                     depth[u] = 0.0;
                     inst[u] = 0;
                     cat[u] = 0;

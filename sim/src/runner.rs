@@ -35,6 +35,12 @@ impl HouseCache {
 
 /// Observer of every step (the agent's recorder, tests).
 pub trait StepObserver {
+    /// Whether the camera frames should be rendered for this observer even when the policy
+    /// takes none (a recorder of a baseline's episode).
+    fn wants_frames(&self) -> bool {
+        false
+    }
+    /// One control step: the robot's state and, on a camera tick, the frame.
     fn step(&mut self, _ep: &Episode, _state: &RobotState, _frame: Option<&Frame>, _t: f32) {}
     /// The policy's command at time `t` (after [`StepObserver::step`] for the same step).
     fn command(&mut self, _cmd: &Command, _t: f32) {}
@@ -72,6 +78,12 @@ pub fn run_episode(
         RobotMode::Discrete => 1.0,
         RobotMode::Continuous => 1.0 / cfg.robot.rate_hz,
     };
+    // The camera runs at its own rate on the continuous robot (`[camera] rate_hz`); rendering
+    // at every 20 Hz control tick would be work no real camera does.
+    let ticks_per_frame = match mode {
+        RobotMode::Discrete => 1,
+        RobotMode::Continuous => cfg.camera.ticks_per_frame(cfg.robot.rate_hz),
+    };
     let mut frame = Frame::new(cfg.camera.width, cfg.camera.height);
     let perception = match cfg.perception.mode {
         PerceptionMode::Detector => PerceptionMode::Detector,
@@ -100,7 +112,8 @@ pub fn run_episode(
     let mut stop_called = false;
     let mut steps = 0;
     while steps < budget {
-        let wants = policy.wants_frames();
+        let wants = (policy.wants_frames() || observer.wants_frames())
+            && steps.is_multiple_of(ticks_per_frame);
         if wants {
             render(
                 scene,
@@ -134,7 +147,7 @@ pub fn run_episode(
             episode: ep,
             field: &field,
             state: &state,
-            frame: wants.then_some(&frame),
+            frame: (wants && policy.wants_frames()).then_some(&frame),
             step: steps,
             mode,
             robot: &cfg.robot,
@@ -272,5 +285,129 @@ mod tests {
         let b = cache.get(seed, &hard, &cfg).0.size;
         assert_ne!(a, b, "two specs, one seed: two houses");
         assert_eq!(cache.get(seed, &standard, &cfg).0.size, a);
+    }
+
+    /// Turns in place for `steps` steps, counting the frames it is given.
+    struct Counter {
+        steps: usize,
+        frames: Vec<usize>,
+    }
+
+    impl Policy for Counter {
+        fn name(&self) -> String {
+            "counter".into()
+        }
+        fn privileged(&self) -> bool {
+            false
+        }
+        fn wants_frames(&self) -> bool {
+            true
+        }
+        fn act(&mut self, ctx: &StepContext) -> Command {
+            if ctx.frame.is_some() {
+                self.frames.push(ctx.step);
+            }
+            match (ctx.step + 1 >= self.steps, ctx.mode) {
+                (true, _) => Command::Stop,
+                (false, RobotMode::Continuous) => Command::Velocity { v: 0.0, w: 0.5 },
+                (false, RobotMode::Discrete) => Command::Discrete(DiscreteAction::TurnLeft),
+            }
+        }
+    }
+
+    /// Records the steps on which it saw a frame.
+    #[derive(Default)]
+    struct Recorder {
+        frames: Vec<usize>,
+        steps: usize,
+    }
+
+    impl StepObserver for Recorder {
+        fn wants_frames(&self) -> bool {
+            true
+        }
+        fn step(&mut self, _: &Episode, _: &RobotState, frame: Option<&Frame>, _: f32) {
+            if frame.is_some() {
+                self.frames.push(self.steps);
+            }
+            self.steps += 1;
+        }
+    }
+
+    fn frames_seen(cfg: &SimConfig, mode: RobotMode, policy: &mut dyn Policy) -> Vec<usize> {
+        let suite = Suite::generate("objnav-mini", 2024, cfg).unwrap();
+        let ep = &suite.episodes[0];
+        let mut cache = HouseCache::default();
+        let (house, scene) = cache.get(ep.house_seed, &suite, cfg);
+        let mut rec = Recorder::default();
+        run_episode(ep, house, scene, policy, mode, cfg, &mut rec).unwrap();
+        rec.frames
+    }
+
+    /// The continuous robot sees a frame at the camera's rate, not at every control tick; the
+    /// discrete robot after every action; a recorder gets frames for a policy that takes none.
+    #[test]
+    fn frames_come_at_the_camera_rate() {
+        let mut cfg = SimConfig::default();
+        cfg.camera.width = 32;
+        cfg.camera.height = 24;
+        assert_eq!((cfg.robot.rate_hz, cfg.camera.rate_hz), (20.0, 10.0));
+        let mut p = Counter {
+            steps: 9,
+            frames: vec![],
+        };
+        let seen = frames_seen(&cfg, RobotMode::Continuous, &mut p);
+        assert_eq!(p.frames, vec![0, 2, 4, 6, 8]);
+        assert_eq!(
+            seen, p.frames,
+            "the observer sees the frames the policy sees"
+        );
+
+        cfg.camera.rate_hz = 5.0;
+        let mut p = Counter {
+            steps: 9,
+            frames: vec![],
+        };
+        frames_seen(&cfg, RobotMode::Continuous, &mut p);
+        assert_eq!(p.frames, vec![0, 4, 8]);
+
+        cfg.camera.rate_hz = 50.0;
+        let mut p = Counter {
+            steps: 4,
+            frames: vec![],
+        };
+        frames_seen(&cfg, RobotMode::Continuous, &mut p);
+        assert_eq!(
+            p.frames,
+            vec![0, 1, 2, 3],
+            "a camera faster than control: every tick"
+        );
+
+        cfg.camera.rate_hz = 5.0;
+        let mut p = Counter {
+            steps: 4,
+            frames: vec![],
+        };
+        frames_seen(&cfg, RobotMode::Discrete, &mut p);
+        assert_eq!(
+            p.frames,
+            vec![0, 1, 2, 3],
+            "discrete: a frame after every action"
+        );
+
+        let mut blind = crate::policy::ShortestPath::default();
+        cfg.camera.rate_hz = 10.0;
+        let seen = frames_seen(&cfg, RobotMode::Continuous, &mut blind);
+        assert!(
+            seen.len() > 3 && seen.iter().all(|s| s % 2 == 0),
+            "{seen:?}"
+        );
+    }
+
+    #[test]
+    fn camera_rate_is_checked() {
+        let text = crate::config::EMBEDDED_SIM_TOML.replace("rate_hz = 10.0", "rate_hz = 0.0");
+        let e = SimConfig::from_str(&text, std::path::Path::new("sim.toml")).unwrap_err();
+        assert!(e.to_string().contains("camera.rate_hz"), "{e}");
     }
 }

@@ -264,10 +264,9 @@ pub fn run_cmd(
         let r = match &mut observe {
             Observe::Nothing => run_episode(ep, house, scene, policy, mode, cfg, &mut ())?,
             #[cfg(feature = "ros2")]
-            Observe::Serve(sink, agent_cfg, frame_every) => {
+            Observe::Serve(sink, agent_cfg) => {
                 let agent_cfg = instructnav_agent::io::sim::agent_config_for(cfg, agent_cfg);
-                let mut rec = SimRecorder::new(&mut **sink, &agent_cfg, cfg, house, scene);
-                rec.frame_every = (*frame_every).max(1);
+                let mut rec = SimRecorder::new(&mut **sink, &agent_cfg, cfg, house);
                 rec.commands = false;
                 rec.base_s = instructnav_agent::io::ros2::now_s();
                 let r = run_episode(ep, house, scene, policy, mode, cfg, &mut rec)?;
@@ -280,8 +279,7 @@ pub fn run_cmd(
                 let file = opts.file_for(&ep.id, suite.episodes.len());
                 let bag = BagWriter::create(&file)?;
                 let agent_cfg = instructnav_agent::io::sim::agent_config_for(cfg, agent_cfg);
-                let mut rec = SimRecorder::new(bag, &agent_cfg, cfg, house, scene);
-                rec.frame_every = opts.frame_every;
+                let mut rec = SimRecorder::new(bag, &agent_cfg, cfg, house);
                 rec.rgb = opts.rgb;
                 let r = run_episode(ep, house, scene, policy, mode, cfg, &mut rec)?;
                 rec.finish()?;
@@ -399,15 +397,41 @@ pub enum Observe<'a> {
     Serve(
         &'a mut instructnav_agent::io::sim::serve::DdsSink,
         &'a AgentConfig,
-        usize,
     ),
+}
+
+/// `--camera-hz`: the continuous robot's camera rate, over the simulator config's `[camera]
+/// rate_hz`.
+#[derive(clap::Args)]
+pub struct CameraRate {
+    /// Camera frames per second on the continuous robot (default: the simulator config's
+    /// `[camera] rate_hz`, 10 Hz like the OAK-D preview; the control rate is `[robot] rate_hz`).
+    #[arg(long = "camera-hz", value_name = "HZ")]
+    pub hz: Option<f32>,
+}
+
+impl CameraRate {
+    pub fn apply(&self, cfg: &mut SimConfig) -> Result<()> {
+        if let Some(hz) = self.hz {
+            set_camera_hz(cfg, hz).context("--camera-hz")?;
+        }
+        Ok(())
+    }
+}
+
+/// Sets `[camera] rate_hz`, with the range the config file is held to.
+pub fn set_camera_hz(cfg: &mut SimConfig, hz: f32) -> Result<()> {
+    anyhow::ensure!(
+        (0.1..=1000.0).contains(&hz),
+        "camera rate {hz} Hz is outside 0.1 ..= 1000"
+    );
+    cfg.camera.rate_hz = hz;
+    Ok(())
 }
 
 /// Where and how `sim run --record` writes MCAP.
 pub struct RecordOptions {
     pub file: PathBuf,
-    /// Frames every this many steps (the camera rate).
-    pub frame_every: usize,
     pub rgb: bool,
 }
 
@@ -440,7 +464,6 @@ pub fn agent_policy(
     without: &[String],
     maps: &str,
     out: &Path,
-    camera_every: usize,
     loader: &dyn Loader,
 ) -> Result<Box<dyn RunnablePolicy>> {
     let (planner, embedder) = build_planner(dcon, backend, embedder, loader)?;
@@ -489,8 +512,7 @@ pub fn agent_policy(
         maps,
         Some(out.join("maps")),
     )?
-    .with_embedder(embedder)
-    .with_camera_every(camera_every);
+    .with_embedder(embedder);
     let policy = match vlm {
         Some(v) => policy
             .with_vlm(v, intuition_views)
@@ -514,9 +536,8 @@ pub enum SimCmd {
     Serve {
         #[command(flatten)]
         episodes: EpisodeArgs,
-        /// A camera frame every this many control steps (2 at 20 Hz = 10 Hz).
-        #[arg(long, default_value_t = 2)]
-        frame_every: usize,
+        #[command(flatten)]
+        camera: CameraRate,
         /// Output directory (episodes/, topdown/, summary.json).
         #[arg(long)]
         out: PathBuf,
@@ -589,13 +610,8 @@ pub enum SimCmd {
         /// episodes: FILE-<episode>.mcap).
         #[arg(long)]
         record: Option<PathBuf>,
-        /// The agent takes a camera frame every this many steps (continuous robot: 2 = a 10 Hz
-        /// camera at the 20 Hz control rate, as `sim serve` publishes them).
-        #[arg(long, default_value_t = 1)]
-        camera_every: usize,
-        /// With --record: a camera frame every this many steps (2 at 20 Hz = 10 Hz frames).
-        #[arg(long, default_value_t = 1)]
-        record_every: usize,
+        #[command(flatten)]
+        camera: CameraRate,
         /// With --record: leave the RGB images out (smaller files; the agent maps from depth).
         #[arg(long)]
         record_no_rgb: bool,
@@ -617,9 +633,10 @@ pub fn sim_cmd(
         #[cfg(feature = "ros2")]
         SimCmd::Serve {
             episodes,
-            frame_every,
+            camera,
             out,
         } => {
+            camera.apply(&mut cfg)?;
             use instructnav_agent::io::ros2::{context, node};
             use instructnav_agent::io::sim::serve::{DdsDriven, DdsSink};
             let s = episodes.load(&cfg)?;
@@ -646,7 +663,7 @@ pub fn sim_cmd(
                 &cfg,
                 out,
                 extra,
-                Observe::Serve(&mut sink, &agent_cfg, *frame_every),
+                Observe::Serve(&mut sink, &agent_cfg),
             )?;
             let f = |k: &str| sum[k].as_f64().unwrap_or(f64::NAN);
             println!(
@@ -675,10 +692,10 @@ pub fn sim_cmd(
             perception,
             out,
             record,
-            camera_every,
-            record_every,
+            camera,
             record_no_rgb,
         } => {
+            camera.apply(&mut cfg)?;
             let s = episodes.load(&cfg)?;
             let asked = match perception.as_deref() {
                 None => cfg.perception.mode,
@@ -712,7 +729,6 @@ pub fn sim_cmd(
                             without,
                             maps,
                             out,
-                            *camera_every,
                             &super::planner::Fresh,
                         )?,
                         extra,
@@ -721,7 +737,6 @@ pub fn sim_cmd(
             };
             let rec_opts = record.as_ref().map(|f| RecordOptions {
                 file: f.clone(),
-                frame_every: (*record_every).max(1),
                 rgb: !*record_no_rgb,
             });
             let rec_cfg = agent_cfg()?;

@@ -2,7 +2,9 @@
 //! seeds, run in parallel, sharded and restartable (`run`), merged into the paper's tables with
 //! intervals and paired tests (`report`). See `docs/bench.md`.
 
+pub mod html;
 pub mod plan;
+pub mod plots;
 pub mod report;
 pub mod results;
 pub mod run;
@@ -56,7 +58,10 @@ pub fn bench_cmd(what: &BenchCmd, agent_cfg: impl Fn() -> Result<AgentConfig>) -
         } => {
             let plan = plan::Plan::load(plan)?;
             let shard = plan::Shard::pick(shard.as_deref(), |k| std::env::var(k).ok())?;
-            let sim = crate::cli::sim::load_sim_config(plan.sim_config.as_deref())?;
+            let mut sim = crate::cli::sim::load_sim_config(plan.sim_config.as_deref())?;
+            if let Some(hz) = plan.camera_hz {
+                crate::cli::sim::set_camera_hz(&mut sim, hz)?;
+            }
             let jobs =
                 jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
             let opts = run::RunOptions {

@@ -11,6 +11,7 @@
 //! perception = ["auto"]                   # auto, gt, detector
 //! ablations = [[], ["dcon"]]              # each a --without list
 //! limit = 0                               # the first N episodes of each suite (0: all)
+//! camera_hz = 10.0                        # continuous robot's camera (default: sim config's)
 //!
 //! [[planner]]
 //! name = "heuristic"                      # the row's label
@@ -60,9 +61,9 @@ struct PlanFile {
     ablations: Vec<Vec<String>>,
     #[serde(default)]
     limit: usize,
-    /// A camera frame every this many steps for the agent (continuous robot: 2 = 10 Hz at 20 Hz).
-    #[serde(default = "one")]
-    camera_every: usize,
+    /// Camera frames per second on the continuous robot, over the sim config's `[camera]
+    /// rate_hz`.
+    camera_hz: Option<f32>,
     planner: Vec<PlannerSpec>,
     #[serde(default = "default_intuition")]
     intuition: Vec<IntuitionSpec>,
@@ -79,9 +80,6 @@ fn default_perception() -> Vec<String> {
 }
 fn default_ablations() -> Vec<Vec<String>> {
     vec![vec![]]
-}
-fn one() -> usize {
-    1
 }
 fn default_intuition() -> Vec<IntuitionSpec> {
     vec![IntuitionSpec {
@@ -143,7 +141,6 @@ pub struct Cell {
     pub without: Vec<String>,
     pub perception: PerceptionMode,
     pub robot: RobotMode,
-    pub camera_every: usize,
     /// Why it cannot run here (a backend's key variable is unset), if so.
     pub skip: Option<String>,
     /// Prices from the backend files, for the cost estimate.
@@ -172,6 +169,8 @@ pub struct Plan {
     pub title: String,
     pub sim_config: Option<PathBuf>,
     pub limit: usize,
+    /// `camera_hz`: overrides the sim config's camera rate.
+    pub camera_hz: Option<f32>,
     pub cells: Vec<Cell>,
 }
 
@@ -223,8 +222,10 @@ impl Plan {
         for a in p.ablations.iter().flatten() {
             one_of("ablations", a, &ABLATIONS)?;
         }
-        if p.camera_every == 0 {
-            return Err(bad("camera_every", "must be at least 1".into()));
+        if let Some(hz) = p.camera_hz {
+            if !(0.1..=1000.0).contains(&hz) {
+                return Err(bad("camera_hz", format!("{hz} Hz is outside 0.1 ..= 1000")));
+            }
         }
         // Every backend file is read once, here, and its problems named by the key that names it.
         let mut backends: HashMap<PathBuf, BackendCheck> = HashMap::new();
@@ -233,9 +234,15 @@ impl Plan {
             let Some(b) = b else { return Ok(()) };
             if !backends.contains_key(b.as_path()) {
                 let cfg = BackendConfig::load(b).map_err(|e| bad(key, e.to_string()))?;
+                // A missing key first (no point probing a server we may not talk to), then
+                // whether anything answers at the endpoint (a local server not started).
                 let skip = cfg
                     .missing_key()
-                    .map(|var| format!("{} needs the environment variable {var}", b.display()));
+                    .map(|var| format!("{} needs the environment variable {var}", b.display()))
+                    .or_else(|| {
+                        cfg.unreachable(std::time::Duration::from_secs(3))
+                            .map(|why| format!("{}: {why}", b.display()))
+                    });
                 backends.insert(
                     b.clone(),
                     BackendCheck {
@@ -350,7 +357,6 @@ impl Plan {
                             without: without.clone(),
                             perception,
                             robot,
-                            camera_every: p.camera_every,
                         });
                     }
                 }
@@ -362,6 +368,7 @@ impl Plan {
             table: p.table,
             sim_config,
             limit: p.limit,
+            camera_hz: p.camera_hz,
             cells,
         })
     }
@@ -525,6 +532,39 @@ policy = "random"
         let skipped: Vec<_> = plan.cells.iter().filter_map(|c| c.skip.as_ref()).collect();
         assert_eq!(skipped.len(), 6, "every gpt cell, and only those");
         assert!(skipped[0].contains("INSTRUCTNAV_BENCH_NO_SUCH_KEY"));
+    }
+
+    /// A keyless local server that is not running skips its cells with the address; once it
+    /// listens, the same plan runs them.
+    #[test]
+    fn a_server_not_started_skips_the_cell() {
+        let dir = tempfile::tempdir().unwrap();
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = listener.local_addr().unwrap().port();
+        std::fs::write(
+            dir.path().join("llama.toml"),
+            format!("kind = \"remote\"\n[remote]\nflavour = \"openai\"\nbase_url = \"http://127.0.0.1:{port}/v1\"\nmodel = \"local\"\n"),
+        )
+        .unwrap();
+        let text = BASE.replace(
+            "name = \"random\"\npolicy = \"random\"",
+            "name = \"llama.cpp\"\ndcon = \"remote\"\nbackend = \"llama.toml\"",
+        );
+        let file = write(dir.path(), &text);
+        assert!(Plan::load(&file)
+            .unwrap()
+            .cells
+            .iter()
+            .all(|c| c.skip.is_none()));
+        drop(listener);
+        let plan = Plan::load(&file).unwrap();
+        let skipped: Vec<_> = plan.cells.iter().filter_map(|c| c.skip.as_ref()).collect();
+        assert_eq!(skipped.len(), 6, "{skipped:?}");
+        assert!(
+            skipped[0].contains(&format!("127.0.0.1:{port}")),
+            "{}",
+            skipped[0]
+        );
     }
 
     #[test]

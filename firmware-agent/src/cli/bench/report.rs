@@ -1,9 +1,11 @@
 //! `instructnav bench report DIR… --out REPORT/`: merges the results files of one or more runs
 //! (shards, machines) and writes the tables in the paper's layouts, with intervals and paired tests.
 //!
-//! Outputs: `report.md` (the layout's tables, then one detail table per suite), `table.csv` (the
-//! layout's numbers) and `details.csv` (every statistic of every row). Rows are compared with the
-//! first row of their suite (the plan's first planner) on the episodes both ran.
+//! Outputs: `report.md` (the layout's tables, then one detail table per suite, then the plots),
+//! `table.csv` (the layout's numbers), `details.csv` (every statistic of every row), the PNG plots
+//! ([`super::plots`]) and `index.html`, all of it in one self-contained page ([`super::html`]).
+//! Rows are compared with the first row of their suite (the plan's first planner) on the episodes
+//! both ran.
 
 use super::results::{read_results, EpisodeLine};
 use super::stats::{bootstrap_mean, mcnemar_exact, mean, quantile, wilson, Z95};
@@ -106,6 +108,19 @@ pub struct RowStats {
     pub cost_per_episode_usd: Option<f64>,
     pub fallback_rate: f64,
     pub parse_failure_rate: f64,
+    /// Every decision's latency (for the histograms; not a column).
+    #[serde(skip)]
+    pub latency_ms: Vec<f64>,
+}
+
+#[cfg(test)]
+impl RowStats {
+    /// A row with no episodes, for tests of what is drawn from it.
+    pub fn empty(table: &str, suite: &str, row: &str) -> Self {
+        let mut s = stats_of(&(table, suite, row), &[], None);
+        s.task = EpisodeKind::Objnav;
+        s
+    }
 }
 
 /// The distinct keys of `items`, in order of first appearance.
@@ -171,7 +186,7 @@ fn stats_of(
     let mut s = RowStats {
         table: table.to_string(),
         suite: suite.to_string(),
-        task: g[0].task,
+        task: g.first().map_or(EpisodeKind::Objnav, |l| l.task),
         row: row.to_string(),
         privileged: g.iter().any(|l| l.privileged),
         episodes: n,
@@ -199,6 +214,7 @@ fn stats_of(
         cost_per_episode_usd: (!costs.is_empty()).then(|| mean(&costs)),
         fallback_rate: rate(g.iter().map(|l| l.fallbacks).sum()),
         parse_failure_rate: rate(g.iter().map(|l| l.parse_failures).sum()),
+        latency_ms: latencies,
     };
     if let Some(r) = reference {
         let by_ep: HashMap<&str, &EpisodeLine> =
@@ -404,7 +420,8 @@ pub fn details_csv(stats: &[RowStats]) -> String {
     out
 }
 
-/// `bench report`: merges `dirs` and writes `report.md`, `table.csv` and `details.csv` into `out`.
+/// `bench report`: merges `dirs` and writes `report.md`, `table.csv`, `details.csv`, the plots and
+/// `index.html` into `out`.
 pub fn bench_report(dirs: &[PathBuf], out: &Path) -> Result<()> {
     let lines = merge(dirs)?;
     if lines.is_empty() {
@@ -438,7 +455,7 @@ pub fn bench_report(dirs: &[PathBuf], out: &Path) -> Result<()> {
             );
         }
     }
-    let text = format!(
+    let mut text = format!(
         "# Bench report\n\n{} episodes from {}.\n\n{runs}\n{md}",
         lines.len(),
         dirs.iter()
@@ -446,19 +463,36 @@ pub fn bench_report(dirs: &[PathBuf], out: &Path) -> Result<()> {
             .collect::<Vec<_>>()
             .join(", ")
     );
+    let pictures = match super::plots::draw_all(&stats, out) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("bench report: no plots: {e:#}");
+            let _ = writeln!(text, "## Plots\n\nNot drawn: {e:#}.");
+            Vec::new()
+        }
+    };
+    if !pictures.is_empty() {
+        let _ = writeln!(text, "## Plots\n");
+        for p in &pictures {
+            let _ = writeln!(text, "![{}]({})\n\n*{}*\n", p.caption, p.file, p.caption);
+        }
+    }
+    let page = super::html::page("instructnav bench report", &text, out)?;
     for (name, body) in [
         ("report.md", text),
         ("table.csv", csv),
         ("details.csv", details_csv(&stats)),
+        ("index.html", page),
     ] {
         let f = out.join(name);
         std::fs::write(&f, body).with_context(|| format!("cannot write {}", f.display()))?;
     }
     println!(
-        "{} episodes, {} rows -> {}/report.md, table.csv, details.csv",
+        "{} episodes, {} rows -> {}/report.md, table.csv, details.csv, index.html, {} plots",
         lines.len(),
         stats.len(),
-        out.display()
+        out.display(),
+        pictures.len()
     );
     Ok(())
 }

@@ -167,7 +167,6 @@ fn build_policy(
         &cell.without,
         "none",
         out,
-        cell.camera_every,
         loader,
     )
 }

@@ -3,7 +3,8 @@
 //! OAK-D publishes it), the instance label image (`mono16`) with its label list, odometry, TF
 //! (`odom → base_link` and the static camera mount), and the policy's `cmd_vel`.
 //!
-//! Frames are written every `frame_every` steps (the camera rate); odometry and TF every step.
+//! Frames are written on the simulator's camera ticks (`[camera] rate_hz` on the continuous
+//! robot, every action on the discrete one); odometry and TF every step.
 //! Stamps start at [`CLOCK_BASE_S`] so no message has the "unset" time 0.
 //!
 //! The messages go to a [`MessageSink`]: an MCAP file, or DDS publishers (`sim serve`, where the
@@ -13,10 +14,10 @@ use crate::config::{AgentConfig, RosConfig};
 use crate::io::mcap::bag::{BagError, BagWriter};
 use crate::io::ros::msgs::*;
 use instructnav_sim::policy::Command;
-use instructnav_sim::render::{render, Frame as SimFrame};
+use instructnav_sim::render::Frame as SimFrame;
 use instructnav_sim::robot::RobotState;
 use instructnav_sim::runner::StepObserver;
-use instructnav_sim::{Episode, House, Scene, SimConfig};
+use instructnav_sim::{Episode, House, SimConfig};
 
 /// Recording clock at the first step, seconds (2025-12-06T05:46:40Z): a plausible ROS time.
 pub const CLOCK_BASE_S: f64 = 1_765_000_000.0;
@@ -49,11 +50,7 @@ pub struct SimRecorder<'a, S: MessageSink = BagWriter> {
     ros: RosConfig,
     agent: AgentConfig,
     sim: &'a SimConfig,
-    house: &'a House,
-    scene: &'a Scene,
-    frame: SimFrame,
     labels: String,
-    pub frame_every: usize,
     pub rgb: bool,
     /// Also write the policy's commands on `cmd_vel` (a recording; not when serving over DDS,
     /// where the commands come from the node).
@@ -76,13 +73,7 @@ impl SimRecorder<'_, BagWriter> {
 }
 
 impl<'a, S: MessageSink> SimRecorder<'a, S> {
-    pub fn new(
-        sink: S,
-        agent: &AgentConfig,
-        sim: &'a SimConfig,
-        house: &'a House,
-        scene: &'a Scene,
-    ) -> Self {
+    pub fn new(sink: S, agent: &AgentConfig, sim: &'a SimConfig, house: &House) -> Self {
         let labels = serde_json::to_string(&instructnav_sim::render::instance_labels(house))
             .expect("labels serialise");
         SimRecorder {
@@ -90,11 +81,7 @@ impl<'a, S: MessageSink> SimRecorder<'a, S> {
             ros: agent.ros.clone(),
             agent: agent.clone(),
             sim,
-            house,
-            scene,
-            frame: SimFrame::new(sim.camera.width, sim.camera.height),
             labels,
-            frame_every: 1,
             rgb: true,
             commands: true,
             step: 0,
@@ -203,26 +190,7 @@ impl<'a, S: MessageSink> SimRecorder<'a, S> {
         self.sink.put(&self.topic(&topics.tf), ns(t), &tf)
     }
 
-    fn write_frame(
-        &mut self,
-        s: &RobotState,
-        given: Option<&SimFrame>,
-        t: f64,
-    ) -> Result<(), S::Error> {
-        let f = match given {
-            Some(f) => f,
-            None => {
-                render(
-                    self.scene,
-                    self.house,
-                    &self.sim.camera,
-                    s.pose(),
-                    self.step as u32,
-                    &mut self.frame,
-                );
-                &self.frame
-            }
-        };
+    fn write_frame(&mut self, f: &SimFrame, t: f64) -> Result<(), S::Error> {
         let (w, h) = (f.width as u32, f.height as u32);
         let frame_id = "oakd_rgb_camera_optical_frame";
         let image = |encoding: &str, bpp: u32, data: Vec<u8>| Image {
@@ -281,6 +249,9 @@ fn ns(t: f64) -> u64 {
 }
 
 impl<S: MessageSink> StepObserver for SimRecorder<'_, S> {
+    fn wants_frames(&self) -> bool {
+        true
+    }
     fn step(&mut self, ep: &Episode, state: &RobotState, frame: Option<&SimFrame>, t: f32) {
         if self.error.is_some() {
             return;
@@ -291,8 +262,8 @@ impl<S: MessageSink> StepObserver for SimRecorder<'_, S> {
             r = self.write_start(ep, t);
         }
         r = r.and_then(|_| self.write_pose(state, t));
-        if self.step.is_multiple_of(self.frame_every.max(1)) {
-            r = r.and_then(|_| self.write_frame(state, frame, t));
+        if let Some(f) = frame {
+            r = r.and_then(|_| self.write_frame(f, t));
         }
         self.last = Some((t, *state));
         self.step += 1;

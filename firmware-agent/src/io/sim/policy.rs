@@ -63,8 +63,6 @@ pub struct AgentPolicy {
     pub waypoints: Vec<[f32; 2]>,
     /// The current frame's detections (simulator detector mode), reused across frames.
     detections: Vec<OwnedDetection>,
-    /// The agent takes a frame every this many steps (a camera slower than the control rate).
-    camera_every: usize,
 }
 
 impl AgentPolicy {
@@ -115,7 +113,6 @@ impl AgentPolicy {
             mode: None,
             waypoints: Vec::new(),
             detections: Vec::new(),
-            camera_every: 1,
         })
     }
 
@@ -140,13 +137,6 @@ impl AgentPolicy {
         }
         self.answerer.intuition = Some(model);
         Ok(self)
-    }
-
-    /// The agent takes every `n`-th step's frame (the continuous robot at 20 Hz with a 10 Hz
-    /// camera: 2, as `sim serve` publishes them); odometry stays at every step.
-    pub fn with_camera_every(mut self, n: usize) -> Self {
-        self.camera_every = n.max(1);
-        self
     }
 
     /// Landmark alignment uses this embedding model's similarity.
@@ -258,9 +248,7 @@ impl Policy for AgentPolicy {
         let t = ctx.time as f64;
         // Odometry every step, as the robot has it; the frame when there is one.
         self.rt.nav.agent.update_pose(pose_of(s), t);
-        let frame = ctx
-            .frame
-            .filter(|_| ctx.step.is_multiple_of(self.camera_every));
+        let frame = ctx.frame;
         if let Some(f) = frame {
             self.observe(f, s, t);
         }
