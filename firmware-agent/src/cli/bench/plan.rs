@@ -148,7 +148,8 @@ pub struct Cell {
 }
 
 impl Cell {
-    /// The row label within its suite: planner, then intuition and ablation when not the default.
+    /// The row label within its suite: planner, then intuition, ablation and perception when not
+    /// the default (so the report never pools two perception modes into one row).
     pub fn row(&self) -> String {
         let mut s = self.planner.name.clone();
         if self.intuition.source != "none" {
@@ -156,6 +157,9 @@ impl Cell {
         }
         if !self.without.is_empty() {
             s += &format!(" w/o {}", self.without.join(", "));
+        }
+        if self.perception != PerceptionMode::Auto {
+            s += &format!(", {} perception", self.perception.name());
         }
         s
     }
@@ -479,6 +483,26 @@ policy = "random"
         let unique: std::collections::HashSet<_> = ids.iter().collect();
         assert_eq!(unique.len(), ids.len());
         assert_eq!(plan.cells[1].row(), "heuristic w/o dcon");
+    }
+
+    /// Two perception modes in one plan are two rows of the agent, never pooled into one; a
+    /// baseline, which perceives nothing, runs once.
+    #[test]
+    fn perception_modes_are_rows_of_their_own() {
+        let dir = tempfile::tempdir().unwrap();
+        let text = BASE.replace(
+            "ablations = [[], [\"dcon\"], [\"semantic\", \"action\"]]",
+            "perception = [\"auto\", \"gt\"]",
+        );
+        let plan = Plan::load(&write(dir.path(), &text)).unwrap();
+        let rows: std::collections::BTreeSet<String> = plan
+            .cells
+            .iter()
+            .filter(|c| c.suite == "objnav-mini")
+            .map(|c| c.row())
+            .collect();
+        let want = ["heuristic", "heuristic, gt perception", "random"];
+        assert_eq!(rows, want.iter().map(|s| s.to_string()).collect());
     }
 
     #[test]
