@@ -5,12 +5,12 @@
 //!
 //! `cargo bench -p instructnav-sim --bench render`
 
+use instructnav_sim::config::CameraSpec;
 use instructnav_sim::house::House;
 use instructnav_sim::policy::{RobotMode, ShortestPath};
 use instructnav_sim::render::{render, Frame};
 use instructnav_sim::runner::{run_suite, HouseCache};
 use instructnav_sim::scene::Scene;
-use instructnav_sim::config::CameraSpec;
 use instructnav_sim::{SimConfig, Suite};
 use rayon::prelude::*;
 use std::time::Instant;
