@@ -7,6 +7,12 @@
 //! environment variable the config names, at construction, and is never logged or recorded.
 //! Retries: 429, 5xx and connection errors are retried up to `max_retries` times with jittered
 //! exponential backoff, within the request's deadline.
+//!
+//! Today's API: reasoning models (`reasoning = true`) get `max_completion_tokens` and no sampling
+//! parameters, which they reject; a 400 that asks for `max_completion_tokens` switches to that form
+//! by itself. The answer format degrades step by step when a server says it cannot do one:
+//! strict `json_schema`, then `json_object`, then plain text (the DCoN parser reads all three),
+//! remembered for the backend's later requests.
 
 use crate::chat::{ChatRequest, Completion, Part, TextBackend};
 use crate::BackendError;
@@ -52,6 +58,45 @@ pub struct RemoteConfig {
     /// Requests in flight at once when threads share the endpoint (`instructnav bench`).
     #[serde(default = "default_concurrency")]
     pub max_concurrency: usize,
+    /// A reasoning model (OpenAI o-series, GPT-5): `max_completion_tokens` instead of
+    /// `max_tokens`, no `temperature` / `top_p` / `seed`.
+    #[serde(default)]
+    pub reasoning: bool,
+    /// `reasoning_effort` for a reasoning model (`"minimal"`, `"low"`, `"medium"`, `"high"`).
+    #[serde(default)]
+    pub reasoning_effort: Option<String>,
+}
+
+/// How the answer's format is asked for, from the strictest down.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AnswerFormat {
+    /// `response_format: {type: json_schema, strict: true}` with the request's schema.
+    JsonSchema,
+    /// `response_format: {type: json_object}`.
+    JsonObject,
+    /// No `response_format`: the prompt alone asks for JSON.
+    Plain,
+}
+
+impl AnswerFormat {
+    fn weaker(self) -> Option<Self> {
+        match self {
+            AnswerFormat::JsonSchema => Some(AnswerFormat::JsonObject),
+            AnswerFormat::JsonObject => Some(AnswerFormat::Plain),
+            AnswerFormat::Plain => None,
+        }
+    }
+}
+
+/// Whether a 400 body says the server cannot do the answer format we asked for.
+fn rejects_format(body: &str) -> bool {
+    let b = body.to_ascii_lowercase();
+    b.contains("response_format") || b.contains("json_schema") || b.contains("json_object")
+}
+
+/// Whether a 400 body says the model wants `max_completion_tokens` (a reasoning model).
+fn wants_completion_tokens(body: &str) -> bool {
+    body.to_ascii_lowercase().contains("max_completion_tokens")
 }
 
 fn default_concurrency() -> usize {
@@ -74,6 +119,8 @@ pub struct RemoteBackend {
     key: Option<String>,
     agent: ureq::Agent,
     jitter: u64,
+    /// The strictest answer format the server has not refused.
+    format: AnswerFormat,
 }
 
 impl RemoteBackend {
@@ -130,17 +177,28 @@ impl RemoteBackend {
             .tls_config(tls)
             .build()
             .into();
+        let format = if cfg.json_schema {
+            AnswerFormat::JsonSchema
+        } else {
+            AnswerFormat::Plain
+        };
         Ok(Self {
             cfg,
             url,
             key,
             agent,
             jitter: 0x2545_F491_4F6C_DD1D,
+            format,
         })
     }
 
     pub fn url(&self) -> &str {
         &self.url
+    }
+
+    /// The answer format the next request asks for.
+    pub fn answer_format(&self) -> AnswerFormat {
+        self.format
     }
 
     /// The request body in the chat-completions wire format.
@@ -176,29 +234,67 @@ impl RemoteBackend {
             })
             .collect();
         let o = &req.options;
-        let mut body = serde_json::json!({
-            "messages": messages,
-            "max_tokens": o.max_tokens,
-            "temperature": o.temperature,
-            "top_p": o.top_p,
-        });
+        let mut body = serde_json::json!({ "messages": messages });
         let obj = body.as_object_mut().expect("object");
+        if self.cfg.reasoning {
+            // Reasoning models reject max_tokens and every sampling parameter; their budget
+            // covers the hidden reasoning too.
+            obj.insert("max_completion_tokens".into(), o.max_tokens.into());
+            if let Some(e) = &self.cfg.reasoning_effort {
+                obj.insert("reasoning_effort".into(), e.clone().into());
+            }
+        } else {
+            obj.insert("max_tokens".into(), o.max_tokens.into());
+            obj.insert("temperature".into(), o.temperature.into());
+            obj.insert("top_p".into(), o.top_p.into());
+            if let Some(s) = o.seed {
+                obj.insert("seed".into(), s.into());
+            }
+        }
         if let Some(m) = &self.cfg.model {
             obj.insert("model".into(), m.clone().into());
-        }
-        if let Some(s) = o.seed {
-            obj.insert("seed".into(), s.into());
         }
         if !o.stop.is_empty() {
             obj.insert("stop".into(), o.stop.clone().into());
         }
-        if let (true, Some(schema)) = (self.cfg.json_schema, &o.json_schema) {
-            obj.insert(
-                "response_format".into(),
-                serde_json::json!({"type": "json_schema", "json_schema": {"name": "answer", "schema": schema, "strict": true}}),
-            );
+        match (self.format, &o.json_schema) {
+            (AnswerFormat::JsonSchema, Some(schema)) => {
+                obj.insert(
+                    "response_format".into(),
+                    serde_json::json!({"type": "json_schema", "json_schema": {"name": "answer", "schema": schema, "strict": true}}),
+                );
+            }
+            (AnswerFormat::JsonObject, Some(_)) => {
+                obj.insert(
+                    "response_format".into(),
+                    serde_json::json!({"type": "json_object"}),
+                );
+            }
+            _ => {}
         }
         body
+    }
+
+    /// After a 400 with `body`: the request form to switch to and why, if the server named one
+    /// we can give (a weaker answer format, `max_completion_tokens`).
+    fn adapt(&mut self, body: &str, req: &ChatRequest) -> Option<String> {
+        if !self.cfg.reasoning && wants_completion_tokens(body) {
+            self.cfg.reasoning = true;
+            return Some(
+                "the model wants max_completion_tokens: sending the reasoning-model form \
+                 (set reasoning = true in [remote] to start with it)"
+                    .into(),
+            );
+        }
+        if req.options.json_schema.is_some() && rejects_format(body) {
+            let next = self.format.weaker()?;
+            let was = self.format;
+            self.format = next;
+            return Some(format!(
+                "the server refused response_format {was:?}: asking for {next:?} from now on"
+            ));
+        }
+        None
     }
 
     fn backoff(&mut self, attempt: u32) -> Duration {
@@ -249,7 +345,7 @@ impl TextBackend for RemoteBackend {
 
     fn generate(&mut self, req: &ChatRequest) -> Result<Completion, BackendError> {
         let start = Instant::now();
-        let body = self.body(req);
+        let mut body = self.body(req);
         let mut attempt = 0u32;
         loop {
             attempt += 1;
@@ -306,6 +402,15 @@ impl TextBackend for RemoteBackend {
                         attempts: attempt,
                         body: text.chars().take(200).collect(),
                     };
+                    if status == 400 {
+                        if let Some(next) = self.adapt(&text, req) {
+                            // Not a failure of the server: ask again at once in the form it takes.
+                            tracing::warn!("{}: {next}", self.name());
+                            body = self.body(req);
+                            attempt -= 1;
+                            continue;
+                        }
+                    }
                     if status == 429 || status >= 500 {
                         err
                     } else {

@@ -93,6 +93,8 @@ fn config(base: &str, timeout_s: f64) -> RemoteConfig {
         backoff_ms: 20,
         json_schema: true,
         max_concurrency: 1,
+        reasoning: false,
+        reasoning_effort: None,
     }
 }
 
