@@ -67,6 +67,29 @@ pub struct RemoteConfig {
     pub reasoning_effort: Option<String>,
 }
 
+impl RemoteConfig {
+    /// An OpenAI-compatible endpoint at `base_url` serving `model`, no key, every other key at the
+    /// default a backend file would get.
+    pub fn openai(base_url: &str, model: &str) -> Self {
+        RemoteConfig {
+            flavour: Flavour::Openai,
+            base_url: Some(base_url.to_string()),
+            model: Some(model.to_string()),
+            endpoint: None,
+            deployment: None,
+            api_version: None,
+            api_key_env: None,
+            timeout_s: default_timeout(),
+            max_retries: default_retries(),
+            backoff_ms: default_backoff(),
+            json_schema: false,
+            max_concurrency: default_concurrency(),
+            reasoning: false,
+            reasoning_effort: None,
+        }
+    }
+}
+
 /// How the answer's format is asked for, from the strictest down.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum AnswerFormat {

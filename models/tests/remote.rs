@@ -2,7 +2,7 @@
 //! success, 429 then success, timeout, garbage body, and the cassette recording and replaying it.
 
 use instructnav_models::cassette::{Recorder, Replay};
-use instructnav_models::remote::{Flavour, RemoteBackend, RemoteConfig};
+use instructnav_models::remote::{RemoteBackend, RemoteConfig};
 use instructnav_models::{
     BackendError, ChatMessage, ChatRequest, GenerateOptions, Role, TextBackend,
 };
@@ -81,20 +81,13 @@ fn serve(script: Vec<Reply>) -> Server {
 
 fn config(base: &str, timeout_s: f64) -> RemoteConfig {
     RemoteConfig {
-        flavour: Flavour::Openai,
-        base_url: Some(base.to_string()),
-        model: Some("test-model".into()),
-        endpoint: None,
-        deployment: None,
-        api_version: None,
         api_key_env: Some("INSTRUCTNAV_TEST_KEY".into()),
         timeout_s,
         max_retries: 3,
         backoff_ms: 20,
         json_schema: true,
         max_concurrency: 1,
-        reasoning: false,
-        reasoning_effort: None,
+        ..RemoteConfig::openai(base, "test-model")
     }
 }
 

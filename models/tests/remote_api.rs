@@ -3,7 +3,7 @@
 //! `json_schema` or `json_object`, and a refused request's error names the endpoint and the
 //! server's reason but never the key.
 
-use instructnav_models::remote::{AnswerFormat, Flavour, RemoteBackend, RemoteConfig};
+use instructnav_models::remote::{AnswerFormat, RemoteBackend, RemoteConfig};
 use instructnav_models::{ChatMessage, ChatRequest, GenerateOptions, Role, TextBackend};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -51,20 +51,11 @@ fn serve(answer: impl Fn(&serde_json::Value) -> (u16, String) + Send + 'static) 
 
 fn config(base: &str) -> RemoteConfig {
     RemoteConfig {
-        flavour: Flavour::Openai,
-        base_url: Some(base.to_string()),
-        model: Some("o-test".into()),
-        endpoint: None,
-        deployment: None,
-        api_version: None,
-        api_key_env: None,
         timeout_s: 5.0,
         max_retries: 2,
         backoff_ms: 20,
         json_schema: true,
-        max_concurrency: 1,
-        reasoning: false,
-        reasoning_effort: None,
+        ..RemoteConfig::openai(base, "o-test")
     }
 }
 

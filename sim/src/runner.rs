@@ -352,48 +352,28 @@ mod tests {
         cfg.camera.width = 32;
         cfg.camera.height = 24;
         assert_eq!((cfg.robot.rate_hz, cfg.camera.rate_hz), (20.0, 10.0));
-        let mut p = Counter {
-            steps: 9,
-            frames: vec![],
-        };
-        let seen = frames_seen(&cfg, RobotMode::Continuous, &mut p);
-        assert_eq!(p.frames, vec![0, 2, 4, 6, 8]);
-        assert_eq!(
-            seen, p.frames,
-            "the observer sees the frames the policy sees"
-        );
-
-        cfg.camera.rate_hz = 5.0;
-        let mut p = Counter {
-            steps: 9,
-            frames: vec![],
-        };
-        frames_seen(&cfg, RobotMode::Continuous, &mut p);
-        assert_eq!(p.frames, vec![0, 4, 8]);
-
-        cfg.camera.rate_hz = 50.0;
-        let mut p = Counter {
-            steps: 4,
-            frames: vec![],
-        };
-        frames_seen(&cfg, RobotMode::Continuous, &mut p);
-        assert_eq!(
-            p.frames,
-            vec![0, 1, 2, 3],
-            "a camera faster than control: every tick"
-        );
-
-        cfg.camera.rate_hz = 5.0;
-        let mut p = Counter {
-            steps: 4,
-            frames: vec![],
-        };
-        frames_seen(&cfg, RobotMode::Discrete, &mut p);
-        assert_eq!(
-            p.frames,
-            vec![0, 1, 2, 3],
-            "discrete: a frame after every action"
-        );
+        // (camera rate, robot, steps, the steps that get a frame)
+        let cases: [(f32, RobotMode, usize, &[usize]); 4] = [
+            (10.0, RobotMode::Continuous, 9, &[0, 2, 4, 6, 8]),
+            (5.0, RobotMode::Continuous, 9, &[0, 4, 8]),
+            // A camera faster than control: every tick.
+            (50.0, RobotMode::Continuous, 4, &[0, 1, 2, 3]),
+            // Discrete: a frame after every action, whatever the rate.
+            (5.0, RobotMode::Discrete, 4, &[0, 1, 2, 3]),
+        ];
+        for (hz, mode, steps, want) in cases {
+            cfg.camera.rate_hz = hz;
+            let mut p = Counter {
+                steps,
+                frames: vec![],
+            };
+            let seen = frames_seen(&cfg, mode, &mut p);
+            assert_eq!(p.frames, want, "{hz} Hz, {mode:?}");
+            assert_eq!(
+                seen, p.frames,
+                "the observer sees the frames the policy sees"
+            );
+        }
 
         let mut blind = crate::policy::ShortestPath::default();
         cfg.camera.rate_hz = 10.0;
