@@ -206,7 +206,10 @@ impl<'a> BagReader<'a> {
         };
         // The summary (when the file has one) defines every channel up front, so messages after a
         // skipped chunk keep their channels.
-        if let Ok(Some(summary)) = mcap::read::Summary::read(buf) {
+        // A corrupt summary is only a lost shortcut (channels are defined in the data too), also
+        // when the mcap crate panics on it.
+        let summary = std::panic::catch_unwind(|| mcap::read::Summary::read(buf));
+        if let Ok(Ok(Some(summary))) = summary {
             for (id, s) in &summary.schemas {
                 r.schemas
                     .insert(*id, (s.name.clone(), s.encoding.clone(), s.data.to_vec()));
@@ -304,30 +307,91 @@ impl<'a> BagReader<'a> {
                 detail,
             })
         };
-        let reader = match mcap::read::ChunkReader::new(header, data) {
-            Ok(r) => r,
-            Err(e) => {
-                self.queue.push_back(corrupt(e.to_string()));
+        // The decompressor allocates what the header claims: a flipped bit there must not become
+        // a 600-petabyte allocation (an abort no error handling can catch).
+        if let Err(why) = plausible_chunk_size(&header, data.len()) {
+            self.queue.push_back(corrupt(why));
+            return;
+        }
+        // Decompress and check the CRC before trusting any of it; then the records are read from a
+        // buffer whose length bounds every record length (a corrupt one cannot allocate more). A
+        // panic inside a decoder on corrupt bytes is that chunk's damage, not the replay's end.
+        let decoded = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            let content = decompress_chunk(&header, data)?;
+            mcap::read::LinearReader::sans_magic(&content)
+                .map(|rec| rec.map(|r| r.into_owned()).map_err(|e| e.to_string()))
+                .collect::<Result<Vec<_>, String>>()
+        }));
+        let records = match decoded {
+            Ok(Ok(records)) => records,
+            Ok(Err(e)) => {
+                self.queue.push_back(corrupt(e));
+                return;
+            }
+            Err(_) => {
+                self.queue
+                    .push_back(corrupt("the MCAP decoder failed on its bytes".into()));
                 return;
             }
         };
-        // Decode the whole chunk before trusting any of it: the CRC is checked at its end.
-        let mut records = Vec::new();
-        for rec in reader {
-            match rec {
-                Ok(r) => records.push(r.into_owned()),
-                Err(e) => {
-                    self.queue.push_back(corrupt(e.to_string()));
-                    return;
-                }
-            }
-        }
         let mut out = Vec::new();
         for r in records {
             self.handle(r, &mut out);
         }
         self.queue.extend(out);
     }
+}
+
+/// Largest decompressed chunk accepted (writers make chunks of a few MiB).
+pub const MAX_CHUNK_BYTES: u64 = 1 << 30;
+/// Largest compression ratio accepted (zstd reaches a few hundred on runs of zeros).
+const MAX_CHUNK_RATIO: u64 = 4096;
+
+/// Whether a chunk header's sizes can be true of `stored` bytes of chunk data.
+fn plausible_chunk_size(h: &mcap::records::ChunkHeader, stored: usize) -> Result<(), String> {
+    let (claimed, stored) = (h.uncompressed_size, stored as u64);
+    if h.compression.is_empty() && claimed != stored {
+        return Err(format!(
+            "an uncompressed chunk of {stored} bytes claims {claimed} bytes"
+        ));
+    }
+    let limit = MAX_CHUNK_BYTES.min(stored.saturating_mul(MAX_CHUNK_RATIO) + (1 << 16));
+    if claimed > limit {
+        return Err(format!(
+            "{} compressed bytes claim {claimed} decompressed (more than {limit})",
+            stored
+        ));
+    }
+    Ok(())
+}
+
+/// The chunk's records as stored, decompressed to exactly the size its header claims (already
+/// checked plausible) and checked against its CRC (0: none recorded).
+fn decompress_chunk(h: &mcap::records::ChunkHeader, data: &[u8]) -> Result<Vec<u8>, String> {
+    let size = h.uncompressed_size as usize;
+    let content = match h.compression.as_str() {
+        "" => data.to_vec(),
+        "zstd" => zstd::bulk::decompress(data, size).map_err(|e| format!("zstd: {e}"))?,
+        "lz4" => {
+            use std::io::Read;
+            let mut out = Vec::with_capacity(size);
+            lz4::Decoder::new(data)
+                .and_then(|d| d.take(size as u64 + 1).read_to_end(&mut out))
+                .map_err(|e| format!("lz4: {e}"))?;
+            out
+        }
+        other => return Err(format!("unsupported compression {other:?}")),
+    };
+    if content.len() != size {
+        return Err(format!(
+            "decompressed to {} bytes, the header says {size}",
+            content.len()
+        ));
+    }
+    if h.uncompressed_crc != 0 && crc32fast::hash(&content) != h.uncompressed_crc {
+        return Err("CRC mismatch".into());
+    }
+    Ok(content)
 }
 
 impl Iterator for BagReader<'_> {
@@ -657,6 +721,60 @@ mod tests {
                 .iter()
                 .any(|a| a.log_time == x.log_time && a.data == x.data));
         }
+    }
+
+    /// The recorded fixture with 1 to 50 flipped bits, 60 ways (seeded): every copy reads to its
+    /// end without a panic or an abort, and what it yields is a message that was recorded or a
+    /// damage report. A flipped chunk size used to abort the process (a 657 PB allocation).
+    #[test]
+    fn flipped_bits_never_panic_or_abort() {
+        let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../hil-tests/fixtures/vln-000.mcap");
+        let clean = std::fs::read(&file).unwrap();
+        let (all, d) = messages(&clean);
+        assert!(d.is_empty() && all.len() > 1000);
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut damaged = 0;
+        for copy in 0..60 {
+            let mut bytes = clean.clone();
+            let flips = 1 + copy % 50;
+            for _ in 0..flips {
+                let bit = next() % (bytes.len() as u64 * 8);
+                bytes[(bit / 8) as usize] ^= 1 << (bit % 8);
+            }
+            let (m, d) = messages(&bytes);
+            damaged += usize::from(!d.is_empty());
+            assert!(
+                m.len() <= all.len() + 8,
+                "copy {copy}: {} messages",
+                m.len()
+            );
+        }
+        assert!(damaged > 30, "{damaged} of 60 copies reported damage");
+    }
+
+    /// A chunk header that claims more than its bytes can hold is refused before decompression.
+    #[test]
+    fn implausible_chunk_sizes_are_refused() {
+        let header = |compression: &str, uncompressed_size: u64| mcap::records::ChunkHeader {
+            message_start_time: 0,
+            message_end_time: 0,
+            uncompressed_size,
+            uncompressed_crc: 0,
+            compression: compression.into(),
+            compressed_size: 100,
+        };
+        assert!(plausible_chunk_size(&header("zstd", 20_000), 100).is_ok());
+        let e = plausible_chunk_size(&header("zstd", 657_254_116_632_824_105), 100).unwrap_err();
+        assert!(e.contains("657254116632824105"), "{e}");
+        assert!(plausible_chunk_size(&header("", 101), 100).is_err());
+        assert!(plausible_chunk_size(&header("", 100), 100).is_ok());
+        assert!(plausible_chunk_size(&header("lz4", MAX_CHUNK_BYTES + 1), 1 << 30).is_err());
     }
 
     #[test]
