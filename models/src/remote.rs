@@ -65,6 +65,13 @@ pub struct RemoteConfig {
     /// `reasoning_effort` for a reasoning model (`"minimal"`, `"low"`, `"medium"`, `"high"`).
     #[serde(default)]
     pub reasoning_effort: Option<String>,
+    /// The largest response body read, bytes: a larger one is an error, never held in memory.
+    #[serde(default = "default_max_response_bytes")]
+    pub max_response_bytes: u64,
+}
+
+fn default_max_response_bytes() -> u64 {
+    4 << 20
 }
 
 impl RemoteConfig {
@@ -86,6 +93,7 @@ impl RemoteConfig {
             max_concurrency: default_concurrency(),
             reasoning: false,
             reasoning_effort: None,
+            max_response_bytes: default_max_response_bytes(),
         }
     }
 }
@@ -370,7 +378,7 @@ impl TextBackend for RemoteBackend {
         let start = Instant::now();
         let mut body = self.body(req);
         let mut attempt = 0u32;
-        loop {
+        'retry: loop {
             attempt += 1;
             let mut r = self
                 .agent
@@ -383,73 +391,106 @@ impl TextBackend for RemoteBackend {
                 };
             }
             let mut retry_after = None;
-            let retryable = match r.send_json(&body) {
-                Ok(mut resp) => {
-                    let status = resp.status().as_u16();
-                    retry_after = resp
-                        .headers()
-                        .get("retry-after")
-                        .and_then(|v| v.to_str().ok())
-                        .and_then(parse_retry_after);
-                    let text = resp.body_mut().read_to_string().unwrap_or_default();
-                    if status == 200 {
-                        let wire: WireResponse =
-                            serde_json::from_str(&text).map_err(|e| BackendError::BadResponse {
+            let retryable = 'attempt: {
+                match r.send_json(&body) {
+                    Ok(mut resp) => {
+                        let status = resp.status().as_u16();
+                        retry_after = resp
+                            .headers()
+                            .get("retry-after")
+                            .and_then(|v| v.to_str().ok())
+                            .and_then(parse_retry_after);
+                        let limit = self.cfg.max_response_bytes;
+                        let text = match resp
+                        .body_mut()
+                        .with_config()
+                        .limit(limit)
+                        .lossy_utf8(true)
+                        .read_to_string()
+                    {
+                        Ok(t) => t,
+                        Err(ureq::Error::BodyExceedsLimit(_)) => {
+                            return Err(BackendError::BadResponse {
                                 url: self.url.clone(),
                                 message: format!(
-                                    "{e} (body starts {:?})",
-                                    text.chars().take(80).collect::<String>()
+                                    "HTTP {status} body larger than {limit} bytes (max_response_bytes in [remote])"
                                 ),
-                            })?;
-                        let content = wire
-                            .choices
-                            .into_iter()
-                            .next()
-                            .and_then(|c| c.message.content)
-                            .ok_or_else(|| BackendError::BadResponse {
+                            })
+                        }
+                        Err(ureq::Error::Timeout(_)) => {
+                            return Err(BackendError::Timeout {
                                 url: self.url.clone(),
-                                message: "no choices[0].message.content".into(),
-                            })?;
-                        return Ok(Completion {
-                            text: content,
-                            prompt_tokens: wire.usage.as_ref().and_then(|u| u.prompt_tokens),
-                            completion_tokens: wire
-                                .usage
-                                .as_ref()
-                                .and_then(|u| u.completion_tokens),
-                        });
-                    }
-                    let err = BackendError::Http {
-                        url: self.url.clone(),
-                        status,
-                        attempts: attempt,
-                        body: text.chars().take(200).collect(),
+                                seconds: start.elapsed().as_secs_f64(),
+                            })
+                        }
+                        // A body cut off mid-way (connection reset): as retryable as no answer.
+                        Err(e) => {
+                            break 'attempt BackendError::Unreachable {
+                                url: self.url.clone(),
+                                message: format!("reading the HTTP {status} body: {e}"),
+                            }
+                        }
                     };
-                    if status == 400 {
-                        if let Some(next) = self.adapt(&text, req) {
-                            // Not a failure of the server: ask again at once in the form it takes.
-                            tracing::warn!("{}: {next}", self.name());
-                            body = self.body(req);
-                            attempt -= 1;
-                            continue;
+                        if status == 200 {
+                            let wire: WireResponse = serde_json::from_str(&text).map_err(|e| {
+                                BackendError::BadResponse {
+                                    url: self.url.clone(),
+                                    message: format!(
+                                        "{e} (body starts {:?})",
+                                        text.chars().take(80).collect::<String>()
+                                    ),
+                                }
+                            })?;
+                            let content = wire
+                                .choices
+                                .into_iter()
+                                .next()
+                                .and_then(|c| c.message.content)
+                                .ok_or_else(|| BackendError::BadResponse {
+                                    url: self.url.clone(),
+                                    message: "no choices[0].message.content".into(),
+                                })?;
+                            return Ok(Completion {
+                                text: content,
+                                prompt_tokens: wire.usage.as_ref().and_then(|u| u.prompt_tokens),
+                                completion_tokens: wire
+                                    .usage
+                                    .as_ref()
+                                    .and_then(|u| u.completion_tokens),
+                            });
+                        }
+                        let err = BackendError::Http {
+                            url: self.url.clone(),
+                            status,
+                            attempts: attempt,
+                            body: text.chars().take(200).collect(),
+                        };
+                        if status == 400 {
+                            if let Some(next) = self.adapt(&text, req) {
+                                // Not a failure of the server: ask again at once in the form it takes.
+                                tracing::warn!("{}: {next}", self.name());
+                                body = self.body(req);
+                                attempt -= 1;
+                                continue 'retry;
+                            }
+                        }
+                        if status == 429 || status >= 500 {
+                            err
+                        } else {
+                            return Err(err);
                         }
                     }
-                    if status == 429 || status >= 500 {
-                        err
-                    } else {
-                        return Err(err);
+                    Err(ureq::Error::Timeout(_)) => {
+                        return Err(BackendError::Timeout {
+                            url: self.url.clone(),
+                            seconds: start.elapsed().as_secs_f64(),
+                        })
                     }
-                }
-                Err(ureq::Error::Timeout(_)) => {
-                    return Err(BackendError::Timeout {
+                    Err(e) => BackendError::Unreachable {
                         url: self.url.clone(),
-                        seconds: start.elapsed().as_secs_f64(),
-                    })
+                        message: e.to_string(),
+                    },
                 }
-                Err(e) => BackendError::Unreachable {
-                    url: self.url.clone(),
-                    message: e.to_string(),
-                },
             };
             // The server's Retry-After (429 / 503) is a floor under our own backoff.
             let wait = self

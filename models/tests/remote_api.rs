@@ -191,3 +191,86 @@ fn a_refused_request_names_the_endpoint_and_the_reason_never_the_key() {
     );
     assert!(!e.contains("sk-never-shown-42"), "{e}");
 }
+
+/// A 100 MB answer is refused after `max_response_bytes`, never read whole; the error names the
+/// key.
+#[test]
+fn an_oversized_body_is_an_error_naming_the_cap() {
+    let server = tiny_http::Server::http("127.0.0.1:0").unwrap();
+    let port = server.server_addr().to_ip().unwrap().port();
+    std::thread::spawn(move || {
+        if let Ok(Some(rq)) = server.recv_timeout(Duration::from_secs(20)) {
+            let body = std::io::Read::take(std::io::repeat(b' '), 100 << 20);
+            let _ = rq.respond(tiny_http::Response::new(
+                200.into(),
+                vec![tiny_http::Header::from_bytes("content-type", "application/json").unwrap()],
+                body,
+                Some(100 << 20),
+                None,
+            ));
+        }
+    });
+    let mut c = config(&format!("http://127.0.0.1:{port}/v1"));
+    c.max_response_bytes = 1 << 20;
+    let mut b = RemoteBackend::new(c).unwrap();
+    let e = b.generate(&request()).unwrap_err().to_string();
+    assert!(
+        e.contains("max_response_bytes") && e.contains("1048576"),
+        "{e}"
+    );
+}
+
+/// A connection reset in the middle of the body is retried like no answer; the next answer is
+/// used.
+#[test]
+fn a_body_cut_off_mid_way_is_retried() {
+    use std::io::{Read, Write};
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    std::thread::spawn(move || {
+        for n in 0..2 {
+            let Ok((mut s, _)) = listener.accept() else {
+                return;
+            };
+            // Read the request head and its body (Content-Length), then answer.
+            let mut req = Vec::new();
+            let mut buf = [0u8; 4096];
+            loop {
+                let k = s.read(&mut buf).unwrap_or(0);
+                req.extend_from_slice(&buf[..k]);
+                let text = String::from_utf8_lossy(&req).to_string();
+                if let Some(end) = text.find("\r\n\r\n") {
+                    let len = text
+                        .lines()
+                        .find_map(|l| {
+                            l.to_ascii_lowercase()
+                                .strip_prefix("content-length:")
+                                .map(|v| v.trim().parse::<usize>().unwrap())
+                        })
+                        .unwrap_or(0);
+                    if req.len() >= end + 4 + len {
+                        break;
+                    }
+                }
+                if k == 0 {
+                    break;
+                }
+            }
+            let head = |len: usize| {
+                format!("HTTP/1.1 200 OK\r\ncontent-type: application/json\r\ncontent-length: {len}\r\nconnection: close\r\n\r\n")
+            };
+            if n == 0 {
+                // Promise the whole answer, send a third of it, and hang up.
+                let _ = s.write_all(head(OK.len()).as_bytes());
+                let _ = s.write_all(&OK.as_bytes()[..OK.len() / 3]);
+            } else {
+                let _ = s.write_all(head(OK.len()).as_bytes());
+                let _ = s.write_all(OK.as_bytes());
+            }
+            let _ = s.flush();
+        }
+    });
+    let mut b = RemoteBackend::new(config(&format!("http://127.0.0.1:{port}/v1"))).unwrap();
+    let answer = b.generate(&request()).unwrap();
+    assert!(answer.text.contains("Explore"));
+}

@@ -65,6 +65,22 @@ pub struct CameraSpec {
 
 impl CameraSpec {
     pub const DEFAULT_RATE_HZ: f32 = 10.0;
+    /// The camera rates a config (or a `--camera-hz`) may ask for.
+    pub const RATE_HZ_RANGE: std::ops::RangeInclusive<f32> = 0.1..=1000.0;
+
+    /// `hz` as a camera rate, or why not.
+    pub fn check_rate(hz: f32) -> Result<f32, String> {
+        let r = Self::RATE_HZ_RANGE;
+        if r.contains(&hz) {
+            Ok(hz)
+        } else {
+            Err(format!(
+                "camera rate {hz} Hz is outside {} ..= {}",
+                r.start(),
+                r.end()
+            ))
+        }
+    }
 
     fn default_rate_hz() -> f32 {
         Self::DEFAULT_RATE_HZ
@@ -170,7 +186,14 @@ impl SimConfig {
             0.0,
             1.0,
         )?;
-        check(f, "camera.rate_hz", cam.rate_hz as f64, 0.1, 1000.0)?;
+        let rates = CameraSpec::RATE_HZ_RANGE;
+        check(
+            f,
+            "camera.rate_hz",
+            cam.rate_hz as f64,
+            *rates.start() as f64,
+            *rates.end() as f64,
+        )?;
         let r = &c.robot;
         check(f, "robot.radius_m", r.radius_m as f64, 0.05, 0.5)?;
         check(

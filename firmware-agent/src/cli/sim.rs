@@ -421,11 +421,8 @@ impl CameraRate {
 
 /// Sets `[camera] rate_hz`, with the range the config file is held to.
 pub fn set_camera_hz(cfg: &mut SimConfig, hz: f32) -> Result<()> {
-    anyhow::ensure!(
-        (0.1..=1000.0).contains(&hz),
-        "camera rate {hz} Hz is outside 0.1 ..= 1000"
-    );
-    cfg.camera.rate_hz = hz;
+    cfg.camera.rate_hz =
+        instructnav_sim::config::CameraSpec::check_rate(hz).map_err(anyhow::Error::msg)?;
     Ok(())
 }
 

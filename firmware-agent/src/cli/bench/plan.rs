@@ -227,9 +227,7 @@ impl Plan {
             one_of("ablations", a, &ABLATIONS)?;
         }
         if let Some(hz) = p.camera_hz {
-            if !(0.1..=1000.0).contains(&hz) {
-                return Err(bad("camera_hz", format!("{hz} Hz is outside 0.1 ..= 1000")));
-            }
+            instructnav_sim::config::CameraSpec::check_rate(hz).map_err(|e| bad("camera_hz", e))?;
         }
         // Every backend file is read once, here, and its problems named by the key that names it.
         let mut backends: HashMap<PathBuf, BackendCheck> = HashMap::new();
@@ -510,6 +508,7 @@ policy = "random"
         let dir = tempfile::tempdir().unwrap();
         for (edit, key) in [
             (BASE.replace("objnav-mini\"", "objnav-nope\""), "suites"),
+            (format!("camera_hz = 0.0\n{BASE}"), "camera_hz"),
             (BASE.replace("[\"dcon\"]", "[\"dcoon\"]"), "ablations"),
             (
                 BASE.replace("policy = \"random\"", "policy = \"rnd\""),
