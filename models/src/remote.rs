@@ -5,8 +5,9 @@
 //! with an `api-key` header (as the authors' code used). Images go as base64 PNG data URLs; a JSON
 //! schema goes as `response_format` where the server supports it. The API key is read from the
 //! environment variable the config names, at construction, and is never logged or recorded.
-//! Retries: 429, 5xx and connection errors are retried up to `max_retries` times with jittered
-//! exponential backoff, within the request's deadline.
+//! Retries: 429, 5xx, connection errors and bodies cut off mid-way are retried up to
+//! `max_retries` times with jittered exponential backoff, within the request's deadline. A body
+//! over `max_response_bytes` is an error and is never read whole.
 //!
 //! Today's API: reasoning models (`reasoning = true`) get `max_completion_tokens` and no sampling
 //! parameters, which they reject; a 400 that asks for `max_completion_tokens` switches to that form
@@ -338,6 +339,18 @@ impl RemoteBackend {
     }
 }
 
+/// The body as text, at most `limit` bytes (invalid UTF-8 replaced).
+fn read_text(
+    resp: &mut ureq::http::Response<ureq::Body>,
+    limit: u64,
+) -> Result<String, ureq::Error> {
+    resp.body_mut()
+        .with_config()
+        .limit(limit)
+        .lossy_utf8(true)
+        .read_to_string()
+}
+
 /// `Retry-After` in delta-seconds (`"2"`, `"0.5"`); the HTTP-date form is not used by chat
 /// endpoints and counts as absent. Capped at a minute.
 fn parse_retry_after(v: &str) -> Option<Duration> {
@@ -401,36 +414,32 @@ impl TextBackend for RemoteBackend {
                             .and_then(|v| v.to_str().ok())
                             .and_then(parse_retry_after);
                         let limit = self.cfg.max_response_bytes;
-                        let text = match resp
-                        .body_mut()
-                        .with_config()
-                        .limit(limit)
-                        .lossy_utf8(true)
-                        .read_to_string()
-                    {
-                        Ok(t) => t,
-                        Err(ureq::Error::BodyExceedsLimit(_)) => {
-                            return Err(BackendError::BadResponse {
-                                url: self.url.clone(),
-                                message: format!(
-                                    "HTTP {status} body larger than {limit} bytes (max_response_bytes in [remote])"
-                                ),
-                            })
-                        }
-                        Err(ureq::Error::Timeout(_)) => {
-                            return Err(BackendError::Timeout {
-                                url: self.url.clone(),
-                                seconds: start.elapsed().as_secs_f64(),
-                            })
-                        }
-                        // A body cut off mid-way (connection reset): as retryable as no answer.
-                        Err(e) => {
-                            break 'attempt BackendError::Unreachable {
-                                url: self.url.clone(),
-                                message: format!("reading the HTTP {status} body: {e}"),
+                        let text = match read_text(&mut resp, limit) {
+                            Ok(t) => t,
+                            Err(ureq::Error::BodyExceedsLimit(_)) => {
+                                let message = format!(
+                                    "HTTP {status} body larger than {limit} bytes \
+                                     (max_response_bytes in [remote])"
+                                );
+                                return Err(BackendError::BadResponse {
+                                    url: self.url.clone(),
+                                    message,
+                                });
                             }
-                        }
-                    };
+                            Err(ureq::Error::Timeout(_)) => {
+                                return Err(BackendError::Timeout {
+                                    url: self.url.clone(),
+                                    seconds: start.elapsed().as_secs_f64(),
+                                })
+                            }
+                            // A body cut off mid-way (connection reset): retried like no answer.
+                            Err(e) => {
+                                break 'attempt BackendError::Unreachable {
+                                    url: self.url.clone(),
+                                    message: format!("reading the HTTP {status} body: {e}"),
+                                }
+                            }
+                        };
                         if status == 200 {
                             let wire: WireResponse = serde_json::from_str(&text).map_err(|e| {
                                 BackendError::BadResponse {
