@@ -191,24 +191,18 @@ fn bars(rows: &[&RowStats], title: &str, file: &Path) -> Result<()> {
             root.draw(&Text::new(labels[i].clone(), (px - 8, py), style))
                 .map_err(plot_err)?;
         }
-        chart
-            .draw_series([Rectangle::new([(0.0, 0.0), (0.0, 0.0)], SR_COLOR.filled())])
-            .map_err(plot_err)?
-            .label("SR")
-            .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], SR_COLOR.filled()));
-        chart
-            .draw_series([Rectangle::new([(0.0, 0.0), (0.0, 0.0)], SPL_COLOR.filled())])
-            .map_err(plot_err)?
-            .label("SPL")
-            .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], SPL_COLOR.filled()));
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 12))
-            .draw()
-            .map_err(plot_err)?;
+        // The legend above the plot, right-aligned, where it hides no bar.
+        let key = TextStyle::from(("sans-serif", 13).into_font());
+        for (k, (name, color)) in [("SR", SR_COLOR), ("SPL", SPL_COLOR)]
+            .into_iter()
+            .enumerate()
+        {
+            let x = w as i32 - 130 + 60 * k as i32;
+            root.draw(&Rectangle::new([(x, 14), (x + 14, 26)], color.filled()))
+                .map_err(plot_err)?;
+            root.draw(&Text::new(name, (x + 19, 13), key.clone()))
+                .map_err(plot_err)?;
+        }
         Ok(())
     })
 }
