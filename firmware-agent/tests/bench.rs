@@ -69,6 +69,13 @@ fn episodes(dir: &Path) -> BTreeMap<(String, String), serde_json::Value> {
     out
 }
 
+/// `bench run --plan PLAN --out OUT EXTRA…`.
+fn run_args<'a>(plan: &'a str, out: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut a = vec!["bench", "run", "--plan", plan, "--out", s(out)];
+    a.extend_from_slice(extra);
+    a
+}
+
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
@@ -82,30 +89,14 @@ fn shards_merge_to_the_unsharded_run_and_runs_resume() {
         tmp.path().join("report"),
     );
     let plan = "bench/smoke.toml";
-    ok(&[
-        "bench",
-        "run",
-        "--plan",
-        plan,
-        "--out",
-        s(&all),
-        "--jobs",
-        "2",
-    ]);
+    ok(&run_args(plan, &all, &["--jobs", "2"]));
     for i in 0..4 {
         let shard = format!("{i}/4");
-        ok(&[
-            "bench",
-            "run",
-            "--plan",
+        ok(&run_args(
             plan,
-            "--out",
-            s(&sharded),
-            "--jobs",
-            "1",
-            "--shard",
-            &shard,
-        ]);
+            &sharded,
+            &["--jobs", "1", "--shard", &shard],
+        ));
     }
     let (a, b) = (episodes(&all), episodes(&sharded));
     assert_eq!(a.len(), 12, "2 suites x 3 episodes x 2 planners");
@@ -132,16 +123,7 @@ fn shards_merge_to_the_unsharded_run_and_runs_resume() {
     let k8s = tmp.path().join("k8s");
     run_ok(
         Path::new(bin),
-        &[
-            "bench",
-            "run",
-            "--plan",
-            plan,
-            "--out",
-            s(&k8s),
-            "--jobs",
-            "1",
-        ],
+        &run_args(plan, &k8s, &["--jobs", "1"]),
         &[("JOB_COMPLETION_INDEX", "2"), ("INSTRUCTNAV_SHARDS", "4")],
     );
     let read = |f: PathBuf| {
@@ -216,7 +198,7 @@ fn shards_merge_to_the_unsharded_run_and_runs_resume() {
     );
 
     // Rerunning into a directory with results needs --resume.
-    let out = instructnav(&["bench", "run", "--plan", plan, "--out", s(&all)]);
+    let out = instructnav(&run_args(plan, &all, &[]));
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--resume"));
 
@@ -230,17 +212,7 @@ fn shards_merge_to_the_unsharded_run_and_runs_resume() {
         &lines[5][..lines[5].len() / 2]
     );
     std::fs::write(&file, cut).unwrap();
-    let log = ok(&[
-        "bench",
-        "run",
-        "--plan",
-        plan,
-        "--out",
-        s(&all),
-        "--jobs",
-        "2",
-        "--resume",
-    ]);
+    let log = ok(&run_args(plan, &all, &["--jobs", "2", "--resume"]));
     assert!(
         log.contains("line 6"),
         "the cut line is reported by number:\n{log}"
@@ -262,7 +234,7 @@ fn bad_plans_are_refused_before_anything_runs() {
     )
     .unwrap();
     let out_dir = tmp.path().join("out");
-    let out = instructnav(&["bench", "run", "--plan", s(&plan), "--out", s(&out_dir)]);
+    let out = instructnav(&run_args(s(&plan), &out_dir, &[]));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         !out.status.success() && err.contains("missing-backend.toml"),

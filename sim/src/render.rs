@@ -97,29 +97,57 @@ pub fn render(
         *frame = Frame::new(w, h);
     }
     let f = cam.focal();
-    let (cx, cy) = (w as f32 / 2.0, h as f32 / 2.0);
+    let cx = w as f32 / 2.0;
     let [px, py, yaw] = pose;
-    let (c, s) = (yaw.cos(), yaw.sin());
-    let fwd = [c, s, 0.0];
-    let left = [-s, c, 0.0];
-    let origin = [px, py, cam.height_m];
+    let (fwd, left) = ([yaw.cos(), yaw.sin()], [-yaw.sin(), yaw.cos()]);
+    // Each column's boxes, in lists kept per calling thread and reused: after the first frame of
+    // a size they allocate only when a column meets more boxes than before.
+    COLUMNS.with(|cell| {
+        let mut fresh = Vec::new();
+        let mut kept = cell.try_borrow_mut();
+        let columns = match kept.as_deref_mut() {
+            Ok(c) => c,
+            // Re-entered on this thread (a render inside a rayon task): its own buffers.
+            Err(_) => &mut fresh,
+        };
+        columns.resize_with(w, Column::default);
+        columns.par_iter_mut().enumerate().for_each(|(u, col)| {
+            let a = -(u as f32 - cx) / f;
+            let dir = [fwd[0] + left[0] * a, fwd[1] + left[1] * a];
+            scene.column([px, py], dir, FAR_M, col);
+        });
+        shade_rows(scene, house, cam, pose, noise_seed, columns, frame);
+    });
+}
+
+/// How far a ray looks, metres (farther than any house).
+const FAR_M: f32 = 40.0;
+
+thread_local! {
+    static COLUMNS: std::cell::RefCell<Vec<Column>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Every pixel of `frame` from the column lists of [`render`].
+fn shade_rows(
+    scene: &Scene,
+    house: &House,
+    cam: &CameraSpec,
+    pose: [f32; 3],
+    noise_seed: u32,
+    columns: &[Column],
+    frame: &mut Frame,
+) {
+    let (w, h) = (cam.width, cam.height);
+    let f = cam.focal();
+    let (cx, cy) = (w as f32 / 2.0, h as f32 / 2.0);
+    let (c, s) = (pose[2].cos(), pose[2].sin());
+    let (fwd, left) = ([c, s], [-s, c]);
     let sun = {
         let l = [0.3f32, 0.2, 0.93];
         let n = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt();
         [l[0] / n, l[1] / n, l[2] / n]
     };
     let n_obj = house.objects.len() as u16;
-    let far = 40.0;
-    let columns: Vec<Column> = (0..w)
-        .into_par_iter()
-        .map(|u| {
-            let a = -(u as f32 - cx) / f;
-            let mut col = Column::default();
-            let dir = [fwd[0] + left[0] * a, fwd[1] + left[1] * a];
-            scene.column([px, py], dir, far, &mut col);
-            col
-        })
-        .collect();
     frame
         .depth
         .par_chunks_mut(w)
@@ -132,7 +160,7 @@ pub fn render(
             for u in 0..w {
                 let a = -(u as f32 - cx) / f;
                 let dir = [fwd[0] + left[0] * a, fwd[1] + left[1] * a, b];
-                let Some(hit) = scene.cast_in(&columns[u], origin[2], b, far) else {
+                let Some(hit) = scene.cast_in(&columns[u], cam.height_m, b, FAR_M) else {
                     depth[u] = 0.0;
                     inst[u] = 0;
                     cat[u] = 0;

@@ -85,6 +85,7 @@ pub fn run_episode(
         RobotMode::Continuous => cfg.camera.ticks_per_frame(cfg.robot.rate_hz),
     };
     let mut frame = Frame::new(cfg.camera.width, cfg.camera.height);
+    let (policy_sees, observer_sees) = (policy.wants_frames(), observer.wants_frames());
     let perception = match cfg.perception.mode {
         PerceptionMode::Detector => PerceptionMode::Detector,
         _ => PerceptionMode::Gt,
@@ -112,8 +113,7 @@ pub fn run_episode(
     let mut stop_called = false;
     let mut steps = 0;
     while steps < budget {
-        let wants = (policy.wants_frames() || observer.wants_frames())
-            && steps.is_multiple_of(ticks_per_frame);
+        let wants = (policy_sees || observer_sees) && steps.is_multiple_of(ticks_per_frame);
         if wants {
             render(
                 scene,
@@ -147,7 +147,7 @@ pub fn run_episode(
             episode: ep,
             field: &field,
             state: &state,
-            frame: (wants && policy.wants_frames()).then_some(&frame),
+            frame: (wants && policy_sees).then_some(&frame),
             step: steps,
             mode,
             robot: &cfg.robot,
@@ -192,7 +192,7 @@ pub fn run_episode(
     }
     let success = stop_called && field.success(nav, state.x, state.y);
     let (ne, ne_snapped) = field.distance_snapped(nav, state.x, state.y);
-    let goal_seen = policy.wants_frames().then_some(goal_seen);
+    let goal_seen = policy_sees.then_some(goal_seen);
     let (ndtw, sdtw) = if ep.kind == crate::EpisodeKind::Vln {
         let g = house.grid;
         let reference: Vec<[f32; 2]> = nav

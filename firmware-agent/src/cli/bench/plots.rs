@@ -5,7 +5,7 @@
 //! usual system places (Debian's `fonts-dejavu-core`). Without one the report has no plots and
 //! says why.
 
-use super::report::RowStats;
+use super::report::{in_order, label as row_label, opt, RowStats};
 use anyhow::{Context, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -65,13 +65,7 @@ pub struct Picture {
 pub fn draw_all(stats: &[RowStats], dir: &Path) -> Result<Vec<Picture>> {
     font().map_err(|e| anyhow::anyhow!(e))?;
     let mut out = Vec::new();
-    let mut groups: Vec<(&str, &str)> = Vec::new();
-    for s in stats {
-        if !groups.contains(&(s.table.as_str(), s.suite.as_str())) {
-            groups.push((&s.table, &s.suite));
-        }
-    }
-    for (table, suite) in groups {
+    for (table, suite) in in_order(stats, |s| (s.table.as_str(), s.suite.as_str())) {
         let rows: Vec<&RowStats> = stats
             .iter()
             .filter(|s| s.table == table && s.suite == suite)
@@ -124,14 +118,6 @@ fn png_of(
 
 fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow::anyhow!("plot: {e:?}")
-}
-
-fn row_label(s: &RowStats) -> String {
-    if s.privileged {
-        format!("{} (privileged)", s.row)
-    } else {
-        s.row.clone()
-    }
 }
 
 /// Horizontal SR and SPL bars, one pair per row, top to bottom in report order.
@@ -248,8 +234,8 @@ fn latency(rows: &[&RowStats], file: &Path) -> Result<()> {
             let title = format!(
                 "{}: p50 {} ms, p95 {} ms, {} decisions",
                 row_label(s),
-                s.latency_p50_ms.map_or("–".into(), |v| format!("{v:.1}")),
-                s.latency_p95_ms.map_or("–".into(), |v| format!("{v:.1}")),
+                opt(s.latency_p50_ms, 1),
+                opt(s.latency_p95_ms, 1),
                 s.latency_ms.len()
             );
             let mut chart = ChartBuilder::on(area)

@@ -124,7 +124,10 @@ impl RowStats {
 }
 
 /// The distinct keys of `items`, in order of first appearance.
-fn in_order<T, K: PartialEq>(items: impl IntoIterator<Item = T>, key: impl Fn(&T) -> K) -> Vec<K> {
+pub(super) fn in_order<T, K: PartialEq>(
+    items: impl IntoIterator<Item = T>,
+    key: impl Fn(&T) -> K,
+) -> Vec<K> {
     let mut out = Vec::new();
     for x in items {
         let k = key(&x);
@@ -266,7 +269,8 @@ fn metric(s: &RowStats, m: &str) -> String {
     }
 }
 
-fn label(s: &RowStats) -> String {
+/// The row as the tables and plots show it: privileged rows say so.
+pub(super) fn label(s: &RowStats) -> String {
     if s.privileged {
         format!("{} (privileged)", s.row)
     } else {
@@ -274,7 +278,8 @@ fn label(s: &RowStats) -> String {
     }
 }
 
-fn opt(x: Option<f64>, digits: usize) -> String {
+/// `x` to `digits` decimals, or a dash.
+pub(super) fn opt(x: Option<f64>, digits: usize) -> String {
     x.map(|v| format!("{v:.digits$}"))
         .unwrap_or_else(|| "–".into())
 }
