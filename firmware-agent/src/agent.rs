@@ -8,6 +8,7 @@ use crate::dcon::NavAction;
 use crate::frame::{Frame, FrameError, Semantics};
 use crate::geom::Pose2;
 use crate::map::{Cell, CellClass, GridSpec, LabelId, WorldMap};
+use crate::perception::doorways::DoorwayFinder;
 use crate::perception::objects::ObjectScratch;
 use crate::perception::{for_line, ObserveStats, Projector};
 use crate::plan::{AStar, PlanError, PlanParams};
@@ -74,6 +75,8 @@ pub struct Agent {
     /// The path being followed (the last plan's, whether planned here or [`adopted`](Agent::adopt)).
     followed: Vec<Cell>,
     scratch: Scratch,
+    /// Doorways from the map's geometry, searched every `[perception.doorways] every_frames`.
+    pub doorways: DoorwayFinder,
     frame_no: u32,
     pose: Pose2,
     totals: ObserveStats,
@@ -234,6 +237,7 @@ impl Agent {
                 objects: ObjectScratch::new(points, cfg.arena.max_objects),
             },
             projector,
+            doorways: DoorwayFinder::new(&cfg.perception.doorways),
             frame_no: 0,
             pose: Pose2::default(),
             totals: ObserveStats::default(),
@@ -325,6 +329,7 @@ impl Agent {
                 + self.scratch.box_depths.capacity() * 4
                 + self.scratch.objects.bytes(),
         ));
+        arenas.push(("perception.doorways", self.doorways.bytes()));
         MemoryReport { arenas }
     }
 
@@ -350,7 +355,7 @@ impl Agent {
             Semantics::Masks(dets) => dets
                 .iter()
                 .map(|d| d.mask.len())
-                .find(|&l| l != w * h)
+                .find(|&l| l != w * h && l != 0)
                 .unwrap_or(w * h),
         };
         if sem_len != w * h {
@@ -468,6 +473,10 @@ impl Agent {
             self.map.mark_obstacle(spec.cell_of_index(i as usize));
         }
         self.lift_objects(f, &mut st, frame);
+        let d = &self.cfg.perception.doorways;
+        if d.enabled && frame.is_multiple_of(d.every_frames) {
+            self.doorways.update(&mut self.map, frame);
+        }
         self.map.push_pose(f.pose.x, f.pose.y, f.pose.yaw);
         self.pose = f.pose;
         self.last_stamp = Some(self.last_stamp.map_or(f.stamp, |s| s.max(f.stamp)));
@@ -537,22 +546,29 @@ impl Agent {
                                     break;
                                 }
                                 let k = kv * per_row + ku;
-                                if d.mask[v * w + u] != 0 && point_cell[k] != u32::MAX {
+                                if (d.mask.is_empty() || d.mask[v * w + u] != 0)
+                                    && point_cell[k] != u32::MAX
+                                {
                                     each(k, f.depth.metres(rays[k].0 as usize));
                                 }
                             }
                         }
                     };
-                    // A box is a box, not the object: keep the points near the depth of its
-                    // nearer part (a depth quantile), not the wall seen past a chair's legs.
-                    box_depths.clear();
-                    points(&mut |_, z| box_depths.push(z));
-                    if box_depths.is_empty() {
-                        continue;
-                    }
-                    let q = ((box_depths.len() - 1) as f32 * p.box_depth_quantile) as usize;
-                    let (_, &mut zq, _) = box_depths.select_nth_unstable_by(q, f32::total_cmp);
-                    let (lo, hi) = (zq - p.box_depth_band_m[0], zq + p.box_depth_band_m[1]);
+                    // A box is a box, not the object: keep the points near the object's depth
+                    // (measured by the detector, else the depth of the box's nearer part, a
+                    // quantile), not the wall seen past a chair's legs.
+                    let (lo, hi) = if let Some(z) = d.depth_m {
+                        (z - p.box_position_band_m[0], z + p.box_position_band_m[1])
+                    } else {
+                        box_depths.clear();
+                        points(&mut |_, z| box_depths.push(z));
+                        if box_depths.is_empty() {
+                            continue;
+                        }
+                        let q = ((box_depths.len() - 1) as f32 * p.box_depth_quantile) as usize;
+                        let (_, &mut zq, _) = box_depths.select_nth_unstable_by(q, f32::total_cmp);
+                        (zq - p.box_depth_band_m[0], zq + p.box_depth_band_m[1])
+                    };
                     points(&mut |k, z| {
                         if (lo..=hi).contains(&z) {
                             objects.pairs.push((di as u16, point_cell[k]));

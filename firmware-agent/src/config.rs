@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 pub use crate::agent::ArenaConfig;
 pub use crate::control::controller::SmootherKind;
 pub use crate::control::{ControlConfig, RobotConfig};
-pub use crate::io::ros::config::{PoseSource, RosConfig, SemanticsSource, TopicsConfig};
+pub use crate::io::ros::config::{Box3d, PoseSource, RosConfig, SemanticsSource, TopicsConfig};
 pub use crate::map::{BandsConfig, MapConfig};
 use crate::params::{nested, ParamError, Params};
 pub use crate::perception::{CameraConfig, ExtrinsicConfig, PerceptionConfig};
@@ -141,7 +141,7 @@ impl AgentConfig {
     ) -> Result<Self, ConfigError> {
         let a: AgentFile = parse(agent_text, agent_file)?;
         let r: RobotFile = parse(robot_text, robot_file)?;
-        let cfg = AgentConfig {
+        let mut cfg = AgentConfig {
             map: a.map,
             bands: a.bands,
             perception: a.perception,
@@ -158,6 +158,13 @@ impl AgentConfig {
             prompts: Default::default(),
         };
         cfg.validate()?;
+        cfg.ros.labels.table =
+            crate::io::ros::classes::ClassTable::load(&cfg.ros.labels, robot_file).map_err(
+                |e| ConfigError::Parse {
+                    file: robot_file.to_path_buf(),
+                    message: format!("ros.labels.classes: {e}"),
+                },
+            )?;
         Ok(cfg)
     }
 

@@ -42,10 +42,13 @@ impl DepthView<'_> {
 pub struct Detection<'a> {
     pub label: &'a str,
     pub score: f32,
-    /// `width x height`, non-zero inside the object.
+    /// `width x height`, non-zero inside the object; empty: the whole box.
     pub mask: &'a [u8],
     /// `[u0, v0, u1, v1)`, pixels; clipped to the image.
     pub bbox: [u32; 4],
+    /// The object's depth along the optical axis (metres), when the detector measured it (a
+    /// `Detection3D`'s position); the box's points are banded around it instead of a quantile.
+    pub depth_m: Option<f32>,
 }
 
 /// Per-pixel semantics of a frame.
@@ -53,7 +56,7 @@ pub struct Detection<'a> {
 pub enum Semantics<'a> {
     #[default]
     None,
-    /// Detector output (`vision_msgs/Detection2DArray` with masks).
+    /// Detector output (`vision_msgs/Detection2DArray` / `Detection3DArray`, boxes or masks).
     Masks(&'a [Detection<'a>]),
     /// A label image: pixel value `k > 0` means `labels[k - 1]`, 0 means nothing (simulator, a
     /// segmentation model's output).

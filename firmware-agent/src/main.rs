@@ -103,6 +103,10 @@ enum Cmd {
         /// Simulator config (TOML); `config/sim/objectnav.toml`'s values when omitted.
         #[arg(long, global = true)]
         sim_config: Option<PathBuf>,
+        /// Robot file for the agent and for what `--record` and `serve` publish: its topics and
+        /// `[ros] semantics` (labels, detections, detections_3d); the agent config's otherwise.
+        #[arg(long, global = true)]
+        robot_file: Option<PathBuf>,
         #[command(subcommand)]
         what: cli::sim::SimCmd,
     },
@@ -263,9 +267,13 @@ fn run() -> Result<()> {
         #[cfg(feature = "sim")]
         Cmd::Bench { what } => cli::bench::bench_cmd(what, || load_config(&cli, None))?,
         #[cfg(feature = "sim")]
-        Cmd::Sim { sim_config, what } => {
+        Cmd::Sim {
+            sim_config,
+            robot_file,
+            what,
+        } => {
             let cfg = cli::sim::load_sim_config(sim_config.as_deref())?;
-            cli::sim::sim_cmd(what, cfg, || load_config(&cli, None))?;
+            cli::sim::sim_cmd(what, cfg, || load_config(&cli, robot_file.as_ref()))?;
         }
         Cmd::Debug { what } => match what {
             DebugCmd::ValueMaps { scenario, out } => {

@@ -197,6 +197,7 @@ fn detections_with_masks_give_the_same_objects_as_the_label_image() {
                 score: 0.9,
                 mask,
                 bbox: *bbox,
+                depth_m: None,
             })
             .collect();
         let f = Frame {
@@ -245,7 +246,7 @@ fn a_box_over_a_near_object_does_not_paint_the_wall_behind() {
         height: 2.5,
         boxes: vec![chair],
     };
-    let chair_cells = |band: [f32; 2]| {
+    let chair_cells = |band: [f32; 2], measured: Option<f64>| {
         let mut cfg = AgentConfig::embedded();
         cfg.perception.box_depth_band_m = band;
         cfg.perception.object_min_frames = 1;
@@ -278,6 +279,10 @@ fn a_box_over_a_near_object_does_not_paint_the_wall_behind() {
             h,
         )
         .unwrap();
+        let det = match measured {
+            Some(z) => det.with_depth(z),
+            None => det,
+        };
         let dets = [det.view()];
         let mut agent = Agent::new(&cfg).unwrap();
         agent
@@ -302,13 +307,21 @@ fn a_box_over_a_near_object_does_not_paint_the_wall_behind() {
         }
         xs
     };
-    let banded = chair_cells([0.3, 0.8]);
+    let banded = chair_cells([0.3, 0.8], None);
     assert!(!banded.is_empty());
     assert!(
         banded.iter().all(|&x| (1.8..=2.8).contains(&x)),
         "{banded:?}"
     );
-    let open = chair_cells([100.0, 100.0]);
+    // With the detector's measured depth (a Detection3D's position, the chair's centre at
+    // 2.25 m), the band is around it: the chair again, not the wall.
+    let measured = chair_cells([100.0, 100.0], Some(2.25));
+    assert!(!measured.is_empty());
+    assert!(
+        measured.iter().all(|&x| (1.6..=2.9).contains(&x)),
+        "{measured:?}"
+    );
+    let open = chair_cells([100.0, 100.0], None);
     assert!(
         open.iter().any(|&x| x > 4.5),
         "the whole box paints the wall"

@@ -7,6 +7,7 @@ use clap::Subcommand;
 use indicatif::{ProgressBar, ProgressStyle};
 use instructnav_agent::config::AgentConfig;
 use instructnav_agent::io::mcap::bag::BagWriter;
+use instructnav_agent::io::sim::doorway_score::DoorwayScore;
 use instructnav_agent::io::sim::export::SimRecorder;
 use instructnav_agent::io::sim::policy::{Ablation, AgentPolicy, IntuitionSource, MapPictures};
 use instructnav_agent::viz::{write_gray16_png, write_rgb_png};
@@ -146,6 +147,10 @@ pub trait RunnablePolicy: Policy {
     fn map_report(&self) -> Option<MapReport> {
         None
     }
+    /// The agent's map doorways at the end of the last episode against `house`'s doors.
+    fn doorway_score(&self, _house: &House) -> Option<DoorwayScore> {
+        None
+    }
 }
 
 /// What an episode's `map` entry says: how full the object arena got and what was refused.
@@ -180,6 +185,14 @@ impl RunnablePolicy for instructnav_agent::io::sim::policy::AgentPolicy {
             max_objects: map.max_objects(),
             overflow: map.overflow,
         })
+    }
+    fn doorway_score(&self, house: &House) -> Option<DoorwayScore> {
+        let a = self.agent();
+        Some(instructnav_agent::io::sim::doorway_score::score(
+            &a.map,
+            &a.config().perception.doorways,
+            house,
+        ))
     }
 }
 
@@ -259,6 +272,7 @@ pub fn run_cmd(
     );
     let mut tally = DecisionTally::default();
     let mut overflowed = 0usize;
+    let mut doorways: Option<DoorwayScore> = None;
     for ep in &suite.episodes {
         let (house, scene) = cache.get(ep.house_seed, suite, cfg);
         let r = match &mut observe {
@@ -310,6 +324,10 @@ pub fn run_cmd(
             }
             episode["map"] = serde_json::to_value(m)?;
         }
+        if let Some(d) = policy.doorway_score(house) {
+            doorways.get_or_insert_with(DoorwayScore::default).add(&d);
+            episode["doorways"] = serde_json::to_value(d)?;
+        }
         let file = ep_dir.join(format!("{}.json", ep.id));
         std::fs::write(&file, serde_json::to_string_pretty(&episode)? + "\n")
             .with_context(|| format!("cannot write {}", file.display()))?;
@@ -349,6 +367,12 @@ pub fn run_cmd(
     obj.insert("decisions".into(), tally.decisions.into());
     obj.insert("fallbacks".into(), tally.fallbacks.into());
     obj.insert("episodes_with_full_map_arenas".into(), overflowed.into());
+    if let Some(d) = doorways {
+        obj.insert(
+            "doorways".into(),
+            serde_json::json!({"precision": d.precision(), "recall": d.recall(), "counts": d}),
+        );
+    }
     obj.insert(
         "decision_latency_ms_median".into(),
         latencies.get(latencies.len() / 2).copied().into(),
@@ -637,11 +661,17 @@ pub fn sim_cmd(
             use instructnav_agent::io::ros2::{context, node};
             use instructnav_agent::io::sim::serve::{DdsDriven, DdsSink};
             let s = episodes.load(&cfg)?;
-            // What the robot node sees is what a TurtleBot publishes: ground-truth labels on the
-            // label topic (the simulator's detector has no ROS output yet).
-            cfg.perception.mode = PerceptionMode::Gt;
             // Topics, namespace and domain: the agent config's robot file, as `run` reads it.
             let agent_cfg = agent_cfg()?;
+            // What the robot node sees is what that robot publishes: ground-truth labels on the
+            // label topic, or the simulator's detector model on the detections topic.
+            use instructnav_agent::config::SemanticsSource;
+            cfg.perception.mode = match agent_cfg.ros.semantics {
+                SemanticsSource::Labels | SemanticsSource::None => PerceptionMode::Gt,
+                SemanticsSource::Detections | SemanticsSource::Detections3d => {
+                    PerceptionMode::Detector
+                }
+            };
             let ros = &agent_cfg.ros;
             let ctx = context(&agent_cfg)?;
             let mut sink = DdsSink::new(node(&ctx, &ros.namespace, "instructnav_sim")?, ros);

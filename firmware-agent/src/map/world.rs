@@ -291,6 +291,15 @@ impl WorldMap {
             .is_some_and(|o| o.frames >= self.min_object_frames)
     }
 
+    /// Counts instance `id` as observed now, whatever its frames (an object found in the map's
+    /// geometry rather than in noisy detections, such as a doorway).
+    pub fn confirm_object(&mut self, id: usize) {
+        let min = self.min_object_frames;
+        if let Some(o) = self.objects.get_mut(id) {
+            o.frames = o.frames.max(min);
+        }
+    }
+
     /// A floor ray passed through the cell.
     #[inline]
     pub fn mark_free(&mut self, cell: Cell) {

@@ -11,6 +11,7 @@
 
 pub mod boxes;
 pub mod camera;
+pub mod doorways;
 pub mod objects;
 pub mod projector;
 pub mod synthetic;
@@ -97,9 +98,17 @@ pub struct PerceptionConfig {
     pub box_depth_quantile: f32,
     #[serde(default = "default_box_depth_band")]
     pub box_depth_band_m: [f32; 2],
+    /// With the object's depth `z` measured by the detector (a `Detection3D`'s position: the
+    /// depth at the box centre, so inside the object), the points within
+    /// `[z − band[0], z + band[1]]` instead.
+    #[serde(default = "default_box_position_band")]
+    pub box_position_band_m: [f32; 2],
     /// Distinct frames an object instance needs before it counts as observed (1: at once).
     #[serde(default = "default_object_min_frames")]
     pub object_min_frames: u32,
+    /// Doorways from the map's geometry (`[perception.doorways]`).
+    #[serde(default)]
+    pub doorways: doorways::DoorwayConfig,
 }
 
 fn default_object_min_frames() -> u32 {
@@ -112,6 +121,10 @@ fn default_box_depth_quantile() -> f32 {
 
 fn default_box_depth_band() -> [f32; 2] {
     [0.3, 0.8]
+}
+
+fn default_box_position_band() -> [f32; 2] {
+    [0.6, 0.6]
 }
 
 impl Params for PerceptionConfig {
@@ -127,6 +140,19 @@ impl Params for PerceptionConfig {
             1000,
         )?;
         in_range("box_depth_band_m[0]", self.box_depth_band_m[0], 0.0, 100.0)?;
-        in_range("box_depth_band_m[1]", self.box_depth_band_m[1], 0.0, 100.0)
+        in_range("box_depth_band_m[1]", self.box_depth_band_m[1], 0.0, 100.0)?;
+        in_range(
+            "box_position_band_m[0]",
+            self.box_position_band_m[0],
+            0.0,
+            100.0,
+        )?;
+        in_range(
+            "box_position_band_m[1]",
+            self.box_position_band_m[1],
+            0.0,
+            100.0,
+        )?;
+        crate::params::nested("doorways", &self.doorways)
     }
 }

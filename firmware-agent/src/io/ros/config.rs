@@ -20,10 +20,29 @@ pub enum SemanticsSource {
     /// A `mono16` label image on `topics.labels` (pixel k > 0 = entry k-1 of the JSON list on
     /// `topics.label_names`), registered to depth.
     Labels,
-    /// `vision_msgs/Detection2DArray` on `topics.detections`; each box becomes a mask.
+    /// `vision_msgs/Detection2DArray` on `topics.detections`: each box marks the depth pixels
+    /// near the object's depth (see `[perception] box_depth_*`).
     Detections,
+    /// `vision_msgs/Detection3DArray` on `topics.detections` (depthai-ros spatial detections by
+    /// default, see [`Box3d`]): the box as above, the object's depth from its 3D position.
+    #[serde(rename = "detections_3d")]
+    Detections3d,
     /// No semantics: the map still grows, every decision explores.
     None,
+}
+
+/// How a `Detection3D`'s box is given.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Box3d {
+    /// depthai-ros (`SpatialDetectionConverter::toRosVisionMsg`): `bbox.center.position.{x,y}`
+    /// and `bbox.size.{x,y}` are the box in image pixels; the best hypothesis's
+    /// `pose.pose.position` is the object in the camera frame, metres, `z` along the optical axis.
+    #[default]
+    ImagePixels,
+    /// A metric box in the camera optical frame (`header.frame_id` ending in `optical_frame`):
+    /// centre and size in metres, projected through the camera intrinsics to its image box.
+    OpticalMetres,
 }
 
 /// The ROS 2 interface (`[ros]` in the robot file). Sensor topics are subscribed best-effort and
@@ -48,6 +67,12 @@ pub struct RosConfig {
     /// A depth frame waits at most this long for its semantics (same stamp) before it is used
     /// without them.
     pub sync_tolerance_s: f32,
+    /// How `detections_3d` boxes are given.
+    pub detections_3d_box: Box3d,
+    /// The `[width, height]` of the image the detections' pixel boxes refer to, when it is not
+    /// the depth image's (they are scaled to it); unset: the same.
+    pub detections_image: Option<[u32; 2]>,
+    pub labels: super::classes::LabelsConfig,
     pub topics: TopicsConfig,
 }
 
@@ -65,6 +90,9 @@ impl Default for RosConfig {
             only_loopback: false,
             decision_deadline_s: 10.0,
             sync_tolerance_s: 0.1,
+            detections_3d_box: Box3d::default(),
+            detections_image: None,
+            labels: Default::default(),
             topics: TopicsConfig::default(),
         }
     }
@@ -83,6 +111,8 @@ pub struct TopicsConfig {
     pub detections: String,
     pub labels: String,
     pub label_names: String,
+    /// The detector's class table (`vision_msgs/LabelInfo`, latched), for numbered class ids.
+    pub label_info: String,
     pub instruction: String,
     pub cmd_vel: String,
     pub value_map: String,
@@ -105,6 +135,7 @@ impl Default for TopicsConfig {
             detections: "instructnav/detections".into(),
             labels: "instructnav/semantic/image".into(),
             label_names: "instructnav/semantic/labels".into(),
+            label_info: "instructnav/label_info".into(),
             instruction: "instructnav/instruction".into(),
             cmd_vel: "cmd_vel".into(),
             value_map: "instructnav/value_map".into(),
@@ -149,6 +180,11 @@ impl crate::params::Params for RosConfig {
         use crate::params::{count_in_range, in_range};
         count_in_range("domain_id", self.domain_id as usize, 0, 232)?;
         in_range("decision_deadline_s", self.decision_deadline_s, 0.1, 600.0)?;
-        in_range("sync_tolerance_s", self.sync_tolerance_s, 0.0, 2.0)
+        in_range("sync_tolerance_s", self.sync_tolerance_s, 0.0, 2.0)?;
+        if let Some([w, h]) = self.detections_image {
+            count_in_range("detections_image[0]", w as usize, 1, 16_384)?;
+            count_in_range("detections_image[1]", h as usize, 1, 16_384)?;
+        }
+        crate::params::nested("labels", &self.labels)
     }
 }

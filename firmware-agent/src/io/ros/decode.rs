@@ -110,6 +110,8 @@ pub fn decode(
         InputKind::Tf => Input::Tf(de(topic, data)?),
         InputKind::TfStatic => Input::TfStatic(de(topic, data)?),
         InputKind::Detections => Input::Detections(de(topic, data)?),
+        InputKind::Detections3d => Input::Detections3d(de(topic, data)?),
+        InputKind::LabelInfo => Input::LabelInfo(de(topic, data)?),
         InputKind::Labels => Input::Labels(de(topic, data)?),
         InputKind::LabelNames => Input::LabelNames(de(topic, data)?),
         InputKind::Instruction => Input::Instruction(de(topic, data)?),

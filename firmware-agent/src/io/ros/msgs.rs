@@ -382,6 +382,43 @@ pub struct Detection2DArray {
 }
 ros_type!(Detection2DArray, "vision_msgs/msg/Detection2DArray");
 
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct BoundingBox3D {
+    pub center: Pose,
+    pub size: Vector3,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Detection3D {
+    pub header: Header,
+    pub results: Vec<ObjectHypothesisWithPose>,
+    pub bbox: BoundingBox3D,
+    pub id: String,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Detection3DArray {
+    pub header: Header,
+    pub detections: Vec<Detection3D>,
+}
+ros_type!(Detection3DArray, "vision_msgs/msg/Detection3DArray");
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct VisionClass {
+    pub class_id: u16,
+    pub class_name: String,
+}
+
+/// A detector's class table (latched by its publisher): `class_id` strings of its detections are
+/// these ids; `threshold` is the score below which it considers a detection not made.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct LabelInfo {
+    pub header: Header,
+    pub class_map: Vec<VisionClass>,
+    pub threshold: f32,
+}
+ros_type!(LabelInfo, "vision_msgs/msg/LabelInfo");
+
 // --- definitions ------------------------------------------------------------------------------
 
 /// `.msg` texts, fully qualified field types, in the order of the structs above.
@@ -487,6 +524,26 @@ const DEFINITIONS: &[(&str, &str)] = &[
         "vision_msgs/Detection2DArray",
         "std_msgs/Header header\nvision_msgs/Detection2D[] detections\n",
     ),
+    (
+        "vision_msgs/BoundingBox3D",
+        "geometry_msgs/Pose center\ngeometry_msgs/Vector3 size\n",
+    ),
+    (
+        "vision_msgs/Detection3D",
+        "std_msgs/Header header\nvision_msgs/ObjectHypothesisWithPose[] results\nvision_msgs/BoundingBox3D bbox\nstring id\n",
+    ),
+    (
+        "vision_msgs/Detection3DArray",
+        "std_msgs/Header header\nvision_msgs/Detection3D[] detections\n",
+    ),
+    (
+        "vision_msgs/VisionClass",
+        "uint16 class_id\nstring class_name\n",
+    ),
+    (
+        "vision_msgs/LabelInfo",
+        "std_msgs/Header header\nvision_msgs/VisionClass[] class_map\nfloat32 threshold\n",
+    ),
 ];
 
 /// `pkg/msg/Type` → `pkg/Type`.
@@ -549,6 +606,8 @@ pub const KNOWN_TYPES: &[&str] = &[
     Path::TYPE,
     TfMessage::TYPE,
     Detection2DArray::TYPE,
+    Detection3DArray::TYPE,
+    LabelInfo::TYPE,
 ];
 
 #[cfg(test)]

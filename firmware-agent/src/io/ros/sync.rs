@@ -10,15 +10,27 @@
 //! - A pose that jumps farther than the robot could move is kept (localisation said so) but
 //!   reported, so the caller can re-plan.
 //!
-//! Every drop is counted in [`IngestStats`]; every rejection is an [`IngestError`] naming the topic.
+//! - Detections (`Detection2DArray`, or `Detection3DArray` with the object's measured depth) have
+//!   their class ids resolved through the detector's `LabelInfo` or the robot file's class table
+//!   ([`super::classes`]); boxes are scaled from `ros.detections_image` to the depth image and
+//!   clipped. A box wholly outside the image, a NaN score or box, a score under the threshold, an
+//!   unknown class id: that detection is dropped and counted; a NaN or non-positive measured depth
+//!   is left out (the box's own depth statistic is used) and counted. Semantics that no depth
+//!   frame claims (stamped far from every one) are dropped and counted.
+//!
+//! Every drop is counted in [`IngestStats`] (and the first of each kind logged with its topic);
+//! every rejection is an [`IngestError`] naming the topic.
 
+use super::classes::{ClassTable, Resolved};
 use super::decode::{decode, IngestError};
 use super::topics::{Input, TopicMap};
-use crate::config::{AgentConfig, SemanticsSource};
+use crate::config::{AgentConfig, Box3d, SemanticsSource};
 use crate::frame::{DepthView, Detection, Frame, Semantics};
 use crate::geom::Pose2;
-use crate::io::ros::msgs::{Detection2DArray, Image};
-use std::collections::VecDeque;
+use crate::io::ros::msgs::{
+    Detection2DArray, Detection3DArray, Image, LabelInfo, ObjectHypothesisWithPose,
+};
+use std::collections::{HashMap, VecDeque};
 
 /// Every pixel of `img` (rows `step` bytes apart, `N` bytes per pixel) through `f`.
 fn pixels<T, const N: usize>(img: &Image, step: usize, f: impl Fn(&[u8; N]) -> T) -> Vec<T> {
@@ -118,6 +130,26 @@ pub struct IngestStats {
     pub poses_duplicate: u64,
     pub pose_jumps: u64,
     pub rejected: u64,
+    /// Detections kept (after every check below).
+    pub detections: u64,
+    /// Box wholly outside the image, or a NaN / infinite box or score.
+    pub detections_bad: u64,
+    /// Score under `ros.labels.min_score` or the LabelInfo's threshold.
+    pub detections_low_score: u64,
+    /// A numbered class id that neither the LabelInfo nor the class table holds.
+    pub detections_unknown_class: u64,
+    /// A class the table ignores (a network's background) or an empty name.
+    pub detections_ignored: u64,
+    /// More detections in one message than the map's object arena holds.
+    pub detections_over_capacity: u64,
+    /// A metric 3D box not in an optical frame, or wholly behind the camera.
+    pub detections_wrong_frame: u64,
+    /// A measured depth that is NaN or not positive (left out; the box's depth statistic is used).
+    pub detection_depths_invalid: u64,
+    /// Semantics that no depth frame of their stamp claimed.
+    pub semantics_unmatched: u64,
+    /// LabelInfo messages that changed the class table.
+    pub label_info_updates: u64,
 }
 
 /// Pose samples kept for interpolation.
@@ -126,6 +158,24 @@ const POSE_HISTORY: usize = 256;
 const POSE_TOLERANCE_S: f64 = 0.1;
 /// Semantics match a depth frame when their stamps differ by at most this.
 const STAMP_MATCH_S: f64 = 1e-3;
+/// Semantics messages held while waiting for their depth frame.
+const SEM_QUEUE: usize = 4;
+
+/// The camera's pinhole intrinsics (CameraInfo's `K` once one arrives).
+#[derive(Debug, Clone, Copy)]
+struct Pinhole {
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+}
+
+/// The detector's class table from a `LabelInfo`: id → name, and its score threshold.
+#[derive(Debug, Clone, PartialEq)]
+struct LabelInfoTable {
+    names: HashMap<u16, String>,
+    threshold: f32,
+}
 
 pub struct Ingest {
     width: u32,
@@ -143,6 +193,16 @@ pub struct Ingest {
     sem: VecDeque<(f64, SemBuf)>,
     label_names: Vec<String>,
     last_frame: f64,
+    classes: ClassTable,
+    min_score: f32,
+    label_info: Option<LabelInfoTable>,
+    box3d: Box3d,
+    /// Detection pixel coordinates → depth pixels.
+    det_scale: [f64; 2],
+    pinhole: Pinhole,
+    max_detections: usize,
+    /// Kinds of drop already logged (bit per kind), so each is logged once with its topic.
+    warned: u32,
     pub stats: IngestStats,
 }
 
@@ -163,6 +223,25 @@ impl Ingest {
             sem: VecDeque::new(),
             label_names: Vec::new(),
             last_frame: f64::NEG_INFINITY,
+            classes: cfg.ros.labels.table.clone(),
+            min_score: cfg.ros.labels.min_score,
+            label_info: None,
+            box3d: cfg.ros.detections_3d_box,
+            det_scale: match cfg.ros.detections_image {
+                Some([w, h]) => [
+                    cfg.camera.width as f64 / w as f64,
+                    cfg.camera.height as f64 / h as f64,
+                ],
+                None => [1.0, 1.0],
+            },
+            pinhole: Pinhole {
+                fx: cfg.camera.fx as f64,
+                fy: cfg.camera.fy as f64,
+                cx: cfg.camera.cx as f64,
+                cy: cfg.camera.cy as f64,
+            },
+            max_detections: cfg.arena.max_objects,
+            warned: 0,
             stats: IngestStats::default(),
         }
     }
@@ -216,6 +295,18 @@ impl Ingest {
             Input::CameraInfo(ci) => {
                 self.check_size(topic, ci.width, ci.height, "the configured camera")?;
                 self.camera_info = Some((ci.width, ci.height));
+                let k = ci.k;
+                if [k[0], k[4], k[2], k[5]].iter().all(|v| v.is_finite())
+                    && k[0] > 0.0
+                    && k[4] > 0.0
+                {
+                    self.pinhole = Pinhole {
+                        fx: k[0],
+                        fy: k[4],
+                        cx: k[2],
+                        cy: k[5],
+                    };
+                }
             }
             Input::Odom(o) => {
                 let p = &o.pose.pose;
@@ -288,9 +379,15 @@ impl Ingest {
             }
             Input::Detections(d) => {
                 let t = d.header.stamp.secs();
-                let dets = self.detections(&d);
+                let dets = self.detections_2d(topic, &d);
                 self.semantic(t, SemBuf::Detections(dets), out);
             }
+            Input::Detections3d(d) => {
+                let t = d.header.stamp.secs();
+                let dets = self.detections_3d(topic, &d);
+                self.semantic(t, SemBuf::Detections(dets), out);
+            }
+            Input::LabelInfo(info) => self.label_info(topic, &info),
         }
         Ok(())
     }
@@ -310,8 +407,9 @@ impl Ingest {
             }
         }
         // Semantics ahead of their depth frame wait (a few, newest kept).
-        if self.sem.len() >= 4 {
+        if self.sem.len() >= SEM_QUEUE {
             self.sem.pop_front();
+            self.stats.semantics_unmatched += 1;
         }
         self.sem.push_back((t, s));
         self.flush_stale(t, out);
@@ -552,27 +650,244 @@ impl Ingest {
         Ok(px.into_iter().flatten().collect())
     }
 
-    /// Each detection's box (pixels, centre and size) becomes a full-box mask.
-    fn detections(&self, d: &Detection2DArray) -> Vec<OwnedDetection> {
-        d.detections
-            .iter()
-            .filter_map(|det| {
-                let best = det
-                    .results
-                    .iter()
-                    .max_by(|a, b| a.hypothesis.score.total_cmp(&b.hypothesis.score))?;
-                let b = &det.bbox;
-                OwnedDetection::from_box(
-                    &best.hypothesis.class_id,
-                    best.hypothesis.score as f32,
-                    [b.center.position.x, b.center.position.y],
-                    [b.size_x, b.size_y],
-                    self.width as usize,
-                    self.height as usize,
-                )
-            })
-            .collect()
+    /// Logs the first drop of kind `bit` (one line per kind and run, naming the topic).
+    fn warn_once(&mut self, bit: u32, topic: &str, what: &str) {
+        if self.warned & (1 << bit) == 0 {
+            self.warned |= 1 << bit;
+            tracing::warn!("topic {topic}: {what} (counted in the ingest summary; logged once)");
+        }
     }
+
+    /// A new class table from the detector; one with no usable entry is ignored.
+    fn label_info(&mut self, topic: &str, info: &LabelInfo) {
+        let names: HashMap<u16, String> = info
+            .class_map
+            .iter()
+            .take(super::classes::MAX_CLASSES)
+            .map(|c| (c.class_id, super::classes::normalise(&c.class_name)))
+            .collect();
+        let threshold = if info.threshold.is_finite() {
+            info.threshold.clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let table = LabelInfoTable { names, threshold };
+        if self.label_info.as_ref() == Some(&table) {
+            return;
+        }
+        if self.label_info.is_some() {
+            tracing::info!(
+                "topic {topic}: the detector's class table changed ({} classes, threshold {})",
+                table.names.len(),
+                table.threshold
+            );
+        }
+        self.stats.label_info_updates += 1;
+        self.label_info = Some(table);
+    }
+
+    /// The label of the best finite-scored hypothesis, or `None` (counted) when there is none,
+    /// it scores under the threshold or its class is unknown or ignored.
+    fn hypothesis<'r>(
+        &mut self,
+        topic: &str,
+        results: &'r [ObjectHypothesisWithPose],
+    ) -> Option<(String, f32, &'r ObjectHypothesisWithPose)> {
+        let Some(best) = results
+            .iter()
+            .filter(|r| r.hypothesis.score.is_finite())
+            .max_by(|a, b| a.hypothesis.score.total_cmp(&b.hypothesis.score))
+        else {
+            self.stats.detections_bad += 1;
+            self.warn_once(0, topic, "a detection with no finite-scored hypothesis");
+            return None;
+        };
+        let score = best.hypothesis.score as f32;
+        let threshold = self
+            .label_info
+            .as_ref()
+            .map_or(self.min_score, |i| i.threshold.max(self.min_score));
+        if score < threshold {
+            self.stats.detections_low_score += 1;
+            return None;
+        }
+        let mut scratch = String::new();
+        let label = match self.classes.resolve(
+            &best.hypothesis.class_id,
+            self.label_info.as_ref().map(|i| &i.names),
+            &mut scratch,
+        ) {
+            Resolved::Label(l) => l.to_string(),
+            Resolved::UnknownId => {
+                self.stats.detections_unknown_class += 1;
+                let what = format!(
+                    "class id {:?} is in no class table (LabelInfo or ros.labels.classes)",
+                    best.hypothesis
+                        .class_id
+                        .chars()
+                        .take(32)
+                        .collect::<String>()
+                );
+                self.warn_once(1, topic, &what);
+                return None;
+            }
+            Resolved::Ignored => {
+                self.stats.detections_ignored += 1;
+                return None;
+            }
+        };
+        Some((label, score, best))
+    }
+
+    /// A pixel box (detection image coordinates) on the depth image; counted when unusable.
+    fn image_box(
+        &mut self,
+        topic: &str,
+        label: &str,
+        score: f32,
+        center: [f64; 2],
+        size: [f64; 2],
+    ) -> Option<OwnedDetection> {
+        let [sx, sy] = self.det_scale;
+        let d = OwnedDetection::from_box(
+            label,
+            score,
+            [center[0] * sx, center[1] * sy],
+            [size[0] * sx, size[1] * sy],
+            self.width as usize,
+            self.height as usize,
+        );
+        if d.is_none() {
+            self.stats.detections_bad += 1;
+            self.warn_once(2, topic, "a detection box outside the image or not finite");
+        }
+        d
+    }
+
+    /// Keeps at most the object arena's worth of detections (the first ones), counting the rest.
+    fn capacity<T>(&mut self, topic: &str, all: &[T]) -> usize {
+        if all.len() > self.max_detections {
+            self.stats.detections_over_capacity += (all.len() - self.max_detections) as u64;
+            self.warn_once(
+                3,
+                topic,
+                "more detections in one message than arena.max_objects",
+            );
+        }
+        all.len().min(self.max_detections)
+    }
+
+    fn kept(&mut self, dets: Vec<OwnedDetection>) -> Vec<OwnedDetection> {
+        self.stats.detections += dets.len() as u64;
+        dets
+    }
+
+    /// `vision_msgs/Detection2DArray`: each detection's box (pixels, centre and size).
+    fn detections_2d(&mut self, topic: &str, d: &Detection2DArray) -> Vec<OwnedDetection> {
+        let n = self.capacity(topic, &d.detections);
+        let mut out = Vec::with_capacity(n);
+        for det in &d.detections[..n] {
+            let Some((label, score, _)) = self.hypothesis(topic, &det.results) else {
+                continue;
+            };
+            let b = &det.bbox;
+            let center = [b.center.position.x, b.center.position.y];
+            out.extend(self.image_box(topic, &label, score, center, [b.size_x, b.size_y]));
+        }
+        self.kept(out)
+    }
+
+    /// `vision_msgs/Detection3DArray`, its boxes as [`Box3d`] says, with the measured depth.
+    fn detections_3d(&mut self, topic: &str, d: &Detection3DArray) -> Vec<OwnedDetection> {
+        let n = self.capacity(topic, &d.detections);
+        let mut out = Vec::with_capacity(n);
+        let optical = d.header.frame_id.ends_with("optical_frame");
+        for det in &d.detections[..n] {
+            let Some((label, score, best)) = self.hypothesis(topic, &det.results) else {
+                continue;
+            };
+            let (center, size, z) = match self.box3d {
+                Box3d::ImagePixels => {
+                    let b = &det.bbox;
+                    let p = best.pose.pose.position;
+                    (
+                        [b.center.position.x, b.center.position.y],
+                        [b.size.x, b.size.y],
+                        p.z,
+                    )
+                }
+                Box3d::OpticalMetres => {
+                    let projected = optical.then(|| project_box(&self.pinhole, det)).flatten();
+                    let Some((center, size)) = projected else {
+                        self.stats.detections_wrong_frame += 1;
+                        let what = format!(
+                            "a metric 3D box in frame {:?} (not an optical frame) or behind the camera",
+                            d.header.frame_id.chars().take(64).collect::<String>()
+                        );
+                        self.warn_once(4, topic, &what);
+                        continue;
+                    };
+                    (center, size, det.bbox.center.position.z)
+                }
+            };
+            let Some(b) = self.image_box(topic, &label, score, center, size) else {
+                continue;
+            };
+            let b = b.with_depth(z);
+            if b.depth_m.is_none() {
+                self.stats.detection_depths_invalid += 1;
+            }
+            out.push(b);
+        }
+        self.kept(out)
+    }
+}
+
+/// The image box (centre, size; pixels) of a metric box in the optical frame: the bounds of its
+/// corners' projections, the corners in front of the camera (z ≥ 5 cm) only; `None` when none
+/// is, or a value is not finite.
+fn project_box(
+    k: &Pinhole,
+    det: &crate::io::ros::msgs::Detection3D,
+) -> Option<([f64; 2], [f64; 2])> {
+    let b = &det.bbox;
+    let (c, s) = (b.center.position, b.size);
+    let q = b.center.orientation;
+    if ![c.x, c.y, c.z, s.x, s.y, s.z].iter().all(|v| v.is_finite()) || !q.is_finite() {
+        return None;
+    }
+    // Rotation of the quaternion (normalised; zero quaternion: identity).
+    let n = (q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w).sqrt();
+    let (x, y, z, w) = if n > 0.0 {
+        (q.x / n, q.y / n, q.z / n, q.w / n)
+    } else {
+        (0.0, 0.0, 0.0, 1.0)
+    };
+    let rot = |v: [f64; 3]| {
+        [
+            (1.0 - 2.0 * (y * y + z * z)) * v[0]
+                + 2.0 * (x * y - z * w) * v[1]
+                + 2.0 * (x * z + y * w) * v[2],
+            2.0 * (x * y + z * w) * v[0]
+                + (1.0 - 2.0 * (x * x + z * z)) * v[1]
+                + 2.0 * (y * z - x * w) * v[2],
+            2.0 * (x * z - y * w) * v[0]
+                + 2.0 * (y * z + x * w) * v[1]
+                + (1.0 - 2.0 * (x * x + y * y)) * v[2],
+        ]
+    };
+    let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for corner in 0..8 {
+        let sign = |bit: usize| if corner & bit != 0 { 0.5 } else { -0.5 };
+        let r = rot([s.x * sign(1), s.y * sign(2), s.z * sign(4)]);
+        let p = [c.x + r[0], c.y + r[1], c.z + r[2]];
+        if p[2] < 0.05 {
+            continue;
+        }
+        let (u, v) = (k.fx * p[0] / p[2] + k.cx, k.fy * p[1] / p[2] + k.cy);
+        (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
+    }
+    (u1 >= u0).then(|| ([(u0 + u1) / 2.0, (v0 + v1) / 2.0], [u1 - u0, v1 - v0]))
 }
 
 #[cfg(test)]
@@ -702,5 +1017,115 @@ mod tests {
         assert_eq!(got.len(), 1, "the held frame is released");
         assert!(got[0].labels.is_none());
         assert_eq!(ing.stats.frames_without_semantics, 1);
+    }
+
+    fn hyp(class_id: &str, score: f64, z: f64) -> ObjectHypothesisWithPose {
+        let mut h = ObjectHypothesisWithPose::default();
+        h.hypothesis.class_id = class_id.into();
+        h.hypothesis.score = score;
+        h.pose.pose.position.z = z;
+        h
+    }
+
+    /// A 100 x 80 camera (fx = fy = 50, centre (50, 40)) with detections on `semantics`.
+    fn det_cfg(semantics: SemanticsSource) -> AgentConfig {
+        let mut c = AgentConfig::embedded();
+        (c.camera.width, c.camera.height) = (100, 80);
+        (c.camera.fx, c.camera.fy, c.camera.cx, c.camera.cy) = (50.0, 50.0, 50.0, 40.0);
+        c.ros.semantics = semantics;
+        c
+    }
+
+    /// depthai-ros boxes are in the NN input's pixels (scaled to the depth image) with the
+    /// object's depth from the hypothesis; a metric box in the optical frame is projected.
+    #[test]
+    fn detection_3d_boxes_in_pixels_or_metres() {
+        use crate::io::ros::msgs::{Detection3D, Detection3DArray};
+        let mut c = det_cfg(SemanticsSource::Detections3d);
+        c.ros.detections_image = Some([200, 200]);
+        let mut ing = Ingest::new(&c);
+        let mut d = Detection3D::default();
+        d.results.push(hyp("56", 0.8, 2.5));
+        d.bbox.center.position.x = 100.0;
+        d.bbox.center.position.y = 100.0;
+        d.bbox.size.x = 40.0;
+        d.bbox.size.y = 20.0;
+        let a = Detection3DArray {
+            header: Header::new(1.0, "oakd_rgb_camera_optical_frame"),
+            detections: vec![d.clone()],
+        };
+        let got = ing.detections_3d("/det", &a);
+        assert_eq!(got.len(), 1);
+        assert_eq!(got[0].label, "chair");
+        // x by 100/200, y by 80/200: centre (50, 40), size 20 x 8.
+        assert_eq!(got[0].bbox, [40, 36, 60, 44]);
+        assert_eq!(got[0].depth_m, Some(2.5));
+
+        c.ros.detections_3d_box = Box3d::OpticalMetres;
+        c.ros.detections_image = None;
+        let mut ing = Ingest::new(&c);
+        let mut m = Detection3D::default();
+        m.results.push(hyp("couch", 0.9, 0.0));
+        // A 1 m cube 2 m ahead, centred: its near face spans ±0.5 m at 1.5 m → ±16.7 px.
+        m.bbox.center.position.z = 2.0;
+        m.bbox.size.x = 1.0;
+        m.bbox.size.y = 1.0;
+        m.bbox.size.z = 1.0;
+        let mut a = Detection3DArray {
+            header: Header::new(1.0, "camera_optical_frame"),
+            detections: vec![m],
+        };
+        let got = ing.detections_3d("/det", &a);
+        assert_eq!(got[0].label, "sofa");
+        assert_eq!(got[0].bbox, [33, 23, 67, 57]);
+        assert_eq!(got[0].depth_m, Some(2.0));
+        // Not an optical frame, or behind the camera: dropped and counted.
+        a.header.frame_id = "base_link".into();
+        assert!(ing.detections_3d("/det", &a).is_empty());
+        a.header.frame_id = "camera_optical_frame".into();
+        a.detections[0].bbox.center.position.z = -3.0;
+        assert!(ing.detections_3d("/det", &a).is_empty());
+        assert_eq!(ing.stats.detections_wrong_frame, 2);
+    }
+
+    /// Semantics no depth frame claims are counted when they leave the queue; a threshold drops
+    /// low scores; a message with more boxes than the object arena keeps the arena's worth.
+    #[test]
+    fn unmatched_low_scored_and_excess_detections_are_counted() {
+        use crate::io::ros::msgs::{Detection2D, Detection2DArray};
+        let mut c = det_cfg(SemanticsSource::Detections);
+        c.ros.labels.min_score = 0.5;
+        c.arena.max_objects = 3;
+        let topic = c.ros.resolve(&c.ros.topics.detections);
+        let mut ing = Ingest::new(&c);
+        let box_of = |score: f64| {
+            let mut d = Detection2D::default();
+            d.results.push(hyp("chair", score, 0.0));
+            d.bbox.center.position.x = 10.0;
+            d.bbox.center.position.y = 10.0;
+            (d.bbox.size_x, d.bbox.size_y) = (4.0, 4.0);
+            d
+        };
+        for k in 0..(SEM_QUEUE + 2) {
+            let a = Detection2DArray {
+                header: Header::new(1.0 + k as f64, "cam"),
+                detections: vec![
+                    box_of(0.9),
+                    box_of(0.2),
+                    box_of(0.9),
+                    box_of(0.9),
+                    box_of(0.9),
+                ],
+            };
+            ing.push(&topic, Input::Detections(a)).unwrap();
+        }
+        assert_eq!(ing.stats.semantics_unmatched, 2);
+        // 5 boxes, 3 looked at (arena), 1 of them under the threshold.
+        assert_eq!(
+            ing.stats.detections_over_capacity,
+            2 * (SEM_QUEUE as u64 + 2)
+        );
+        assert_eq!(ing.stats.detections_low_score, SEM_QUEUE as u64 + 2);
+        assert_eq!(ing.stats.detections, 2 * (SEM_QUEUE as u64 + 2));
     }
 }

@@ -2,7 +2,8 @@
 
 use crate::config::{RosConfig, SemanticsSource};
 use crate::io::ros::msgs::{
-    CameraInfo, Detection2DArray, Image, Odometry, RosMessage, StringMsg, TfMessage,
+    CameraInfo, Detection2DArray, Detection3DArray, Image, LabelInfo, Odometry, RosMessage,
+    StringMsg, TfMessage,
 };
 
 /// What a subscribed topic carries.
@@ -16,6 +17,8 @@ pub enum InputKind {
     Tf,
     TfStatic,
     Detections,
+    Detections3d,
+    LabelInfo,
     Labels,
     LabelNames,
     Instruction,
@@ -30,6 +33,8 @@ impl InputKind {
             InputKind::Odom => Odometry::TYPE,
             InputKind::Tf | InputKind::TfStatic => TfMessage::TYPE,
             InputKind::Detections => Detection2DArray::TYPE,
+            InputKind::Detections3d => Detection3DArray::TYPE,
+            InputKind::LabelInfo => LabelInfo::TYPE,
             InputKind::LabelNames | InputKind::Instruction => StringMsg::TYPE,
         }
     }
@@ -74,7 +79,12 @@ impl TopicMap {
                 entries.push((ros.resolve(&t.label_names), InputKind::LabelNames));
             }
             SemanticsSource::Detections => {
-                entries.push((ros.resolve(&t.detections), InputKind::Detections))
+                entries.push((ros.resolve(&t.detections), InputKind::Detections));
+                entries.push((ros.resolve(&t.label_info), InputKind::LabelInfo));
+            }
+            SemanticsSource::Detections3d => {
+                entries.push((ros.resolve(&t.detections), InputKind::Detections3d));
+                entries.push((ros.resolve(&t.label_info), InputKind::LabelInfo));
             }
             SemanticsSource::None => {}
         }
@@ -112,6 +122,8 @@ pub enum Input {
     Tf(TfMessage),
     TfStatic(TfMessage),
     Detections(Detection2DArray),
+    Detections3d(Detection3DArray),
+    LabelInfo(LabelInfo),
     Labels(Image),
     LabelNames(StringMsg),
     Instruction(StringMsg),

@@ -179,6 +179,8 @@ enum Sub {
     Odom(String, Subscription<Odometry>),
     Tf(InputKind, String, Subscription<TfMessage>),
     Dets(String, Subscription<Detection2DArray>),
+    Dets3d(String, Subscription<Detection3DArray>),
+    Classes(String, Subscription<LabelInfo>),
     Text(InputKind, String, Subscription<StringMsg>),
 }
 
@@ -194,6 +196,8 @@ impl Sub {
             InputKind::Tf => Sub::Tf(kind, t, subscribe(node, topic, sensor_qos())?),
             InputKind::TfStatic => Sub::Tf(kind, t, subscribe(node, topic, latched_qos())?),
             InputKind::Detections => Sub::Dets(t, subscribe(node, topic, sensor_qos())?),
+            InputKind::Detections3d => Sub::Dets3d(t, subscribe(node, topic, sensor_qos())?),
+            InputKind::LabelInfo => Sub::Classes(t, subscribe(node, topic, latched_qos())?),
             InputKind::LabelNames | InputKind::Instruction => {
                 Sub::Text(kind, t, subscribe(node, topic, latched_qos())?)
             }
@@ -232,6 +236,8 @@ impl Sub {
                 _ => Input::TfStatic(m),
             }),
             Sub::Dets(t, s) => take(s, t, out, Input::Detections),
+            Sub::Dets3d(t, s) => take(s, t, out, Input::Detections3d),
+            Sub::Classes(t, s) => take(s, t, out, Input::LabelInfo),
             Sub::Text(k, t, s) => take(s, t, out, |m| match k {
                 InputKind::Instruction => Input::Instruction(m),
                 _ => Input::LabelNames(m),
@@ -249,6 +255,8 @@ fn record_input(w: &mut BagWriter, topic: &str, input: &Input, t: f64) -> Result
         Input::Odom(m) => w.write(topic, ns, m),
         Input::Tf(m) | Input::TfStatic(m) => w.write(topic, ns, m),
         Input::Detections(m) => w.write(topic, ns, m),
+        Input::Detections3d(m) => w.write(topic, ns, m),
+        Input::LabelInfo(m) => w.write(topic, ns, m),
         Input::LabelNames(m) | Input::Instruction(m) => w.write(topic, ns, m),
     }
 }

@@ -1,7 +1,15 @@
 //! Simulated episodes exported as the MCAP a TurtleBot 4 would record (`sim run --record`), on the
 //! topics of the robot file: the instruction, `CameraInfo`, RGB (`rgb8`), depth (`16UC1` mm, as the
-//! OAK-D publishes it), the instance label image (`mono16`) with its label list, odometry, TF
+//! OAK-D publishes it), the semantics the robot file's `[ros] semantics` names, odometry, TF
 //! (`odom → base_link` and the static camera mount), and the policy's `cmd_vel`.
+//!
+//! Semantics: `labels` writes the instance label image (`mono16`) with its label list;
+//! `detections` a `Detection2DArray` with class names; `detections_3d` a `Detection3DArray` laid out
+//! as depthai-ros's spatial detections (the OAK-D's on-camera YOLO): class ids through the robot
+//! file's class table (`[ros.labels] classes`, COCO by default; an object no class of the table is
+//! goes unseen, as on the robot), pixel boxes, and the object's position in the optical frame
+//! from the mean depth of the box's central half (depthai's `bbox_scale_factor` 0.5). Boxes come
+//! from the simulator's detector when the run uses it, else from the true instances.
 //!
 //! Frames are written on the simulator's camera ticks (`[camera] rate_hz` on the continuous
 //! robot, every action on the discrete one); odometry and TF every step.
@@ -10,7 +18,7 @@
 //! The messages go to a [`MessageSink`]: an MCAP file, or DDS publishers (`sim serve`, where the
 //! simulator is the robot a ROS 2 node drives).
 
-use crate::config::{AgentConfig, RosConfig};
+use crate::config::{AgentConfig, RosConfig, SemanticsSource};
 use crate::io::mcap::bag::{BagError, BagWriter};
 use crate::io::ros::msgs::*;
 use instructnav_sim::policy::Command;
@@ -50,7 +58,9 @@ pub struct SimRecorder<'a, S: MessageSink = BagWriter> {
     ros: RosConfig,
     agent: AgentConfig,
     sim: &'a SimConfig,
+    /// The label image's label list, as JSON and as names.
     labels: String,
+    label_list: Vec<String>,
     pub rgb: bool,
     /// Also write the policy's commands on `cmd_vel` (a recording; not when serving over DDS,
     /// where the commands come from the node).
@@ -74,14 +84,18 @@ impl SimRecorder<'_, BagWriter> {
 
 impl<'a, S: MessageSink> SimRecorder<'a, S> {
     pub fn new(sink: S, agent: &AgentConfig, sim: &'a SimConfig, house: &House) -> Self {
-        let labels = serde_json::to_string(&instructnav_sim::render::instance_labels(house))
-            .expect("labels serialise");
+        let label_list: Vec<String> = instructnav_sim::render::instance_labels(house)
+            .iter()
+            .map(|l| l.to_string())
+            .collect();
+        let labels = serde_json::to_string(&label_list).expect("labels serialise");
         SimRecorder {
             sink,
             ros: agent.ros.clone(),
             agent: agent.clone(),
             sim,
             labels,
+            label_list,
             rgb: true,
             commands: true,
             step: 0,
@@ -105,13 +119,15 @@ impl<'a, S: MessageSink> SimRecorder<'a, S> {
                 data: ep.instruction.clone(),
             },
         )?;
-        self.sink.put(
-            &self.topic(&topics.label_names),
-            ns,
-            &StringMsg {
-                data: self.labels.clone(),
-            },
-        )?;
+        if self.ros.semantics == SemanticsSource::Labels {
+            self.sink.put(
+                &self.topic(&topics.label_names),
+                ns,
+                &StringMsg {
+                    data: self.labels.clone(),
+                },
+            )?;
+        }
         let e = &self.agent.camera.extrinsic;
         let mount = TransformStamped {
             header: Header::new(t, &self.ros.base_frame),
@@ -190,6 +206,130 @@ impl<'a, S: MessageSink> SimRecorder<'a, S> {
         self.sink.put(&self.topic(&topics.tf), ns(t), &tf)
     }
 
+    /// The frame's boxes: the detector's, else each visible instance's bounding box (score 1).
+    fn boxes(f: &SimFrame, labels: &[&str]) -> Vec<(String, f32, [u32; 4])> {
+        if let Some(d) = &f.detections {
+            return d
+                .iter()
+                .map(|b| (b.label.to_string(), b.score, b.bbox))
+                .collect();
+        }
+        let mut bb: Vec<Option<[u32; 4]>> = vec![None; labels.len() + 1];
+        for (i, &k) in f.instance.iter().enumerate() {
+            let (u, v) = ((i % f.width) as u32, (i / f.width) as u32);
+            if let Some(b) = bb.get_mut(k as usize).filter(|_| k > 0) {
+                *b = Some(match *b {
+                    None => [u, v, u + 1, v + 1],
+                    Some(b) => [b[0].min(u), b[1].min(v), b[2].max(u + 1), b[3].max(v + 1)],
+                });
+            }
+        }
+        bb.iter()
+            .enumerate()
+            .filter_map(|(k, b)| Some((labels[k.checked_sub(1)?].to_string(), 1.0, (*b)?)))
+            .collect()
+    }
+
+    fn write_semantics(&mut self, f: &SimFrame, t: f64, frame_id: &str) -> Result<(), S::Error> {
+        let topics = self.ros.topics.clone();
+        let n = ns(t);
+        let labels: Vec<&str> = self.label_list.iter().map(String::as_str).collect();
+        match self.ros.semantics {
+            SemanticsSource::None => Ok(()),
+            SemanticsSource::Labels => {
+                let data: Vec<u8> = f.instance.iter().flat_map(|k| k.to_le_bytes()).collect();
+                let img = Image {
+                    header: Header::new(t, frame_id),
+                    height: f.height as u32,
+                    width: f.width as u32,
+                    encoding: "mono16".into(),
+                    is_bigendian: 0,
+                    step: f.width as u32 * 2,
+                    data,
+                };
+                self.sink.put(&self.topic(&topics.labels), n, &img)
+            }
+            SemanticsSource::Detections => {
+                let detections = Self::boxes(f, &labels)
+                    .into_iter()
+                    .map(|(label, score, b)| Detection2D {
+                        header: Header::new(t, frame_id),
+                        results: vec![hypothesis(label, score, Point::default())],
+                        bbox: BoundingBox2D {
+                            center: Pose2D {
+                                position: Point2D {
+                                    x: (b[0] + b[2]) as f64 / 2.0,
+                                    y: (b[1] + b[3]) as f64 / 2.0,
+                                },
+                                theta: 0.0,
+                            },
+                            size_x: (b[2] - b[0]) as f64,
+                            size_y: (b[3] - b[1]) as f64,
+                        },
+                        id: String::new(),
+                    })
+                    .collect();
+                let m = Detection2DArray {
+                    header: Header::new(t, frame_id),
+                    detections,
+                };
+                self.sink.put(&self.topic(&topics.detections), n, &m)
+            }
+            SemanticsSource::Detections3d => {
+                let cam = &self.sim.camera;
+                let fl = cam.focal() as f64;
+                let (cx, cy) = (f.width as f64 / 2.0, f.height as f64 / 2.0);
+                let table = &self.ros.labels.table;
+                // Boxes in the detector's own image (`[ros] detections_image`: the NN input).
+                let [sx, sy] = match self.ros.detections_image {
+                    Some([dw, dh]) => [dw as f64 / f.width as f64, dh as f64 / f.height as f64],
+                    None => [1.0, 1.0],
+                };
+                let mut detections = Vec::new();
+                for (label, score, b) in Self::boxes(f, &labels) {
+                    let Some(id) = table.id_of(&label) else {
+                        continue;
+                    };
+                    let [u0, v0, u1, v1] = b.map(|x| x as f64);
+                    let (uc, vc) = ((u0 + u1) / 2.0, (v0 + v1) / 2.0);
+                    let z = central_depth(f, b);
+                    let position = Point {
+                        x: (uc - cx) * z / fl,
+                        y: (vc - cy) * z / fl,
+                        z,
+                    };
+                    let (uc, vc, u0, v0, u1, v1) =
+                        (uc * sx, vc * sy, u0 * sx, v0 * sy, u1 * sx, v1 * sy);
+                    detections.push(Detection3D {
+                        header: Header::new(t, frame_id),
+                        results: vec![hypothesis(id.to_string(), score, position)],
+                        bbox: BoundingBox3D {
+                            center: Pose {
+                                position: Point {
+                                    x: uc,
+                                    y: vc,
+                                    z: 0.0,
+                                },
+                                orientation: Quaternion::default(),
+                            },
+                            size: Vector3 {
+                                x: u1 - u0,
+                                y: v1 - v0,
+                                z: 0.01,
+                            },
+                        },
+                        id: String::new(),
+                    });
+                }
+                let m = Detection3DArray {
+                    header: Header::new(t, frame_id),
+                    detections,
+                };
+                self.sink.put(&self.topic(&topics.detections), n, &m)
+            }
+        }
+    }
+
     fn write_frame(&mut self, f: &SimFrame, t: f64) -> Result<(), S::Error> {
         let (w, h) = (f.width as u32, f.height as u32);
         let frame_id = "oakd_rgb_camera_optical_frame";
@@ -214,7 +354,6 @@ impl<'a, S: MessageSink> SimRecorder<'a, S> {
                 mm.to_le_bytes()
             })
             .collect();
-        let labels: Vec<u8> = f.instance.iter().flat_map(|k| k.to_le_bytes()).collect();
         let rgb = self.rgb.then(|| f.rgb.clone());
         let cam = &self.sim.camera;
         let fl = cam.focal() as f64;
@@ -237,10 +376,52 @@ impl<'a, S: MessageSink> SimRecorder<'a, S> {
             self.sink
                 .put(&self.topic(&topics.rgb), n, &image("rgb8", 3, rgb))?;
         }
-        self.sink
-            .put(&self.topic(&topics.labels), n, &image("mono16", 2, labels))?;
+        self.write_semantics(f, t, frame_id)?;
         self.sink
             .put(&self.topic(&topics.depth), n, &image("16UC1", 2, depth))
+    }
+}
+
+/// One hypothesis: class, score, and position (optical frame, metres; 0 when unmeasured).
+fn hypothesis(class_id: String, score: f32, position: Point) -> ObjectHypothesisWithPose {
+    ObjectHypothesisWithPose {
+        hypothesis: ObjectHypothesis {
+            class_id,
+            score: score as f64,
+        },
+        pose: PoseWithCovariance {
+            pose: Pose {
+                position,
+                orientation: Quaternion::default(),
+            },
+            covariance: Fixed::default(),
+        },
+    }
+}
+
+/// The mean valid depth (metres) of the central half of box `b` (depthai's spatial location
+/// ROI); 0 when it has none, as depthai reports it.
+fn central_depth(f: &SimFrame, b: [u32; 4]) -> f64 {
+    let (w, h) = (b[2] - b[0], b[3] - b[1]);
+    let (u0, v0) = (b[0] + w / 4, b[1] + h / 4);
+    let (u1, v1) = (
+        (u0 + w.div_ceil(2)).min(f.width as u32),
+        (v0 + h.div_ceil(2)).min(f.height as u32),
+    );
+    let (mut sum, mut n) = (0.0f64, 0u32);
+    for v in v0..v1 {
+        for u in u0..u1 {
+            let z = f.depth[v as usize * f.width + u as usize];
+            if z.is_finite() && z > 0.0 {
+                sum += z as f64;
+                n += 1;
+            }
+        }
+    }
+    if n == 0 {
+        0.0
+    } else {
+        sum / n as f64
     }
 }
 

@@ -49,7 +49,7 @@ impl DdsSink {
 
     fn latched(&self, topic: &str) -> bool {
         let t = &self.ros.topics;
-        [&t.instruction, &t.label_names, &t.tf_static]
+        [&t.instruction, &t.label_names, &t.label_info, &t.tf_static]
             .iter()
             .any(|n| self.ros.resolve(n) == topic)
     }
