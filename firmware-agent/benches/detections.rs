@@ -72,18 +72,21 @@ fn main() {
         "boxes", "CDR bytes", "decode+ingest", "observe", "observe/0", "ratio"
     );
     let mut agent = Agent::new(&cfg).unwrap();
-    let pose = Pose2::default();
-    let frame = |sem| Frame {
-        stamp: 0.0,
-        pose,
-        width: w,
-        height: h,
-        depth: DepthView::Metres(&depth),
-        rgb: None,
-        semantics: sem,
-    };
+    fn frame<'a>(w: usize, h: usize, depth: &'a [f32], semantics: Semantics<'a>) -> Frame<'a> {
+        Frame {
+            stamp: 0.0,
+            pose: Pose2::default(),
+            width: w,
+            height: h,
+            depth: DepthView::Metres(depth),
+            rgb: None,
+            semantics,
+        }
+    }
     let base = time(200, || {
-        agent.observe(&frame(Semantics::None)).unwrap();
+        agent
+            .observe(&frame(w, h, &depth, Semantics::None))
+            .unwrap();
     });
     for n in [1usize, 10, 50] {
         let bytes = cdr::encode(&message(n)).unwrap();
@@ -120,7 +123,9 @@ fn main() {
         assert_eq!(dets.len(), n, "every box reaches the frame");
         let views: Vec<_> = dets.iter().map(|d| d.view()).collect();
         let t_obs = time(200, || {
-            agent.observe(&frame(Semantics::Masks(&views))).unwrap();
+            agent
+                .observe(&frame(w, h, &depth, Semantics::Masks(&views)))
+                .unwrap();
         });
         println!(
             "{n:>6} {:>10} {t_ingest:>10.3} ms {t_obs:>9.3} ms {base:>9.3} ms {:>8.2}",

@@ -12,6 +12,8 @@
 pub mod cassette;
 pub mod chat;
 pub mod config;
+#[cfg(feature = "candle")]
+pub mod detect;
 pub mod embed;
 pub mod local;
 pub mod pool;

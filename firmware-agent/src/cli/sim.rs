@@ -794,6 +794,21 @@ pub fn sim_cmd(
                 sum["decisions"],
                 sum["fallbacks"]
             );
+            let d = &sum["doorways"];
+            if let Some(c) = d.get("counts") {
+                let pct = |v: &serde_json::Value| {
+                    v.as_f64().map_or("-".to_string(), |x| format!("{:.3}", x))
+                };
+                println!(
+                    "doorways from the map's geometry: precision {} ({} of {} found), recall {} ({} of {} doors the map shows)",
+                    pct(&d["precision"]),
+                    c["matched_found"],
+                    c["found"],
+                    pct(&d["recall"]),
+                    c["matched_true"],
+                    c["true_seen"]
+                );
+            }
             println!("wrote {0}/summary.json, {0}/decisions.jsonl, episodes/*.json, topdown/*.png, maps/", out.display());
         }
     }

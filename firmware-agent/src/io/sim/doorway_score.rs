@@ -3,7 +3,7 @@
 //!
 //! At an episode's end the doorway search runs on the agent's final map. A true door counts when
 //! the map could show it: the cells at its centre, `clearance_m` to both sides through it, and
-//! `min_width_m` beyond both of its edges along the wall are all seen. A found doorway and a
+//! `min_width_m` beyond both of its edges along the wall are all seen (within [`PROBE_M`]). A found doorway and a
 //! counted true door **match** when their centres are within [`MATCH_M`]. Precision = matched
 //! found / found; recall = matched true / counted true.
 
@@ -13,6 +13,8 @@ use instructnav_sim::house::{House, DOOR_WIDTH};
 
 /// Centres this close are the same door.
 pub const MATCH_M: f32 = 0.5;
+/// A probe point counts as seen when a cell this close to it is.
+pub const PROBE_M: f32 = 0.1;
 
 /// Counts of one episode (sums over a suite).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
@@ -45,10 +47,21 @@ pub fn score(map: &WorldMap, cfg: &DoorwayConfig, house: &House) -> DoorwayScore
     let mut finder = DoorwayFinder::new(cfg);
     finder.search(map);
     let found = finder.doorways();
+    // Seen within [`PROBE_M`]: a wall face seen head-on lands its points in the cells in front of
+    // the wall's centre line, not on it.
     let seen = |x: f32, y: f32| {
-        map.spec
-            .cell_of(x, y)
-            .is_some_and(|(r, c)| map.class(map.spec.index(r, c)) != CellClass::Unknown)
+        let k = (PROBE_M / map.spec.resolution).ceil() as isize;
+        (-k..=k).any(|dr| {
+            (-k..=k).any(|dc| {
+                let (x, y) = (
+                    x + dc as f32 * map.spec.resolution,
+                    y + dr as f32 * map.spec.resolution,
+                );
+                map.spec
+                    .cell_of(x, y)
+                    .is_some_and(|(r, c)| map.class(map.spec.index(r, c)) != CellClass::Unknown)
+            })
+        })
     };
     let along = DOOR_WIDTH / 2.0 + cfg.min_width_m;
     let doors: Vec<[f32; 2]> = house
