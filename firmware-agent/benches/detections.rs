@@ -110,8 +110,10 @@ fn main() {
             step: w as u32 * 4,
             data: depth.iter().flat_map(|z| z.to_le_bytes()).collect(),
         };
-        let mut odom = instructnav_agent::io::ros::msgs::Odometry::default();
-        odom.header = Header::new(1.0, "odom");
+        let odom = instructnav_agent::io::ros::msgs::Odometry {
+            header: Header::new(1.0, "odom"),
+            ..Default::default()
+        };
         let odom_topic = cfg.ros.resolve(&cfg.ros.topics.odom);
         let _ = one.push(&odom_topic, Input::Odom(odom));
         let depth_topic = cfg.ros.resolve(&cfg.ros.topics.depth);

@@ -90,6 +90,27 @@ enum Cmd {
         #[arg(long, default_value = "fused")]
         maps_which: String,
     },
+    /// Adds a CPU detector's boxes to a recording: every image on the robot file's rgb topic gets a
+    /// `vision_msgs/Detection2DArray` on its detections topic, same stamp (YOLOv8 on candle, for
+    /// robots whose camera runs no detector; replay the output with `semantics = "detections"`).
+    #[cfg(feature = "local-models")]
+    Detect {
+        input: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// YOLOv8 weights: an Ultralytics state_dict as safetensors (docs/deploy-turtlebot4.md).
+        #[arg(long)]
+        weights: PathBuf,
+        /// Network input side, a multiple of 32.
+        #[arg(long, default_value_t = 320)]
+        input_size: usize,
+        /// Minimum class score.
+        #[arg(long, default_value_t = 0.25)]
+        conf: f32,
+        /// Robot file: the rgb and detections topics.
+        #[arg(long)]
+        robot: Option<PathBuf>,
+    },
     /// Benchmarks: a plan of suites x planners x intuition x ablations x perception x seeds, run
     /// in parallel, sharded and restartable, and reported in the paper's table layouts.
     #[cfg(feature = "sim")]
@@ -263,6 +284,45 @@ fn run() -> Result<()> {
                 maps.as_deref(),
                 maps_which,
             )?;
+        }
+        #[cfg(feature = "local-models")]
+        Cmd::Detect {
+            input,
+            out,
+            weights,
+            input_size,
+            conf,
+            robot,
+        } => {
+            let cfg = load_config(&cli, robot.as_ref())?;
+            let det = instructnav_models::detect::YoloDetector::load(
+                &instructnav_models::detect::YoloConfig {
+                    weights: weights.clone(),
+                    input: *input_size,
+                    conf: *conf,
+                    ..Default::default()
+                },
+            )?;
+            let (rgb, dets) = (
+                cfg.ros.resolve(&cfg.ros.topics.rgb),
+                cfg.ros.resolve(&cfg.ros.topics.detections),
+            );
+            let bar = indicatif::ProgressBar::new_spinner();
+            let s =
+                instructnav_agent::io::detect::annotate(input, out, &rgb, &dets, &det, |i, m| {
+                    bar.set_message(format!("{i} images, {m} messages"));
+                    bar.tick();
+                })?;
+            bar.finish_and_clear();
+            println!(
+                "{}: {} images on {rgb} ({} skipped), {} detections on {dets} ({:.0} ms per image median); wrote {}",
+                input.display(),
+                s.images,
+                s.images_skipped,
+                s.detections,
+                s.ms_per_image_median,
+                out.display()
+            );
         }
         #[cfg(feature = "sim")]
         Cmd::Bench { what } => cli::bench::bench_cmd(what, || load_config(&cli, None))?,

@@ -120,9 +120,10 @@ fn replay_through_the_coco_table_finds_objects_by_household_names() {
     assert!(s.session.observe.objects_created > 0);
     let labels = observed(&out);
     assert!(!labels.is_empty(), "the prompts name observed objects");
-    // Only COCO classes can be seen, under the table's household names.
+    // Only COCO classes can be seen, under the table's household names (and the doorways the
+    // agent finds in its map's geometry).
     let table = &oakd_config(&oakd()).ros.labels.table;
-    for l in &labels {
+    for l in labels.iter().filter(|l| *l != "doorway") {
         assert!(table.id_of(l).is_some(), "{l} is not a COCO class's name");
     }
     assert!(
@@ -274,5 +275,84 @@ fn a_label_info_replaces_the_class_table_mid_run() {
         "{ing:?}"
     );
     let labels = observed(&dir.join("out.mcap"));
-    assert!(labels.iter().all(|l| l == "chair"), "{labels:?}");
+    assert!(
+        labels.iter().all(|l| l == "chair" || l == "doorway"),
+        "{labels:?}"
+    );
+    assert!(labels.iter().any(|l| l == "chair"), "{labels:?}");
+}
+
+/// A robot without an on-camera detector: the CPU detector (a tiny random YOLOv8 written here)
+/// adds a `Detection2DArray` to every RGB frame of a recording, and the replay under
+/// `semantics = "detections"` pairs every depth frame with them.
+#[test]
+fn the_cpu_detector_annotates_a_recording_that_then_replays_with_detections() {
+    use instructnav_agent::config::SemanticsSource;
+    use instructnav_agent::io::ros::msgs::Detection2DArray;
+    use instructnav_models::detect::yolo::{write_random_checkpoint, Scale};
+    use instructnav_models::detect::{YoloConfig, YoloDetector};
+    let dir = scratch("cpu-detector");
+    let weights = dir.join("tiny.safetensors");
+    let tiny = Scale {
+        ch: [4, 8, 16, 16, 32],
+        depth: [1, 1, 1, 1],
+    };
+    write_random_checkpoint(&weights, tiny, 80, 11).unwrap();
+    let det = YoloDetector::load(&YoloConfig {
+        weights,
+        input: 64,
+        conf: 0.3,
+        ..Default::default()
+    })
+    .unwrap();
+    let input = fixture("ddn-001-rgb.mcap");
+    let mut cfg = config_for(&input);
+    cfg.ros.semantics = SemanticsSource::Detections;
+    let (rgb, topic) = (
+        cfg.ros.resolve(&cfg.ros.topics.rgb),
+        cfg.ros.resolve(&cfg.ros.topics.detections),
+    );
+    let out = dir.join("annotated.mcap");
+    let s = instructnav_agent::io::detect::annotate(&input, &out, &rgb, &topic, &det, |_, _| {})
+        .unwrap();
+    assert!(s.images > 20 && s.images_skipped == 0, "{s:?}");
+    assert!(
+        s.detections > 0,
+        "random weights over 0.3 give boxes: {s:?}"
+    );
+    let (msgs, _) = read_all(&out);
+    let rgb_stamps: Vec<u64> = msgs
+        .iter()
+        .filter(|m| m.topic() == rgb)
+        .map(|m| m.log_time)
+        .collect();
+    let det_msgs: Vec<&BagMessage> = msgs.iter().filter(|m| m.topic() == topic).collect();
+    assert_eq!(
+        det_msgs.len(),
+        rgb_stamps.len(),
+        "one detections message per image"
+    );
+    let mut boxes = 0;
+    for (m, t) in det_msgs.iter().zip(&rgb_stamps) {
+        assert_eq!(m.log_time, *t);
+        let a: Detection2DArray = cdr::decode(&m.data).unwrap();
+        boxes += a.detections.len() as u64;
+    }
+    assert_eq!(boxes, s.detections);
+    // Replayed as a robot with `semantics = "detections"`: every frame has its semantics, and
+    // every box is accounted for (COCO ids of a model with 80 classes are all known).
+    let r = replay_with(
+        &cfg,
+        &out,
+        &dir.join("out.mcap"),
+        Box::new(instructnav_agent::dcon::planner::HeuristicPlanner::default()),
+    );
+    let ing = &r.session.ingest;
+    assert_eq!(ing.frames_without_semantics, 0, "{ing:?}");
+    assert_eq!(ing.detections_unknown_class, 0, "{ing:?}");
+    assert_eq!(
+        ing.detections + ing.detections_bad + ing.detections_over_capacity,
+        boxes,
+        "{ing:?}"
+    );
 }

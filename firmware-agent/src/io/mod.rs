@@ -1,7 +1,10 @@
 //! The edges, by concern: ROS 2 messages and ingest (`ros`), MCAP recording and replay (`mcap`),
 //! the ROS 2 node (`ros2`, feature `ros2`), the simulator adapter, policy and export (`sim`,
-//! feature `sim`), and one robot run over ROS inputs shared by replay and the node (`session`).
+//! feature `sim`), one robot run over ROS inputs shared by replay and the node (`session`), and
+//! the CPU detector as a source of detections (`detect`, feature `local-models`).
 
+#[cfg(feature = "local-models")]
+pub mod detect;
 pub mod mcap;
 pub mod ros;
 #[cfg(feature = "ros2")]
