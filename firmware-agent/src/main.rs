@@ -90,14 +90,19 @@ enum Cmd {
         #[arg(long, default_value = "fused")]
         maps_which: String,
     },
-    /// Adds a CPU detector's boxes to a recording: every image on the robot file's rgb topic gets a
-    /// `vision_msgs/Detection2DArray` on its detections topic, same stamp (YOLOv8 on candle, for
-    /// robots whose camera runs no detector; replay the output with `semantics = "detections"`).
+    /// The CPU detector (YOLOv8 on candle) for robots whose camera runs none: every image on the
+    /// robot file's rgb topic gets a `vision_msgs/Detection2DArray` on its detections topic, same
+    /// stamp; the agent reads them with `semantics = "detections"`. On a recording (INPUT --out
+    /// OUT: a copy with the detections added) or live over ROS 2 (`--live`, until Ctrl-C).
     #[cfg(feature = "local-models")]
     Detect {
-        input: PathBuf,
+        /// The recording to annotate (not with --live).
+        input: Option<PathBuf>,
         #[arg(long)]
-        out: PathBuf,
+        out: Option<PathBuf>,
+        /// Run as a ROS 2 node instead.
+        #[arg(long)]
+        live: bool,
         /// YOLOv8 weights: an Ultralytics state_dict as safetensors (docs/deploy-turtlebot4.md).
         #[arg(long)]
         weights: PathBuf,
@@ -289,6 +294,7 @@ fn run() -> Result<()> {
         Cmd::Detect {
             input,
             out,
+            live,
             weights,
             input_size,
             conf,
@@ -307,6 +313,27 @@ fn run() -> Result<()> {
                 cfg.ros.resolve(&cfg.ros.topics.rgb),
                 cfg.ros.resolve(&cfg.ros.topics.detections),
             );
+            if *live {
+                #[cfg(feature = "ros2")]
+                {
+                    use std::sync::atomic::{AtomicBool, Ordering};
+                    let stop = std::sync::Arc::new(AtomicBool::new(false));
+                    let s = stop.clone();
+                    ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))?;
+                    let ctx = instructnav_agent::io::ros2::context(&cfg)?;
+                    eprintln!("instructnav detect: {rgb} -> {dets} (Ctrl-C stops)");
+                    let s = instructnav_agent::io::ros2::detector::run_detector_node(
+                        &ctx, &cfg, &det, &stop,
+                    )?;
+                    println!("{}", serde_json::to_string(&s)?);
+                    return Ok(());
+                }
+                #[cfg(not(feature = "ros2"))]
+                anyhow::bail!("--live needs a build with ROS 2 (feature jazzy or humble)");
+            }
+            let (Some(input), Some(out)) = (input, out) else {
+                anyhow::bail!("give INPUT.mcap --out OUT.mcap, or --live");
+            };
             let bar = indicatif::ProgressBar::new_spinner();
             let s =
                 instructnav_agent::io::detect::annotate(input, out, &rgb, &dets, &det, |i, m| {

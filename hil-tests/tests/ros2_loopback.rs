@@ -457,3 +457,89 @@ fn a_cyclone_dds_peer_streams_sensors_and_reads_our_cmd_vel() {
     assert!(out["cmd_vel"].as_u64().unwrap() >= 100, "{out}");
     assert!(out["max_w"].as_f64().unwrap() > 0.3, "{out}");
 }
+
+/// The CPU detector node over DDS: a test node publishes RGB images (a fixture's frames, a tiny
+/// random YOLOv8 written here), the detector node answers each it gets with a
+/// `Detection2DArray` carrying that image's stamp.
+#[test]
+#[ignore = "DDS: run inside a loopback-only network namespace via scripts/dds-tests"]
+fn the_cpu_detector_node_answers_images_with_detections() {
+    use instructnav_agent::io::ros2::detector::run_detector_node;
+    use instructnav_models::detect::yolo::{write_random_checkpoint, Scale};
+    use instructnav_models::detect::{YoloConfig, YoloDetector};
+    require_loopback_namespace();
+    let dir = scratch("detector-node");
+    let weights = dir.join("tiny.safetensors");
+    let tiny = Scale {
+        ch: [4, 8, 16, 16, 32],
+        depth: [1, 1, 1, 1],
+    };
+    write_random_checkpoint(&weights, tiny, 80, 5).unwrap();
+    let input = fixture("ddn-001-rgb.mcap");
+    let mut cfg = config_for(&input);
+    cfg.ros.domain_id = 41;
+    cfg.ros.only_loopback = true;
+    let stop = Arc::new(AtomicBool::new(false));
+    let detector = {
+        let (cfg, stop) = (cfg.clone(), stop.clone());
+        std::thread::spawn(move || {
+            let det = YoloDetector::load(&YoloConfig {
+                weights,
+                input: 64,
+                conf: 0.3,
+                ..Default::default()
+            })
+            .unwrap();
+            let ctx = context(&cfg).unwrap();
+            run_detector_node(&ctx, &cfg, &det, &stop)
+        })
+    };
+    let r = &cfg.ros;
+    let ctx = context(&cfg).unwrap();
+    let mut n = node(&ctx, "/", "image_player").unwrap();
+    let rgb_topic = r.resolve(&r.topics.rgb);
+    let p = advertise::<Image>(&mut n, &rgb_topic, sensor_qos()).unwrap();
+    let sub = subscribe::<Detection2DArray>(&mut n, &r.resolve(&r.topics.detections), sensor_qos())
+        .unwrap();
+    let images: Vec<Image> = read_all(&input)
+        .0
+        .iter()
+        .filter(|m| m.topic() == rgb_topic)
+        .map(|m| instructnav_agent::io::ros::cdr::decode(&m.data).unwrap())
+        .collect();
+    assert!(images.len() > 10);
+    let mut sent = Vec::new();
+    let mut got = Vec::new();
+    let t_end = std::time::Instant::now() + Duration::from_secs(20);
+    let mut k = 0;
+    while std::time::Instant::now() < t_end && got.len() < 5 {
+        let mut img = images[k % images.len()].clone();
+        img.header = Header::new(now_s(), "oakd_rgb_camera_optical_frame");
+        sent.push(img.header.stamp);
+        p.publish(img).unwrap();
+        k += 1;
+        std::thread::sleep(Duration::from_millis(100));
+        while let Ok(Some((m, _))) = sub.take() {
+            got.push(m);
+        }
+    }
+    stop.store(true, Ordering::SeqCst);
+    let stats = detector.join().unwrap().unwrap();
+    assert!(
+        got.len() >= 5,
+        "{} detections messages for {} images; {stats:?}",
+        got.len(),
+        k
+    );
+    for m in &got {
+        assert!(
+            sent.contains(&m.header.stamp),
+            "a detections stamp no image had"
+        );
+        assert_eq!(m.header.frame_id, "oakd_rgb_camera_optical_frame");
+    }
+    assert!(
+        stats.images >= got.len() as u64 && stats.images_bad == 0,
+        "{stats:?}"
+    );
+}

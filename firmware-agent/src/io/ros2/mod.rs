@@ -1,6 +1,9 @@
-//! The ROS 2 node (`instructnav run`, feature `ros2`): the node and its threads (`node`), and the
-//! QoS of each kind of topic (`qos`).
+//! The ROS 2 node (`instructnav run`, feature `ros2`): the node and its threads (`node`), the
+//! QoS of each kind of topic (`qos`), and the CPU detector node (`detector`, `instructnav detect
+//! --live`, also feature `local-models`).
 
+#[cfg(feature = "local-models")]
+pub mod detector;
 mod node;
 mod qos;
 
