@@ -11,9 +11,9 @@
 //! 2. its width `(b − a + 1) · res` is in `[min_width_m, max_width_m]`;
 //! 3. the passage through it is open: every cell from `clearance_m` on one side of the line to
 //!    `clearance_m` on the other, through the gap's middle, is navigable;
-//! 4. it is a constriction: at `clearance_m` on at least one side, the free run through the
-//!    middle is wider than the gap by more than two jambs (a corridor of the same width is not
-//!    a door).
+//! 4. it is a constriction: at `clearance_m` on both sides, the free run through the middle is
+//!    wider than the gap by more than `widen_m` (a corridor of the same width is not a door, nor
+//!    a gap between furniture and a wall that opens on one side only).
 //!
 //! Candidates on consecutive lines whose gaps overlap by half are one doorway (a wall is a few
 //! cells thick); one spanning more than `max_depth_m` across the line is a narrow corridor and is
@@ -41,6 +41,9 @@ pub struct DoorwayConfig {
     pub jamb_m: f32,
     /// A gap running longer than this across the wall is a corridor.
     pub max_depth_m: f32,
+    /// At `clearance_m` on each side the free run through the gap's middle is wider than the
+    /// gap by more than this (open space on both sides, not a channel).
+    pub widen_m: f32,
     /// Search the map every this many observed frames.
     pub every_frames: u32,
 }
@@ -54,6 +57,7 @@ impl Default for DoorwayConfig {
             clearance_m: 0.4,
             jamb_m: 0.25,
             max_depth_m: 0.5,
+            widen_m: 0.1,
             every_frames: 10,
         }
     }
@@ -66,6 +70,7 @@ impl Params for DoorwayConfig {
         in_range("clearance_m", self.clearance_m, 0.0, 5.0)?;
         in_range("jamb_m", self.jamb_m, 0.0, 2.0)?;
         in_range("max_depth_m", self.max_depth_m, 0.0, 5.0)?;
+        in_range("widen_m", self.widen_m, 0.0, 5.0)?;
         count_in_range("every_frames", self.every_frames as usize, 1, 100_000)
     }
 }
@@ -209,6 +214,7 @@ impl DoorwayFinder {
             );
             let (jamb, clear) = (cells(self.cfg.jamb_m), cells(self.cfg.clearance_m));
             let depth = cells(self.cfg.max_depth_m).max(1);
+            let widen = cells(self.cfg.widen_m);
             for line in lines.clone() {
                 let mut pos = span.start;
                 while pos < span.end {
@@ -265,8 +271,8 @@ impl DoorwayFinder {
                     if !(-(clear as isize)..=clear as isize).all(|t| open(l + t)) {
                         continue;
                     }
-                    // 4. Wider on at least one side.
-                    let limit = width + 2 * jamb + 2;
+                    // 4. Wider than the gap on both sides.
+                    let limit = width + widen;
                     let wider = |l: usize| {
                         let mut n = 1;
                         let mut p = mid;
@@ -282,7 +288,7 @@ impl DoorwayFinder {
                         }
                         n > limit
                     };
-                    if !(wider(line - clear) || wider(line + clear)) {
+                    if !(wider(line - clear) && wider(line + clear)) {
                         continue;
                     }
                     self.stats.candidates += 1;
