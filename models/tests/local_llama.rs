@@ -142,6 +142,11 @@ fn write_tiny_llama(dir: &Path) -> PathBuf {
 
 /// The tiny Llama GGUF with its matrices stored as `dtype` (norms stay F32).
 fn write_tiny_llama_as(dir: &Path, dtype: GgmlDType) -> PathBuf {
+    write_tiny_llama_with(dir, dtype, None)
+}
+
+/// The same with `tokenizer.chat_template` set to `template`.
+fn write_tiny_llama_with(dir: &Path, dtype: GgmlDType, template: Option<&str>) -> PathBuf {
     let dev = Device::Cpu;
     let (tokens, merges, types) = vocab();
     let n_vocab = tokens.len();
@@ -204,6 +209,10 @@ fn write_tiny_llama_as(dir: &Path, dtype: GgmlDType) -> PathBuf {
         ("tokenizer.ggml.bos_token_id", V::U32((n_vocab - 5) as u32)),
         ("tokenizer.ggml.eos_token_id", V::U32((n_vocab - 4) as u32)),
     ];
+    let mut md = md;
+    if let Some(t) = template {
+        md.push(("tokenizer.chat_template", V::String(t.into())));
+    }
     let path = dir.join("tiny-llama.gguf");
     let mut f = std::fs::File::create(&path).unwrap();
     let md_refs: Vec<(&str, &V)> = md.iter().map(|(k, v)| (*k, v)).collect();
@@ -416,7 +425,7 @@ fn backend_gives_a_constrained_answer_with_the_llama3_template() {
             ..GenerateOptions::default()
         },
     };
-    let prompt = b.render(&req);
+    let prompt = b.render(&req).unwrap();
     assert!(
         prompt.starts_with(
             "<|start_header_id|>system<|end_header_id|>\n\nYou guide a robot.<|eot_id|>"
@@ -588,5 +597,70 @@ fn tiny_llava_checkpoint_loads_preprocesses_and_answers() {
         .unwrap()
         .to_string();
     assert!(e.contains("nope"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `template = "auto"` renders the GGUF's own `tokenizer.chat_template` (its leading BOS left to
+/// the tokenizer), falls back to the architecture's built-in when there is none; `gguf` without
+/// one, and a template that does not parse, are errors naming the file.
+#[test]
+fn the_gguf_chat_template_is_used_and_errors_name_the_file() {
+    let dir = tmp("llama-template");
+    // Llama 3's own template, as its tokenizer_config.json ships it.
+    let llama3 = "{% set loop_messages = messages %}{% for message in loop_messages %}{% set content = '<|start_header_id|>' + message['role'] + '<|end_header_id|>\n\n'+ message['content'] | trim + '<|eot_id|>' %}{% if loop.index0 == 0 %}{% set content = bos_token + content %}{% endif %}{{ content }}{% endfor %}{% if add_generation_prompt %}{{ '<|start_header_id|>assistant<|end_header_id|>\n\n' }}{% endif %}";
+    let load = |path: PathBuf, template: &str| {
+        LocalBackend::load(
+            LocalConfig {
+                model: path,
+                template: template.into(),
+                context: 256,
+                requantize: true,
+                kernels: "auto".into(),
+                prefix_cache: true,
+                reason_tokens: 8,
+            },
+            Path::new("tiny.toml"),
+        )
+    };
+    let req = ChatRequest {
+        messages: vec![
+            ChatMessage::text(Role::System, "You guide a robot."),
+            ChatMessage::text(Role::User, "  Go to the fridge.  "),
+        ],
+        options: GenerateOptions::default(),
+    };
+    let with = write_tiny_llama_with(&dir, GgmlDType::F32, Some(llama3));
+    let b = load(with.clone(), "auto").unwrap();
+    assert!(
+        b.template().contains("tokenizer.chat_template"),
+        "{}",
+        b.template()
+    );
+    // The file's template trims the user text (the built-in does not): it is the one rendered.
+    assert_eq!(
+        b.render(&req).unwrap(),
+        "<|start_header_id|>system<|end_header_id|>\n\nYou guide a robot.<|eot_id|><|start_header_id|>user<|end_header_id|>\n\nGo to the fridge.<|eot_id|><|start_header_id|>assistant<|end_header_id|>\n\n"
+    );
+    // No template in the file: auto falls back to llama3, gguf refuses.
+    std::fs::remove_file(&with).unwrap();
+    let without = write_tiny_llama_with(&dir, GgmlDType::F32, None);
+    let b = load(without.clone(), "auto").unwrap();
+    assert_eq!(b.template(), "llama3 (built in)");
+    let e = load(without.clone(), "gguf").err().unwrap().to_string();
+    assert!(
+        e.contains("tiny-llama.gguf") && e.contains("no chat template"),
+        "{e}"
+    );
+    let e = load(without, "chatml").err().unwrap().to_string();
+    assert!(
+        e.contains("\"chatml\"") && e.contains("gemma3, llama3, plain"),
+        "{e}"
+    );
+    let broken = write_tiny_llama_with(&dir, GgmlDType::F32, Some("{% if %}"));
+    let e = load(broken, "auto").err().unwrap().to_string();
+    assert!(
+        e.contains("tiny-llama.gguf: tokenizer.chat_template"),
+        "{e}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -59,7 +59,7 @@ pub fn llm_bench(
     };
     if let Some(out) = prompt_out {
         let req = ask(0, false, gen_tokens);
-        let text = b.render(&req);
+        let text = b.render(&req)?;
         let ids = b.tokenize(&text)?;
         let v = serde_json::json!({"prompt": text, "ids": ids, "gen_tokens": gen_tokens});
         std::fs::write(out, v.to_string())

@@ -1,9 +1,14 @@
 //! The local text backend: a GGUF Gemma 3 or Llama on candle behind [`TextBackend`].
 //!
-//! - Chat templates: `gemma3` (`<start_of_turn>user ... <end_of_turn>`, system text folded into
-//!   the first user turn as Gemma 3 has no system role) and `llama3`
-//!   (`<|start_header_id|>role<|end_header_id|>\n\n ... <|eot_id|>`) for instruct models, `plain`
-//!   (the message texts joined) for base models.
+//! - Chat templates ([`super::template`]): `auto` (the default) renders the model's own Jinja
+//!   template (GGUF `tokenizer.chat_template`, or `tokenizer_config.json` beside a safetensors
+//!   checkpoint) and falls back to the hand-written one of its architecture when the file has
+//!   none; `gguf` insists on the file's; a `.jinja` or `tokenizer_config.json` path gives one;
+//!   `gemma3` (`<start_of_turn>user ... <end_of_turn>`, system text folded into the first user
+//!   turn as Gemma 3 has no system role), `llama3` (`<|start_header_id|>role<|end_header_id|>\n\n
+//!   ... <|eot_id|>`) and `plain` (the message texts joined, for base models) name the
+//!   hand-written ones. A template's leading `bos_token` is dropped when the tokenizer adds BOS
+//!   itself (one BOS, not two).
 //! - Sampling: greedy at temperature 0, else seeded temperature / top-p (candle's
 //!   `LogitsProcessor`); stops at EOS / `<end_of_turn>` / `<|eot_id|>`, a stop string, `max_tokens` or the deadline.
 //! - Prefix cache: the KV cache of the previous prompt is kept; a new prompt reuses it up to their
@@ -15,9 +20,10 @@ use super::common::{Kernels, KvCache, LoadOptions};
 use super::gemma3::argmax;
 use super::grammar::{free_string_token, segments, Segment, Trie};
 use super::model::LocalModel;
+use super::template::{ChatTemplate, JinjaTemplate};
 use super::tokenizer::GgufTokenizer;
 use super::LocalConfig;
-use crate::chat::{ChatRequest, Completion, Part, Role, TextBackend};
+use crate::chat::{ChatRequest, Completion, TextBackend};
 use crate::BackendError;
 use candle_core::{Device, Tensor};
 use candle_transformers::generation::LogitsProcessor;
@@ -44,6 +50,7 @@ pub struct LocalBackend {
     model: LocalModel,
     tok: GgufTokenizer,
     cfg: LocalConfig,
+    template: ChatTemplate,
     end_of_turn: Option<u32>,
     /// Vocabulary mask for free JSON string text: 0 allowed, -inf not.
     free_mask: Tensor,
@@ -62,12 +69,6 @@ impl LocalBackend {
             file: name.clone(),
             message: m,
         };
-        if !matches!(cfg.template.as_str(), "gemma3" | "llama3" | "plain") {
-            return Err(err(format!(
-                "template = {:?}: expected \"gemma3\", \"llama3\" or \"plain\"",
-                cfg.template
-            )));
-        }
         let kernels =
             Kernels::parse(&cfg.kernels).map_err(|m| err(format!("[local] kernels = {m}")))?;
         let (model, tok) = LocalModel::load(
@@ -79,6 +80,8 @@ impl LocalBackend {
             },
         )
         .map_err(|e| err(e.to_string()))?;
+        let template = resolve_template(&cfg, &tok, file).map_err(err)?;
+        tracing::info!("{name}: chat template {}", template.describe());
         let n = model.vocab().min(tok.vocab_size());
         let mut mask = vec![f32::NEG_INFINITY; model.vocab()];
         for (m, piece) in mask.iter_mut().zip(&tok.pieces).take(n) {
@@ -96,6 +99,7 @@ impl LocalBackend {
             model,
             tok,
             cfg,
+            template,
             free_mask,
             prefix: None,
             // The model resolved the same value without an error.
@@ -125,9 +129,24 @@ impl LocalBackend {
         }
     }
 
-    /// The prompt text for `req` under the configured template.
-    pub fn render(&self, req: &ChatRequest) -> String {
-        render_prompt(&self.cfg.template, req)
+    /// The prompt text for `req` under the model's chat template.
+    pub fn render(&self, req: &ChatRequest) -> Result<String, BackendError> {
+        let text = self.template.render(req).map_err(|e| self.err(e))?;
+        // The tokenizer adds BOS itself: a template's own leading one would be a second.
+        let bos = self
+            .tok
+            .tokenizer
+            .id_to_token(self.tok.bos)
+            .unwrap_or_default();
+        Ok(match text.strip_prefix(bos.as_str()) {
+            Some(rest) if self.tok.add_bos && !bos.is_empty() => rest.to_string(),
+            _ => text,
+        })
+    }
+
+    /// The chat template in use (its origin, or the built-in's name).
+    pub fn template(&self) -> String {
+        self.template.describe()
     }
 
     /// Runs the prompt, reusing the prefix cache; returns the cache and the last logits.
@@ -364,7 +383,7 @@ impl TextBackend for LocalBackend {
 
     fn generate(&mut self, req: &ChatRequest) -> Result<Completion, BackendError> {
         let deadline = Instant::now() + req.options.deadline;
-        let prompt = self.render(req);
+        let prompt = self.render(req)?;
         let ids = self.tok.encode(&prompt, true).map_err(|e| self.err(e))?;
         if ids.len() + 8 >= self.model.context() {
             return Err(self.err(format!(
@@ -389,71 +408,122 @@ impl TextBackend for LocalBackend {
     }
 }
 
-/// The prompt text for `req` under `template` (`gemma3`, `llama3` or `plain`).
+/// The prompt text for `req` under a hand-written template (`gemma3`, `llama3` or `plain`).
 pub fn render_prompt(template: &str, req: &ChatRequest) -> String {
-    let text = |m: &crate::ChatMessage| {
-        m.parts
-            .iter()
-            .filter_map(|p| match p {
-                Part::Text { text } => Some(text.as_str()),
-                Part::ImagePng { .. } => None,
-            })
-            .collect::<Vec<_>>()
-            .join("\n")
+    super::template::render_named(template, req)
+}
+
+/// `[local] template` for this model (see the module docs); errors say what was asked and why
+/// it cannot be had.
+fn resolve_template(
+    cfg: &LocalConfig,
+    tok: &GgufTokenizer,
+    backend_file: &Path,
+) -> Result<ChatTemplate, String> {
+    let name = cfg.template.trim();
+    if let Some(t) = ChatTemplate::named(name) {
+        return Ok(t);
+    }
+    let token = |id: u32| tok.tokenizer.id_to_token(id).unwrap_or_default();
+    let (bos, eos) = (token(tok.bos), token(tok.eos));
+    let model = &cfg.model;
+    let rel = |p: &str| {
+        let p = Path::new(p);
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            backend_file.parent().unwrap_or(Path::new(".")).join(p)
+        }
     };
-    if template == "plain" {
-        return req
-            .messages
-            .iter()
-            .map(text)
-            .collect::<Vec<_>>()
-            .join("\n\n");
-    }
-    if template == "llama3" {
-        let mut out = String::new();
-        for m in &req.messages {
-            let role = match m.role {
-                Role::System => "system",
-                Role::User => "user",
-                Role::Assistant => "assistant",
-            };
-            out.push_str(&format!(
-                "<|start_header_id|>{role}<|end_header_id|>\n\n{}<|eot_id|>",
-                text(m)
-            ));
-        }
-        out.push_str("<|start_header_id|>assistant<|end_header_id|>\n\n");
-        return out;
-    }
-    let mut out = String::new();
-    let mut system = String::new();
-    for m in &req.messages {
-        match m.role {
-            Role::System => {
-                system.push_str(&text(m));
-                system.push_str("\n\n");
-            }
-            Role::User => {
-                out.push_str("<start_of_turn>user\n");
-                out.push_str(&std::mem::take(&mut system));
-                out.push_str(&text(m));
-                out.push_str("<end_of_turn>\n");
-            }
-            Role::Assistant => {
-                out.push_str("<start_of_turn>model\n");
-                out.push_str(&text(m));
-                out.push_str("<end_of_turn>\n");
+    match name {
+        "auto" | "gguf" => {
+            let own = own_template(model, &bos, &eos)?;
+            match (own, name) {
+                (Some(t), _) => Ok(ChatTemplate::Jinja(t)),
+                (None, "gguf") => Err(format!(
+                    "template = \"gguf\": {} has no chat template (GGUF `tokenizer.chat_template` or a tokenizer_config.json `chat_template`); set [local] template to gemma3, llama3, plain or a .jinja file",
+                    model.display()
+                )),
+                (None, _) => Ok(ChatTemplate::Named(fallback_for(model))),
             }
         }
+        p if p.ends_with(".jinja") => super::template::from_jinja_file(&rel(p), &bos, &eos)
+            .map(ChatTemplate::Jinja)
+            .map_err(|e| e.to_string()),
+        p if p.ends_with(".json") => super::template::from_tokenizer_config(&rel(p))
+            .map(ChatTemplate::Jinja)
+            .map_err(|e| e.to_string()),
+        other => Err(format!(
+            "template = {other:?}: expected \"auto\", \"gguf\", a .jinja or tokenizer_config.json file, or one of {}",
+            super::template::NAMED.join(", ")
+        )),
     }
-    out.push_str("<start_of_turn>model\n");
-    out
+}
+
+/// The model file's own template: GGUF `tokenizer.chat_template`, or the `chat_template` of the
+/// `tokenizer_config.json` next to a safetensors checkpoint; `None` when it has none.
+fn own_template(model: &Path, bos: &str, eos: &str) -> Result<Option<JinjaTemplate>, String> {
+    if model.is_dir() || model.extension().is_some_and(|e| e == "safetensors") {
+        let dir = if model.is_dir() {
+            model
+        } else {
+            model.parent().unwrap_or(Path::new("."))
+        };
+        let cfg = dir.join("tokenizer_config.json");
+        if !cfg.exists() {
+            return Ok(None);
+        }
+        let text = std::fs::read_to_string(&cfg).map_err(|e| format!("{}: {e}", cfg.display()))?;
+        if !text.contains("\"chat_template\"") {
+            return Ok(None);
+        }
+        return super::template::from_tokenizer_config(&cfg)
+            .map(Some)
+            .map_err(|e| e.to_string());
+    }
+    let mut f = std::fs::File::open(model).map_err(|e| format!("{}: {e}", model.display()))?;
+    let ct = candle_core::quantized::gguf_file::Content::read(&mut f)
+        .map_err(|e| format!("{}: {e}", model.display()))?;
+    let Some(v) = ct.metadata.get("tokenizer.chat_template") else {
+        return Ok(None);
+    };
+    let source = v
+        .to_string()
+        .map_err(|e| format!("{}: tokenizer.chat_template: {e}", model.display()))?
+        .clone();
+    let t = JinjaTemplate::new(
+        source,
+        format!("{}: tokenizer.chat_template", model.display()),
+        bos,
+        eos,
+    );
+    t.check().map_err(|e| e.to_string())?;
+    Ok(Some(t))
+}
+
+/// The hand-written template of a model's architecture (GGUF `general.architecture`).
+fn fallback_for(model: &Path) -> &'static str {
+    let arch = std::fs::File::open(model)
+        .ok()
+        .and_then(|mut f| candle_core::quantized::gguf_file::Content::read(&mut f).ok())
+        .and_then(|ct| {
+            ct.metadata
+                .get("general.architecture")
+                .and_then(|v| v.to_string().ok().cloned())
+        });
+    match arch.as_deref() {
+        Some(a) if a.starts_with("gemma") => "gemma3",
+        Some("llama") => "llama3",
+        // A Hugging Face Llama checkpoint (no GGUF) is a Llama.
+        None if model.is_dir() || model.extension().is_some_and(|e| e == "safetensors") => "llama3",
+        _ => "plain",
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{ChatMessage, GenerateOptions};
+    use crate::{ChatMessage, GenerateOptions, Role};
 
     #[test]
     fn a_bad_kernels_value_names_the_key() {

@@ -12,7 +12,10 @@ pub struct LocalConfig {
     /// GGUF file, or a Hugging Face Llama checkpoint (directory or `.safetensors` file with
     /// `config.json` and `tokenizer.json`), relative to the backend file.
     pub model: PathBuf,
-    /// `gemma3` or `llama3` (instruct models) or `plain` (base models).
+    /// The chat template: `auto` (the model file's own Jinja template, else the hand-written one
+    /// of its architecture), `gguf` (the file's, or an error), a `.jinja` / `tokenizer_config.json`
+    /// path (relative to the backend file), or a hand-written one: `gemma3`, `llama3` (instruct
+    /// models), `plain` (base models).
     #[serde(default = "default_template")]
     pub template: String,
     /// Positions the model may use (RoPE tables and masks are sized to this).
@@ -34,7 +37,7 @@ pub struct LocalConfig {
 }
 
 fn default_template() -> String {
-    "gemma3".into()
+    "auto".into()
 }
 fn default_context() -> usize {
     2048

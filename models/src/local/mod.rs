@@ -7,6 +7,7 @@
 
 pub mod config;
 pub use config::LocalConfig;
+pub mod template;
 
 #[cfg(feature = "candle")]
 pub mod backend;
