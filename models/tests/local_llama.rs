@@ -591,6 +591,42 @@ fn tiny_llava_checkpoint_loads_preprocesses_and_answers() {
     // Same positions; the random model's near-tied logits may round differently in another
     // instance (candle's CPU matmul picks kernels by alignment), so the text is not compared.
     assert_eq!(built.generate(&req).unwrap().prompt_tokens, a.prompt_tokens);
+    // The checkpoint's own chat template, when it ships one: a llava-hf style ChatML template
+    // that iterates the content parts (LLaVA 1.6 34B's format), then a string-content
+    // Mistral-instruct one (LLaVA 1.6 Mistral's), BOS left to the ids.
+    let chatml = "{% for message in messages %}{{ '<|im_start|>' + message['role'] + '\\n' }}{% for item in message['content'] %}{% if item['type'] == 'image' %}{{ '<image>\\n' }}{% elif item['type'] == 'text' %}{{ item['text'] }}{% endif %}{% endfor %}{{ '<|im_end|>' + '\\n' }}{% endfor %}{% if add_generation_prompt %}{{ '<|im_start|>assistant\\n' }}{% endif %}";
+    std::fs::write(
+        ck.join("tokenizer_config.json"),
+        serde_json::json!({"chat_template": chatml}).to_string(),
+    )
+    .unwrap();
+    let llava = Llava::load(&ck).unwrap();
+    assert_eq!(
+        llava.prompt_text(&req).unwrap(),
+        "<|im_start|>user\n<image>\nWhich direction? Answer Judgement: Direction k<|im_end|>\n<|im_start|>assistant\n"
+    );
+    let mistral = "{{ bos_token }}{% for message in messages %}{% if message['role'] == 'user' %}{{ '[INST] ' + message['content'] + ' [/INST]' }}{% else %}{{ message['content'] + eos_token }}{% endif %}{% endfor %}";
+    std::fs::write(
+        ck.join("tokenizer_config.json"),
+        serde_json::json!({"chat_template": mistral, "bos_token": "<s>"}).to_string(),
+    )
+    .unwrap();
+    let llava = Llava::load(&ck).unwrap();
+    assert_eq!(
+        llava.prompt_text(&req).unwrap(),
+        "[INST] <image>\nWhich direction? Answer Judgement: Direction k [/INST]"
+    );
+    let mut templated = LlavaBackend::load(&ck).unwrap();
+    assert!(templated.generate(&req).unwrap().prompt_tokens.unwrap() >= 16);
+    drop(llava);
+    std::fs::write(
+        ck.join("tokenizer_config.json"),
+        "{\"chat_template\": \"{% if %}\"}",
+    )
+    .unwrap();
+    let e = Llava::load(&ck).err().unwrap().to_string();
+    assert!(e.contains("tokenizer_config.json"), "{e}");
+    std::fs::remove_file(ck.join("tokenizer_config.json")).unwrap();
     // A missing checkpoint is named.
     let e = LlavaBackend::load(&dir.join("nope"))
         .err()

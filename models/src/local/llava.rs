@@ -10,8 +10,12 @@
 //!   cut into `S x S` tiles, and the whole image resized to `S x S` goes first: `1 + tiles` crops.
 //!
 //! Resizing is bicubic (Catmull-Rom), pixels are rescaled to [0, 1] and normalised by CLIP's mean and
-//! standard deviation. The prompt is `USER: <image>\n{text} ASSISTANT:` (the Vicuna and Llama
-//! LLaVA templates); generation is greedy up to `max_tokens` or EOS.
+//! standard deviation. The prompt is the checkpoint's own chat template when it ships one
+//! (`chat_template` in `tokenizer_config.json` or `chat_template.json`, as the llava-hf
+//! checkpoints do: ChatML for LLaVA 1.6 34B, `[INST]` for 1.6 Mistral, `USER: … ASSISTANT:` for
+//! Vicuna), rendered by [`super::template`] with each image as `<image>`; otherwise
+//! `USER: <image>\n{text} ASSISTANT:` (the Vicuna and Llama LLaVA format). Generation is greedy up
+//! to `max_tokens` or EOS.
 
 use super::common::ModelError;
 use super::tokenizer::GgufTokenizer;
@@ -41,6 +45,38 @@ pub struct Llava {
     clip: ClipVisionConfig,
     tok: GgufTokenizer,
     device: Device,
+    /// The checkpoint's chat template, if it ships one.
+    template: Option<super::template::JinjaTemplate>,
+}
+
+/// The chat template a checkpoint directory ships (`tokenizer_config.json`'s `chat_template`,
+/// else `chat_template.json`'s), with the tokenizer's BOS / EOS where the file names none.
+fn checkpoint_template(
+    dir: &Path,
+    tok: &GgufTokenizer,
+) -> Result<Option<super::template::JinjaTemplate>, ModelError> {
+    for name in ["tokenizer_config.json", "chat_template.json"] {
+        let f = dir.join(name);
+        let Ok(text) = std::fs::read_to_string(&f) else {
+            continue;
+        };
+        if !text.contains("\"chat_template\"") {
+            continue;
+        }
+        let mut t = super::template::from_tokenizer_config(&f).map_err(|e| ModelError::File {
+            file: f.display().to_string(),
+            message: e.detail,
+        })?;
+        let token = |id: u32| tok.tokenizer.id_to_token(id).unwrap_or_default();
+        if t.bos_token.is_empty() {
+            t.bos_token = token(tok.bos);
+        }
+        if t.eos_token.is_empty() {
+            t.eos_token = token(tok.eos);
+        }
+        return Ok(Some(t));
+    }
+    Ok(None)
 }
 
 /// The CLIP tower of `config.json`'s `vision_config` (Hugging Face key names), if present.
@@ -97,6 +133,7 @@ impl Llava {
             Some(config.eos_token_id as u32),
         )
         .map_err(|m| err(dir, m))?;
+        let template = checkpoint_template(dir, &tok)?;
         Ok(Self {
             dir: dir.to_path_buf(),
             model,
@@ -104,6 +141,7 @@ impl Llava {
             clip,
             tok,
             device,
+            template,
         })
     }
 
@@ -152,10 +190,19 @@ impl Llava {
         }
     }
 
-    /// The prompt's token ids with `config.image_token_index` where each image goes.
-    fn input_ids(&self, req: &ChatRequest) -> Result<(Vec<i64>, Vec<Vec<u8>>), ModelError> {
+    /// The prompt text for `req`, `<image>` where each image goes (BOS not included: the ids
+    /// get it).
+    pub fn prompt_text(&self, req: &ChatRequest) -> Result<String, ModelError> {
+        if let Some(t) = &self.template {
+            let text = t
+                .render_with_images(req, Some("<image>"))
+                .map_err(|e| self.file_err(e.to_string()))?;
+            return Ok(match text.strip_prefix(t.bos_token.as_str()) {
+                Some(rest) if !t.bos_token.is_empty() => rest.to_string(),
+                _ => text,
+            });
+        }
         let mut text = String::new();
-        let mut images = Vec::new();
         for m in &req.messages {
             if m.role == Role::Assistant {
                 continue;
@@ -166,17 +213,32 @@ impl Llava {
                         text.push_str(t);
                         text.push('\n');
                     }
-                    Part::ImagePng { base64 } => {
-                        let png = base64::engine::general_purpose::STANDARD
-                            .decode(base64)
-                            .map_err(|e| self.file_err(format!("image is not base64: {e}")))?;
-                        images.push(png);
-                        text.push_str("<image>\n");
-                    }
+                    Part::ImagePng { .. } => text.push_str("<image>\n"),
                 }
             }
         }
-        let prompt = format!("USER: {} ASSISTANT:", text.trim_end());
+        Ok(format!("USER: {} ASSISTANT:", text.trim_end()))
+    }
+
+    /// The prompt's token ids with `config.image_token_index` where each image goes.
+    fn input_ids(&self, req: &ChatRequest) -> Result<(Vec<i64>, Vec<Vec<u8>>), ModelError> {
+        let mut images = Vec::new();
+        for p in req.messages.iter().flat_map(|m| &m.parts) {
+            if let Part::ImagePng { base64 } = p {
+                let png = base64::engine::general_purpose::STANDARD
+                    .decode(base64)
+                    .map_err(|e| self.file_err(format!("image is not base64: {e}")))?;
+                images.push(png);
+            }
+        }
+        let prompt = self.prompt_text(req)?;
+        if prompt.matches("<image>").count() != images.len() {
+            return Err(self.file_err(format!(
+                "the chat template placed {} of {} images",
+                prompt.matches("<image>").count(),
+                images.len()
+            )));
+        }
         let mut ids = vec![self.tok.bos as i64];
         for (k, chunk) in prompt.split("<image>").enumerate() {
             if k > 0 {

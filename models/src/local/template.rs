@@ -71,16 +71,34 @@ impl ChatTemplate {
 #[derive(Serialize)]
 struct Message<'a> {
     role: &'a str,
-    content: String,
+    /// Text (with image placeholders), or a list of `{"type": "image"}` / `{"type": "text",
+    /// "text": …}` items for templates that iterate parts (the llava-hf processors').
+    content: serde_json::Value,
+}
+
+/// The message's parts as the list form multimodal templates iterate.
+fn parts(m: &crate::ChatMessage) -> serde_json::Value {
+    m.parts
+        .iter()
+        .map(|p| match p {
+            Part::Text { text } => serde_json::json!({"type": "text", "text": text}),
+            Part::ImagePng { .. } => serde_json::json!({"type": "image"}),
+        })
+        .collect()
 }
 
 /// The text parts of a message, joined by newlines (images are not text).
 fn text(m: &crate::ChatMessage) -> String {
+    content(m, None)
+}
+
+/// The message's parts joined by newlines, each image as `image` when given, else left out.
+fn content(m: &crate::ChatMessage, image: Option<&str>) -> String {
     m.parts
         .iter()
         .filter_map(|p| match p {
             Part::Text { text } => Some(text.as_str()),
-            Part::ImagePng { .. } => None,
+            Part::ImagePng { .. } => image,
         })
         .collect::<Vec<_>>()
         .join("\n")
@@ -202,16 +220,36 @@ impl JinjaTemplate {
     }
 
     pub fn render(&self, req: &ChatRequest) -> Result<String, TemplateError> {
+        self.render_with_images(req, None)
+    }
+
+    /// [`Self::render`] with each image part written as `image` (a vision model's placeholder,
+    /// LLaVA's `<image>`) where it stands in its message. A template that reads parts by their
+    /// `type` (the llava-hf processors' templates) gets each message's content as that list and
+    /// writes its own placeholders.
+    pub fn render_with_images(
+        &self,
+        req: &ChatRequest,
+        image: Option<&str>,
+    ) -> Result<String, TemplateError> {
         let env = environment();
         let t = env
             .template_from_str(&self.source)
             .map_err(|e| self.err(describe(&e)))?;
+        let listed = image.is_some()
+            && (self.source.contains("['type']")
+                || self.source.contains("\"type\"")
+                || self.source.contains(".type"));
         let messages: Vec<Message> = req
             .messages
             .iter()
             .map(|m| Message {
                 role: role(m.role),
-                content: text(m),
+                content: if listed {
+                    parts(m)
+                } else {
+                    serde_json::Value::String(content(m, image))
+                },
             })
             .collect();
         t.render(minijinja::context! {
