@@ -83,6 +83,21 @@ pub fn replay_with(
     replay(cfg, input, out, &mut a, ReplayOptions::default()).expect("replay")
 }
 
+/// A CPU detector on a tiny random YOLOv8 (80 classes) written into `dir`, at a 64 x 64 input,
+/// keeping boxes over 0.3.
+pub fn tiny_yolo(dir: &Path, seed: u64) -> instructnav_models::detect::YoloDetector {
+    use instructnav_models::detect::yolo::{write_random_checkpoint, Scale};
+    let weights = dir.join(format!("tiny-yolo-{seed}.safetensors"));
+    write_random_checkpoint(&weights, Scale::TINY, 80, seed).expect("write the checkpoint");
+    instructnav_models::detect::YoloDetector::load(&instructnav_models::detect::YoloConfig {
+        weights,
+        input: 64,
+        conf: 0.3,
+        ..Default::default()
+    })
+    .expect("load the checkpoint")
+}
+
 /// Replays with the heuristic planner.
 pub fn replay_heuristic(input: &Path, out: &Path) -> ReplaySummary {
     let cfg = config_for(input);

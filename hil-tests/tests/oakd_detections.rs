@@ -289,22 +289,8 @@ fn a_label_info_replaces_the_class_table_mid_run() {
 fn the_cpu_detector_annotates_a_recording_that_then_replays_with_detections() {
     use instructnav_agent::config::SemanticsSource;
     use instructnav_agent::io::ros::msgs::Detection2DArray;
-    use instructnav_models::detect::yolo::{write_random_checkpoint, Scale};
-    use instructnav_models::detect::{YoloConfig, YoloDetector};
     let dir = scratch("cpu-detector");
-    let weights = dir.join("tiny.safetensors");
-    let tiny = Scale {
-        ch: [4, 8, 16, 16, 32],
-        depth: [1, 1, 1, 1],
-    };
-    write_random_checkpoint(&weights, tiny, 80, 11).unwrap();
-    let det = YoloDetector::load(&YoloConfig {
-        weights,
-        input: 64,
-        conf: 0.3,
-        ..Default::default()
-    })
-    .unwrap();
+    let det = tiny_yolo(&dir, 11);
     let input = fixture("ddn-001-rgb.mcap");
     let mut cfg = config_for(&input);
     cfg.ros.semantics = SemanticsSource::Detections;

@@ -465,16 +465,8 @@ fn a_cyclone_dds_peer_streams_sensors_and_reads_our_cmd_vel() {
 #[ignore = "DDS: run inside a loopback-only network namespace via scripts/dds-tests"]
 fn the_cpu_detector_node_answers_images_with_detections() {
     use instructnav_agent::io::ros2::detector::run_detector_node;
-    use instructnav_models::detect::yolo::{write_random_checkpoint, Scale};
-    use instructnav_models::detect::{YoloConfig, YoloDetector};
     require_loopback_namespace();
     let dir = scratch("detector-node");
-    let weights = dir.join("tiny.safetensors");
-    let tiny = Scale {
-        ch: [4, 8, 16, 16, 32],
-        depth: [1, 1, 1, 1],
-    };
-    write_random_checkpoint(&weights, tiny, 80, 5).unwrap();
     let input = fixture("ddn-001-rgb.mcap");
     let mut cfg = config_for(&input);
     cfg.ros.domain_id = 41;
@@ -482,14 +474,8 @@ fn the_cpu_detector_node_answers_images_with_detections() {
     let stop = Arc::new(AtomicBool::new(false));
     let detector = {
         let (cfg, stop) = (cfg.clone(), stop.clone());
+        let det = tiny_yolo(&dir, 5);
         std::thread::spawn(move || {
-            let det = YoloDetector::load(&YoloConfig {
-                weights,
-                input: 64,
-                conf: 0.3,
-                ..Default::default()
-            })
-            .unwrap();
             let ctx = context(&cfg).unwrap();
             run_detector_node(&ctx, &cfg, &det, &stop)
         })

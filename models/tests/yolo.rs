@@ -10,10 +10,7 @@ use instructnav_models::detect::yolo::{write_random_checkpoint, Scale, YoloV8};
 use instructnav_models::detect::{YoloConfig, YoloDetector};
 use std::collections::HashMap;
 
-const TINY: Scale = Scale {
-    ch: [4, 8, 16, 16, 32],
-    depth: [1, 1, 1, 1],
-};
+const TINY: Scale = Scale::TINY;
 const CLASSES: usize = 5;
 
 /// The decode written out per anchor: softmax by hand, expectation, edges, sigmoid, best class.

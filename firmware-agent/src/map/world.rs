@@ -10,6 +10,8 @@ use super::grid::{Cell, GridSpec, Window};
 use super::labels::{LabelId, LabelTable};
 
 pub const EVIDENCE_MAX: i8 = 40;
+/// An anchored instance counts as passed once the robot was this close to its anchor (metres).
+pub const PASSED_M: f32 = 0.3;
 pub const OBSTACLE_HIT: i8 = 4;
 
 /// The class of a cell, derived from its layers.
@@ -29,6 +31,8 @@ pub struct ObjectInstance {
     pub last_seen: u32,
     /// Frames in which a detection was merged into it.
     pub frames: u32,
+    /// The cell the robot passes through to use it (a doorway's gap centre), `u32::MAX` for none.
+    pub anchor: u32,
 }
 
 /// Counted capacity events (never a reallocation, never a panic).
@@ -300,6 +304,26 @@ impl WorldMap {
         }
     }
 
+    /// Sets instance `id`'s [`ObjectInstance::anchor`] (grid index).
+    pub fn set_anchor(&mut self, id: usize, cell: usize) {
+        if let Some(o) = self.objects.get_mut(id) {
+            o.anchor = cell as u32;
+        }
+    }
+
+    /// Whether the robot has been within [`PASSED_M`] of instance `id`'s anchor: a doorway it
+    /// went through (a landmark for the way on no more; see `values::cells`).
+    pub fn passed(&self, id: usize) -> bool {
+        let Some(o) = self.objects.get(id).filter(|o| o.anchor != u32::MAX) else {
+            return false;
+        };
+        let (r, c) = self.spec.cell_of_index(o.anchor as usize);
+        let k = (PASSED_M / self.spec.resolution).round() as usize;
+        let (r0, r1) = (r.saturating_sub(k), (r + k).min(self.spec.rows - 1));
+        let (c0, c1) = (c.saturating_sub(k), (c + k).min(self.spec.cols - 1));
+        (r0..=r1).any(|rr| (c0..=c1).any(|cc| self.visited[self.spec.index(rr, cc)]))
+    }
+
     /// A floor ray passed through the cell.
     #[inline]
     pub fn mark_free(&mut self, cell: Cell) {
@@ -359,6 +383,7 @@ impl WorldMap {
             cells: 0,
             last_seen: frame,
             frames: 1,
+            anchor: u32::MAX,
         };
         if self.objects.len() < self.max_objects {
             self.objects.push(fresh);

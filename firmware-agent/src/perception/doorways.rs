@@ -19,7 +19,9 @@
 //! cells thick); one spanning more than `max_depth_m` across the line is a narrow corridor and is
 //! dropped. A doorway becomes a `doorway` object owning its jamb cells (obstacles already, so
 //! nothing about navigability changes; the semantic map then points at the gap between them),
-//! merged into the `doorway` instance that already owns one of those cells. All buffers are sized
+//! merged into the `doorway` instance that already owns one of those cells, anchored at the gap's
+//! centre (once the robot has been within 0.3 m of it, the doorway is passed and no longer a
+//! landmark: `Enter` / `Exit` then head for the next one). All buffers are sized
 //! in [`DoorwayFinder::new`]; with them full the search stops and the overflow is counted.
 
 use crate::map::{CellClass, LabelId, WorldMap};
@@ -158,11 +160,21 @@ impl DoorwayFinder {
         };
         for k in 0..self.found.len() {
             let (s, e) = self.jamb_runs[k];
-            self.paint(map, label, frame, s as usize, e as usize);
+            let [x, y] = self.found[k].center;
+            let gap = map.spec.cell_of(x, y).map(|(r, c)| map.spec.index(r, c));
+            self.paint(map, label, frame, s as usize, e as usize, gap);
         }
     }
 
-    fn paint(&self, map: &mut WorldMap, label: LabelId, frame: u32, s: usize, e: usize) {
+    fn paint(
+        &self,
+        map: &mut WorldMap,
+        label: LabelId,
+        frame: u32,
+        s: usize,
+        e: usize,
+        gap: Option<usize>,
+    ) {
         let cells = &self.jambs[s..e];
         let existing = cells.iter().find_map(|&i| {
             map.object_at(i as usize)
@@ -183,6 +195,9 @@ impl DoorwayFinder {
             }
         }
         map.confirm_object(id);
+        if let Some(g) = gap {
+            map.set_anchor(id, g);
+        }
     }
 
     /// Finds the doorways of `map` (into [`Self::doorways`]).
@@ -486,6 +501,21 @@ mod tests {
         // Found again: the same instance, not a second one.
         f.update(&mut m, 8);
         assert_eq!(m.live_objects(), 1);
+        // Anchored at the gap: passed once the robot has been through it, and then no longer a
+        // landmark for the value maps.
+        assert!(!m.passed(0));
+        let mut cells = crate::values::cells::CellFlags::new(&m.spec);
+        let mut nav = vec![false; m.spec.len()];
+        let all = m.spec.full_window();
+        cells.classify(&m, all, Some(label), &mut nav);
+        assert!(!cells.landmark_bounds.is_empty());
+        m.push_pose(d.center[0], d.center[1] + 0.2, 0.0);
+        assert!(m.passed(0));
+        cells.classify(&m, all, Some(label), &mut nav);
+        assert!(
+            cells.landmark_bounds.is_empty(),
+            "a passed doorway is no landmark"
+        );
     }
 
     /// A corridor as narrow as a door is not one, nor is a gap too wide or too narrow, nor a gap

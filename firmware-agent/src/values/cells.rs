@@ -50,7 +50,8 @@ impl CellFlags {
         table.fill(false);
         let mut any_landmark = false;
         for (k, o) in objects.iter().enumerate() {
-            table[k + 1] = Some(o.label) == landmark && map.is_confirmed(k);
+            // A doorway the robot already went through is not the way on.
+            table[k + 1] = Some(o.label) == landmark && map.is_confirmed(k) && !map.passed(k);
             any_landmark |= table[k + 1];
         }
         let layers = map.layers();

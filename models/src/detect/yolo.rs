@@ -400,6 +400,12 @@ impl Scale {
         ch: [16, 32, 64, 128, 256],
         depth: [1, 2, 2, 1],
     };
+    /// A test-sized network (4–32 channels, one bottleneck per C2f): the whole graph in
+    /// milliseconds.
+    pub const TINY: Scale = Scale {
+        ch: [4, 8, 16, 16, 32],
+        depth: [1, 1, 1, 1],
+    };
 }
 
 /// Random tensors under Ultralytics' names.
