@@ -18,6 +18,9 @@
 //!   is left out (the box's own depth statistic is used) and counted. Semantics that no depth
 //!   frame claims (stamped far from every one) are dropped and counted.
 //!
+//! - An instruction longer than [`MAX_INSTRUCTION_BYTES`] is cut to it; label names past what a
+//!   `mono16` image can address are dropped, over-long names cut; both counted.
+//!
 //! Every drop is counted in [`IngestStats`] (and the first of each kind logged with its topic);
 //! every rejection is an [`IngestError`] naming the topic.
 
@@ -150,6 +153,10 @@ pub struct IngestStats {
     pub semantics_unmatched: u64,
     /// LabelInfo messages that changed the class table.
     pub label_info_updates: u64,
+    /// Instructions cut to [`MAX_INSTRUCTION_BYTES`].
+    pub instructions_truncated: u64,
+    /// Label names past the 65 535 a `mono16` label image can address.
+    pub label_names_dropped: u64,
 }
 
 /// Pose samples kept for interpolation.
@@ -160,6 +167,9 @@ const POSE_TOLERANCE_S: f64 = 0.1;
 const STAMP_MATCH_S: f64 = 1e-3;
 /// Semantics messages held while waiting for their depth frame.
 const SEM_QUEUE: usize = 4;
+/// Longest instruction kept (bytes; cut at a character boundary): an instruction is a sentence or
+/// a few, and the whole of it goes into every prompt.
+pub const MAX_INSTRUCTION_BYTES: usize = 4096;
 
 /// The camera's pinhole intrinsics (CameraInfo's `K` once one arrives).
 #[derive(Debug, Clone, Copy)]
@@ -342,13 +352,36 @@ impl Ingest {
             // The camera mount comes from the robot file's extrinsic (documented in
             // docs/deploy-turtlebot4.md); static TF is accepted and not needed.
             Input::TfStatic(_) => {}
-            Input::Instruction(s) => out.push(Ingested::Instruction(s.data)),
+            Input::Instruction(s) => {
+                let mut text = s.data;
+                if text.len() > MAX_INSTRUCTION_BYTES {
+                    let mut end = MAX_INSTRUCTION_BYTES;
+                    while !text.is_char_boundary(end) {
+                        end -= 1;
+                    }
+                    text.truncate(end);
+                    self.stats.instructions_truncated += 1;
+                    self.warn_once(5, topic, "an instruction longer than 4 KiB, cut to 4 KiB");
+                }
+                out.push(Ingested::Instruction(text));
+            }
             Input::LabelNames(s) => {
-                self.label_names =
+                let mut names: Vec<String> =
                     serde_json::from_str(&s.data).map_err(|e| IngestError::LabelNames {
                         topic: topic.to_string(),
                         detail: e.to_string(),
                     })?;
+                // A label image's values are u16: more names than that can never be used.
+                if names.len() > u16::MAX as usize {
+                    self.stats.label_names_dropped += (names.len() - u16::MAX as usize) as u64;
+                    names.truncate(u16::MAX as usize);
+                }
+                for n in &mut names {
+                    if n.len() > super::classes::MAX_NAME_BYTES {
+                        *n = super::classes::normalise(n);
+                    }
+                }
+                self.label_names = names;
             }
             Input::Rgb(img) => {
                 let t = img.header.stamp.secs();
@@ -1127,5 +1160,37 @@ mod tests {
         );
         assert_eq!(ing.stats.detections_low_score, SEM_QUEUE as u64 + 2);
         assert_eq!(ing.stats.detections, 2 * (SEM_QUEUE as u64 + 2));
+    }
+
+    /// A huge instruction is cut (at a character boundary) and counted, a huge label list capped.
+    #[test]
+    fn oversized_instructions_and_label_lists_are_capped() {
+        let c = cfg(SemanticsSource::Labels);
+        let mut ing = Ingest::new(&c);
+        let t = c.ros.resolve(&c.ros.topics.instruction);
+        let long = "é".repeat(MAX_INSTRUCTION_BYTES); // 2 bytes each
+        let got = ing
+            .push(&t, Input::Instruction(StringMsg { data: long }))
+            .unwrap();
+        let Ingested::Instruction(text) = &got[0] else {
+            panic!("{got:?}")
+        };
+        assert!(text.len() <= MAX_INSTRUCTION_BYTES && text.chars().all(|ch| ch == 'é'));
+        assert_eq!(ing.stats.instructions_truncated, 1);
+        let short = ing
+            .push(
+                &t,
+                Input::Instruction(StringMsg {
+                    data: "find the sofa".into(),
+                }),
+            )
+            .unwrap();
+        assert_eq!(short, [Ingested::Instruction("find the sofa".into())]);
+        let n = c.ros.resolve(&c.ros.topics.label_names);
+        let names: Vec<String> = (0..70_000).map(|k| format!("x{k}")).collect();
+        let data = serde_json::to_string(&names).unwrap();
+        ing.push(&n, Input::LabelNames(StringMsg { data })).unwrap();
+        assert_eq!(ing.label_names.len(), u16::MAX as usize);
+        assert_eq!(ing.stats.label_names_dropped, 70_000 - u16::MAX as u64);
     }
 }
