@@ -11,10 +11,7 @@
 
 use crate::io::mcap::bag::{Bag, BagError, BagItem, BagWriter};
 use crate::io::ros::cdr;
-use crate::io::ros::msgs::{
-    BoundingBox2D, Detection2D, Detection2DArray, Image, ObjectHypothesis,
-    ObjectHypothesisWithPose, Point2D, Pose2D,
-};
+use crate::io::ros::msgs::{Detection2D, Detection2DArray, Image};
 use instructnav_models::detect::{Detection, YoloDetector};
 use std::path::Path;
 
@@ -57,37 +54,15 @@ pub fn rgb_pixels(img: &Image) -> Result<Vec<u8>, String> {
 
 /// `dets` of `img` as the message a detector node publishes for it.
 pub fn to_message(img: &Image, dets: &[Detection]) -> Detection2DArray {
-    let detections = dets
-        .iter()
-        .map(|d| {
-            let [x0, y0, x1, y1] = d.bbox.map(|v| v as f64);
-            Detection2D {
-                header: img.header.clone(),
-                results: vec![ObjectHypothesisWithPose {
-                    hypothesis: ObjectHypothesis {
-                        class_id: d.class.to_string(),
-                        score: d.score as f64,
-                    },
-                    pose: Default::default(),
-                }],
-                bbox: BoundingBox2D {
-                    center: Pose2D {
-                        position: Point2D {
-                            x: (x0 + x1) / 2.0,
-                            y: (y0 + y1) / 2.0,
-                        },
-                        theta: 0.0,
-                    },
-                    size_x: x1 - x0,
-                    size_y: y1 - y0,
-                },
-                id: String::new(),
-            }
-        })
-        .collect();
     Detection2DArray {
         header: img.header.clone(),
-        detections,
+        detections: dets
+            .iter()
+            .map(|d| {
+                let b = d.bbox.map(|v| v as f64);
+                Detection2D::from_box(img.header.clone(), d.class.to_string(), d.score as f64, b)
+            })
+            .collect(),
     }
 }
 

@@ -257,20 +257,15 @@ impl DoorwayFinder {
                     if !walls {
                         continue;
                     }
+                    // Thin across the line: at most `depth` obstacle cells through each jamb.
                     let thin = |p: usize| {
-                        let mut n = 1;
-                        let mut l = line;
-                        while l > lines.start && n <= depth && at(l - 1, p) == CellClass::Obstacle {
-                            l -= 1;
-                            n += 1;
-                        }
-                        let mut l = line;
-                        while l + 1 < lines.end && n <= depth && at(l + 1, p) == CellClass::Obstacle
-                        {
-                            l += 1;
-                            n += 1;
-                        }
-                        n <= depth
+                        run(
+                            |l| at(l, p),
+                            line,
+                            lines.clone(),
+                            CellClass::Obstacle,
+                            depth,
+                        ) <= depth
                     };
                     if !(thin(a - 1) && thin(b + 1)) {
                         continue;
@@ -289,19 +284,7 @@ impl DoorwayFinder {
                     // 4. Wider than the gap on both sides.
                     let limit = width + widen;
                     let wider = |l: usize| {
-                        let mut n = 1;
-                        let mut p = mid;
-                        while p > span.start && n <= limit && at(l, p - 1) == CellClass::Navigable {
-                            p -= 1;
-                            n += 1;
-                        }
-                        let mut p = mid;
-                        while p + 1 < span.end && n <= limit && at(l, p + 1) == CellClass::Navigable
-                        {
-                            p += 1;
-                            n += 1;
-                        }
-                        n > limit
+                        run(|p| at(l, p), mid, span.clone(), CellClass::Navigable, limit) > limit
                     };
                     if !(wider(line - clear) && wider(line + clear)) {
                         continue;
@@ -424,6 +407,29 @@ impl DoorwayFinder {
         });
         self.stats.doorways += 1;
     }
+}
+
+/// Length of the run of `class` cells through `from` along one axis (`get(i)` for `i` in
+/// `range`), counted up to `limit + 1`.
+fn run(
+    get: impl Fn(usize) -> CellClass,
+    from: usize,
+    range: std::ops::Range<usize>,
+    class: CellClass,
+    limit: usize,
+) -> usize {
+    let mut n = 1;
+    let mut i = from;
+    while i > range.start && n <= limit && get(i - 1) == class {
+        i -= 1;
+        n += 1;
+    }
+    let mut i = from;
+    while i + 1 < range.end && n <= limit && get(i + 1) == class {
+        i += 1;
+        n += 1;
+    }
+    n
 }
 
 /// Running sums of one cluster of gaps.

@@ -26,8 +26,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 /// How the detector runs.
-#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct YoloConfig {
     /// The safetensors file.
     pub weights: PathBuf,

@@ -375,6 +375,48 @@ pub struct Detection2D {
     pub id: String,
 }
 
+impl ObjectHypothesisWithPose {
+    /// One class hypothesis at `position` (metres in the header's frame; zero when unmeasured).
+    pub fn new(class_id: String, score: f64, position: Point) -> Self {
+        Self {
+            hypothesis: ObjectHypothesis { class_id, score },
+            pose: PoseWithCovariance {
+                pose: Pose {
+                    position,
+                    orientation: Quaternion::default(),
+                },
+                covariance: Fixed::default(),
+            },
+        }
+    }
+}
+
+impl Detection2D {
+    /// One hypothesis on the pixel box `[x0, y0, x1, y1]`, as detector nodes publish it.
+    pub fn from_box(header: Header, class_id: String, score: f64, b: [f64; 4]) -> Self {
+        Self {
+            header,
+            results: vec![ObjectHypothesisWithPose::new(
+                class_id,
+                score,
+                Point::default(),
+            )],
+            bbox: BoundingBox2D {
+                center: Pose2D {
+                    position: Point2D {
+                        x: (b[0] + b[2]) / 2.0,
+                        y: (b[1] + b[3]) / 2.0,
+                    },
+                    theta: 0.0,
+                },
+                size_x: b[2] - b[0],
+                size_y: b[3] - b[1],
+            },
+            id: String::new(),
+        }
+    }
+}
+
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Detection2DArray {
     pub header: Header,

@@ -252,21 +252,9 @@ impl<'a, S: MessageSink> SimRecorder<'a, S> {
             SemanticsSource::Detections => {
                 let detections = Self::boxes(f, &labels)
                     .into_iter()
-                    .map(|(label, score, b)| Detection2D {
-                        header: Header::new(t, frame_id),
-                        results: vec![hypothesis(label, score, Point::default())],
-                        bbox: BoundingBox2D {
-                            center: Pose2D {
-                                position: Point2D {
-                                    x: (b[0] + b[2]) as f64 / 2.0,
-                                    y: (b[1] + b[3]) as f64 / 2.0,
-                                },
-                                theta: 0.0,
-                            },
-                            size_x: (b[2] - b[0]) as f64,
-                            size_y: (b[3] - b[1]) as f64,
-                        },
-                        id: String::new(),
+                    .map(|(label, score, b)| {
+                        let b = b.map(|v| v as f64);
+                        Detection2D::from_box(Header::new(t, frame_id), label, score as f64, b)
                     })
                     .collect();
                 let m = Detection2DArray {
@@ -302,7 +290,11 @@ impl<'a, S: MessageSink> SimRecorder<'a, S> {
                         (uc * sx, vc * sy, u0 * sx, v0 * sy, u1 * sx, v1 * sy);
                     detections.push(Detection3D {
                         header: Header::new(t, frame_id),
-                        results: vec![hypothesis(id.to_string(), score, position)],
+                        results: vec![ObjectHypothesisWithPose::new(
+                            id.to_string(),
+                            score as f64,
+                            position,
+                        )],
                         bbox: BoundingBox3D {
                             center: Pose {
                                 position: Point {
@@ -379,23 +371,6 @@ impl<'a, S: MessageSink> SimRecorder<'a, S> {
         self.write_semantics(f, t, frame_id)?;
         self.sink
             .put(&self.topic(&topics.depth), n, &image("16UC1", 2, depth))
-    }
-}
-
-/// One hypothesis: class, score, and position (optical frame, metres; 0 when unmeasured).
-fn hypothesis(class_id: String, score: f32, position: Point) -> ObjectHypothesisWithPose {
-    ObjectHypothesisWithPose {
-        hypothesis: ObjectHypothesis {
-            class_id,
-            score: score as f64,
-        },
-        pose: PoseWithCovariance {
-            pose: Pose {
-                position,
-                orientation: Quaternion::default(),
-            },
-            covariance: Fixed::default(),
-        },
     }
 }
 
