@@ -10,7 +10,7 @@ use crate::BackendError;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
-use std::io::Write;
+use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 
 /// One recorded exchange.
@@ -91,22 +91,51 @@ pub struct Replay {
     answers: HashMap<String, Completion>,
 }
 
+/// Longest cassette line read (one request and its answer; a DCoN prompt is a few KiB, a
+/// multimodal one with its images a few MiB). A longer line is an error naming the line.
+pub const MAX_CASSETTE_LINE_BYTES: u64 = 32 << 20;
+
 impl Replay {
     pub fn load(file: &Path) -> Result<Self, BackendError> {
-        let text = std::fs::read_to_string(file).map_err(|e| BackendError::Cassette {
+        let err = |message: String| BackendError::Cassette {
             file: file.display().to_string(),
-            message: e.to_string(),
-        })?;
+            message,
+        };
+        let f = std::fs::File::open(file).map_err(|e| err(e.to_string()))?;
+        Self::from_reader(std::io::BufReader::new(f), file)
+    }
+
+    /// Reads cassette lines from `input`; `file` names it in errors. Every line must be an
+    /// [`Entry`] of at most [`MAX_CASSETTE_LINE_BYTES`]; blank lines are skipped; a request recorded
+    /// twice keeps its first answer.
+    pub fn from_reader(
+        mut input: impl std::io::BufRead,
+        file: &Path,
+    ) -> Result<Self, BackendError> {
+        let err = |message: String| BackendError::Cassette {
+            file: file.display().to_string(),
+            message,
+        };
         let mut answers = HashMap::new();
-        for (i, line) in text
-            .lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty())
-        {
-            let e: Entry = serde_json::from_str(line).map_err(|err| BackendError::Cassette {
-                file: file.display().to_string(),
-                message: format!("line {}: {err}", i + 1),
-            })?;
+        let mut line = Vec::new();
+        for n in 1.. {
+            line.clear();
+            let read = std::io::Read::take(&mut input, MAX_CASSETTE_LINE_BYTES + 1)
+                .read_until(b'\n', &mut line)
+                .map_err(|e| err(format!("line {n}: {e}")))?;
+            if read == 0 {
+                break;
+            }
+            if line.len() as u64 > MAX_CASSETTE_LINE_BYTES {
+                return Err(err(format!(
+                    "line {n} is longer than {MAX_CASSETTE_LINE_BYTES} bytes"
+                )));
+            }
+            if line.iter().all(u8::is_ascii_whitespace) {
+                continue;
+            }
+            let e: Entry =
+                serde_json::from_slice(&line).map_err(|e| err(format!("line {n}: {e}")))?;
             answers.entry(e.hash).or_insert(e.response);
         }
         Ok(Self {

@@ -141,7 +141,15 @@ impl BackendConfig {
             message: m,
         };
         let text = std::fs::read_to_string(file).map_err(|e| err(e.to_string()))?;
-        toml::from_str(&text).map_err(|e| err(e.to_string()))
+        Self::from_toml(&text, file)
+    }
+
+    /// Parses a backend config from text; `file` names it in errors.
+    pub fn from_toml(text: &str, file: &Path) -> Result<Self, BackendError> {
+        toml::from_str(text).map_err(|e| BackendError::Config {
+            file: file.display().to_string(),
+            message: e.to_string(),
+        })
     }
 }
 

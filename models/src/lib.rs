@@ -15,6 +15,7 @@ pub mod config;
 #[cfg(feature = "candle")]
 pub mod detect;
 pub mod embed;
+pub mod gguf;
 pub mod local;
 pub mod pool;
 pub mod remote;

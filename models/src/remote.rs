@@ -379,6 +379,33 @@ struct WireUsage {
     completion_tokens: Option<u32>,
 }
 
+/// The completion in a `200` body of `/v1/chat/completions`: `choices[0].message.content` and
+/// the token counts when `usage` has them. The error says what is wrong and how the body starts.
+pub fn parse_completion(text: &str) -> Result<Completion, String> {
+    let wire: WireResponse = serde_json::from_str(text).map_err(|e| {
+        format!(
+            "{e} (body starts {:?})",
+            text.chars().take(80).collect::<String>()
+        )
+    })?;
+    let usage = wire.usage.as_ref();
+    let (prompt_tokens, completion_tokens) = (
+        usage.and_then(|u| u.prompt_tokens),
+        usage.and_then(|u| u.completion_tokens),
+    );
+    let text = wire
+        .choices
+        .into_iter()
+        .next()
+        .and_then(|c| c.message.content)
+        .ok_or("no choices[0].message.content")?;
+    Ok(Completion {
+        text,
+        prompt_tokens,
+        completion_tokens,
+    })
+}
+
 impl TextBackend for RemoteBackend {
     fn name(&self) -> String {
         match self.cfg.flavour {
@@ -441,31 +468,11 @@ impl TextBackend for RemoteBackend {
                             }
                         };
                         if status == 200 {
-                            let wire: WireResponse = serde_json::from_str(&text).map_err(|e| {
+                            return parse_completion(&text).map_err(|message| {
                                 BackendError::BadResponse {
                                     url: self.url.clone(),
-                                    message: format!(
-                                        "{e} (body starts {:?})",
-                                        text.chars().take(80).collect::<String>()
-                                    ),
+                                    message,
                                 }
-                            })?;
-                            let content = wire
-                                .choices
-                                .into_iter()
-                                .next()
-                                .and_then(|c| c.message.content)
-                                .ok_or_else(|| BackendError::BadResponse {
-                                    url: self.url.clone(),
-                                    message: "no choices[0].message.content".into(),
-                                })?;
-                            return Ok(Completion {
-                                text: content,
-                                prompt_tokens: wire.usage.as_ref().and_then(|u| u.prompt_tokens),
-                                completion_tokens: wire
-                                    .usage
-                                    .as_ref()
-                                    .and_then(|u| u.completion_tokens),
                             });
                         }
                         let err = BackendError::Http {

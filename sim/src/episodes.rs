@@ -398,12 +398,17 @@ impl Suite {
             file: file.to_path_buf(),
             reason: source,
         })?;
+        Self::from_json(&text, file)
+    }
+
+    /// Parses a suite from its JSON text; `file` names it in errors (as [`Suite::load`]).
+    pub fn from_json(text: &str, file: &Path) -> Result<Suite, SimError> {
         let malformed = |message: String| SimError::Malformed {
             file: file.to_path_buf(),
             message,
         };
         let mut v: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| malformed(e.to_string()))?;
+            serde_json::from_str(text).map_err(|e| malformed(e.to_string()))?;
         let raw = match v.get_mut("episodes").map(serde_json::Value::take) {
             Some(serde_json::Value::Array(a)) => a,
             Some(_) => return Err(malformed("`episodes` is not an array".into())),

@@ -481,9 +481,7 @@ fn own_template(model: &Path, bos: &str, eos: &str) -> Result<Option<JinjaTempla
             .map(Some)
             .map_err(|e| e.to_string());
     }
-    let mut f = std::fs::File::open(model).map_err(|e| format!("{}: {e}", model.display()))?;
-    let ct = candle_core::quantized::gguf_file::Content::read(&mut f)
-        .map_err(|e| format!("{}: {e}", model.display()))?;
+    let (_, ct) = super::common::open_gguf(model, "").map_err(|e| e.to_string())?;
     let Some(v) = ct.metadata.get("tokenizer.chat_template") else {
         return Ok(None);
     };
@@ -503,10 +501,9 @@ fn own_template(model: &Path, bos: &str, eos: &str) -> Result<Option<JinjaTempla
 
 /// The hand-written template of a model's architecture (GGUF `general.architecture`).
 fn fallback_for(model: &Path) -> &'static str {
-    let arch = std::fs::File::open(model)
+    let arch = super::common::open_gguf(model, "")
         .ok()
-        .and_then(|mut f| candle_core::quantized::gguf_file::Content::read(&mut f).ok())
-        .and_then(|ct| {
+        .and_then(|(_, ct)| {
             ct.metadata
                 .get("general.architecture")
                 .and_then(|v| v.to_string().ok().cloned())

@@ -239,6 +239,23 @@ pub fn gguf_usize(ct: &gguf_file::Content, key: &str, path: &Path) -> Result<usi
     Ok(v.to_u32().map_err(|e| err(format!("`{key}`: {e}")))? as usize)
 }
 
+/// Opens the GGUF at `path` and reads its header, after [`crate::gguf::check_header`] has found
+/// every count and size in it consistent with the file (so no corrupt count can make candle's
+/// reader abort on an allocation). Errors name the file; `hint` is added to an open error.
+pub fn open_gguf(
+    path: &Path,
+    hint: &str,
+) -> Result<(std::fs::File, gguf_file::Content), ModelError> {
+    let file_err = |m: String| ModelError::File {
+        file: path.display().to_string(),
+        message: m,
+    };
+    let mut f = std::fs::File::open(path).map_err(|e| file_err(format!("{e}{hint}")))?;
+    crate::gguf::check_file(&mut f, path).map_err(file_err)?;
+    let ct = gguf_file::Content::read(&mut f).map_err(|e| file_err(e.to_string()))?;
+    Ok((f, ct))
+}
+
 /// `general.architecture` of a GGUF.
 pub fn gguf_arch(ct: &gguf_file::Content) -> String {
     ct.metadata

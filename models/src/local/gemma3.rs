@@ -63,12 +63,10 @@ impl Gemma3 {
             file: path.display().to_string(),
             message: m,
         };
-        let mut f = std::fs::File::open(path).map_err(|e| {
-            file_err(format!(
-                "{e} (install the small models with models/fetch-weights)"
-            ))
-        })?;
-        let ct = gguf_file::Content::read(&mut f).map_err(|e| file_err(e.to_string()))?;
+        let (mut f, ct) = super::common::open_gguf(
+            path,
+            " (install the small models with models/fetch-weights)",
+        )?;
         let arch = gguf_arch(&ct);
         if arch != "gemma3" {
             return Err(file_err(format!("architecture {arch:?} is not gemma3")));

@@ -2,11 +2,10 @@
 //! tokenizer from its metadata) or a Hugging Face Llama checkpoint (a directory or `.safetensors`
 //! file with `config.json` and `tokenizer.json` beside it).
 
-use super::common::{gguf_arch, KvCache, LoadOptions, ModelError};
+use super::common::{gguf_arch, open_gguf, KvCache, LoadOptions, ModelError};
 use super::gemma3::Gemma3;
 use super::llama::Llama;
 use super::tokenizer::GgufTokenizer;
-use candle_core::quantized::gguf_file;
 use candle_core::Tensor;
 use std::path::Path;
 
@@ -41,12 +40,10 @@ impl LocalModel {
             .map_err(file_err)?;
             return Ok((LocalModel::Llama(m), tok));
         }
-        let mut f = std::fs::File::open(path).map_err(|e| {
-            file_err(format!(
-                "{e} (models/fetch-weights installs Gemma 3 270M; other models are yours to supply)"
-            ))
-        })?;
-        let ct = gguf_file::Content::read(&mut f).map_err(|e| file_err(e.to_string()))?;
+        let (mut f, ct) = open_gguf(
+            path,
+            " (models/fetch-weights installs Gemma 3 270M; other models are yours to supply)",
+        )?;
         let model = match gguf_arch(&ct).as_str() {
             "gemma3" => LocalModel::Gemma3(Gemma3::from_gguf(&ct, &mut f, path, opts)?),
             "llama" => LocalModel::Llama(Llama::from_gguf(&ct, &mut f, path, opts)?),
