@@ -3,6 +3,8 @@
 //! HTTP server on 127.0.0.1 that answers DCoN prompts (the heuristic planner behind real HTTP,
 //! standing in for a model) so cassettes can be recorded for real.
 
+pub mod chaos;
+
 use instructnav_agent::config::AgentConfig;
 use instructnav_agent::dcon::planner::{HeuristicPlanner, Planner};
 use instructnav_agent::dcon::prompt::DecisionRequest;
@@ -138,6 +140,32 @@ fn line_after<'a>(prompt: &'a str, key: &str) -> &'a str {
         .trim()
 }
 
+/// A chat-completion response body whose answer is `content`.
+pub fn completion_body(content: &str) -> String {
+    serde_json::json!({"choices": [{"index": 0, "message": {"role": "assistant", "content": content}}]})
+        .to_string()
+}
+
+/// The response body to a chat-completion request `body` whose "model" is the heuristic planner
+/// reading the prompt's instruction and observed objects.
+pub fn heuristic_completion(body: &str) -> String {
+    let v: serde_json::Value = serde_json::from_str(body).unwrap_or_default();
+    let prompt = v["messages"][0]["content"].as_str().unwrap_or("");
+    let observed = line_after(prompt, "Observed objects:");
+    let req = DecisionRequest {
+        instruction: line_after(prompt, "Instruction:").to_string(),
+        previous: vec![],
+        observed: if observed == "nothing yet" || observed.is_empty() {
+            vec![]
+        } else {
+            observed.split(", ").map(String::from).collect()
+        },
+    };
+    let mut h = HeuristicPlanner::default();
+    h.reset(&req.instruction);
+    completion_body(&h.answer(&req, prompt).unwrap_or_default())
+}
+
 /// An OpenAI-compatible chat-completions server on 127.0.0.1 whose "model" is the heuristic
 /// planner reading the prompt's instruction and observed objects.
 pub struct HeuristicLlmServer {
@@ -168,33 +196,20 @@ impl HeuristicLlmServer {
                 if rq.as_reader().read_to_string(&mut body).is_err() {
                     continue;
                 }
-                let v: serde_json::Value = serde_json::from_str(&body).unwrap_or_default();
-                let prompt = v["messages"][0]["content"].as_str().unwrap_or("");
-                let first_ask = v["messages"].as_array().is_some_and(|m| m.len() == 1);
-                let observed = line_after(prompt, "Observed objects:");
-                let req = DecisionRequest {
-                    instruction: line_after(prompt, "Instruction:").to_string(),
-                    previous: vec![],
-                    observed: if observed == "nothing yet" || observed.is_empty() {
-                        vec![]
-                    } else {
-                        observed.split(", ").map(String::from).collect()
-                    },
-                };
-                let mut h = HeuristicPlanner::default();
-                h.reset(&req.instruction);
+                let first_ask = serde_json::from_str::<serde_json::Value>(&body)
+                    .ok()
+                    .and_then(|v| v["messages"].as_array().map(|m| m.len() == 1))
+                    .unwrap_or(false);
                 n += 1;
-                let answer = match prose_every {
+                let resp = match prose_every {
                     Some(k) if first_ask && n % k == 0 => {
-                        "Let me think about where the goal could be.".to_string()
+                        completion_body("Let me think about where the goal could be.")
                     }
-                    _ => h.answer(&req, prompt).unwrap_or_default(),
+                    _ => heuristic_completion(&body),
                 };
-                let resp = serde_json::json!({"choices": [{"index": 0, "message": {"role": "assistant", "content": answer}}]});
                 let json = tiny_http::Header::from_bytes("content-type", "application/json")
                     .expect("header");
-                let _ = rq
-                    .respond(tiny_http::Response::from_string(resp.to_string()).with_header(json));
+                let _ = rq.respond(tiny_http::Response::from_string(resp).with_header(json));
             }
             n
         });
@@ -266,12 +281,11 @@ impl VisionServer {
                 } else {
                     (0, 0)
                 };
-                let resp = serde_json::json!({"choices": [{"index": 0, "message": {"role": "assistant", "content": answer(&text)}}]});
+                let resp = completion_body(&answer(&text));
                 log.lock().expect("log").push((size, text));
                 let json = tiny_http::Header::from_bytes("content-type", "application/json")
                     .expect("header");
-                let _ = rq
-                    .respond(tiny_http::Response::from_string(resp.to_string()).with_header(json));
+                let _ = rq.respond(tiny_http::Response::from_string(resp).with_header(json));
             }
         });
         std::fs::create_dir_all(dir).expect("dir");

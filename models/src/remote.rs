@@ -339,16 +339,18 @@ impl RemoteBackend {
     }
 }
 
-/// The body as text, at most `limit` bytes (invalid UTF-8 replaced).
+/// The body as text, at most `limit` bytes, bytes that are not UTF-8 replaced by U+FFFD (read
+/// as bytes: ureq's own lossy mode only applies to declared charsets, and fails the read
+/// otherwise).
 fn read_text(
     resp: &mut ureq::http::Response<ureq::Body>,
     limit: u64,
 ) -> Result<String, ureq::Error> {
-    resp.body_mut()
-        .with_config()
-        .limit(limit)
-        .lossy_utf8(true)
-        .read_to_string()
+    let bytes = resp.body_mut().with_config().limit(limit).read_to_vec()?;
+    Ok(match String::from_utf8(bytes) {
+        Ok(s) => s,
+        Err(e) => String::from_utf8_lossy(e.as_bytes()).into_owned(),
+    })
 }
 
 /// `Retry-After` in delta-seconds (`"2"`, `"0.5"`); the HTTP-date form is not used by chat
@@ -420,9 +422,22 @@ impl TextBackend for RemoteBackend {
         let mut attempt = 0u32;
         'retry: loop {
             attempt += 1;
+            // Each attempt gets what is left of the decision's deadline, at most `timeout_s`: a
+            // server that stalls or trickles its body can never hold a decision past its deadline.
+            let left = req.options.deadline.saturating_sub(start.elapsed());
+            let budget = Duration::from_secs_f64(self.cfg.timeout_s.max(0.001)).min(left);
+            if budget.is_zero() {
+                return Err(BackendError::Timeout {
+                    url: self.url.clone(),
+                    seconds: start.elapsed().as_secs_f64(),
+                });
+            }
             let mut r = self
                 .agent
                 .post(&self.url)
+                .config()
+                .timeout_global(Some(budget))
+                .build()
                 .header("content-type", "application/json");
             if let Some(k) = &self.key {
                 r = match self.cfg.flavour {

@@ -30,6 +30,9 @@ pub trait Planner {
     /// A new episode with this instruction.
     fn reset(&mut self, instruction: &str);
     fn answer(&mut self, req: &DecisionRequest, prompt: &str) -> Result<String, PlannerError>;
+    /// The time one answer may take, re-asks and retries included (the robot's decision
+    /// deadline); planners that answer at once ignore it.
+    fn set_deadline(&mut self, _deadline: std::time::Duration) {}
 }
 
 fn answer_json(reason: &str, action: &str, landmark: &str, flag: bool) -> String {
@@ -310,6 +313,9 @@ pub struct LlmPlanner {
     pub backend: Box<dyn instructnav_models::TextBackend>,
     pub reasks: u32,
     pub label: String,
+    /// One answer's whole budget, re-asks included (default 30 s; the node sets its
+    /// `decision_deadline_s`). A backend gets what is left of it for each request.
+    pub deadline: std::time::Duration,
 }
 
 impl LlmPlanner {
@@ -318,6 +324,7 @@ impl LlmPlanner {
             backend,
             reasks: 2,
             label: label.to_string(),
+            deadline: instructnav_models::GenerateOptions::default().deadline,
         }
     }
 
@@ -351,6 +358,9 @@ impl Planner for LlmPlanner {
     fn name(&self) -> String {
         self.label.clone()
     }
+    fn set_deadline(&mut self, deadline: std::time::Duration) {
+        self.deadline = deadline;
+    }
     fn reset(&mut self, _instruction: &str) {}
     fn answer(&mut self, req: &DecisionRequest, prompt: &str) -> Result<String, PlannerError> {
         use instructnav_models::{ChatMessage, ChatRequest, GenerateOptions, Role};
@@ -363,7 +373,9 @@ impl Planner for LlmPlanner {
             },
         };
         let mut last = String::new();
+        let start = std::time::Instant::now();
         for _ in 0..=self.reasks {
+            req.options.deadline = self.deadline.saturating_sub(start.elapsed());
             let c = self
                 .backend
                 .generate(&req)

@@ -336,13 +336,16 @@ struct Worker {
 }
 
 impl Worker {
-    fn start(factory: AnswererFactory) -> Result<Worker, RosError> {
+    /// The answer thread; its planner gets `deadline` for each answer, so a stalled endpoint
+    /// frees the thread when the decision falls back rather than minutes later.
+    fn start(factory: AnswererFactory, deadline: Duration) -> Result<Worker, RosError> {
         let (tx, jobs) = mpsc::channel::<(u64, Box<DecisionJob>)>();
         let (answers, rx) = mpsc::channel();
         let (ready_tx, ready) = mpsc::channel();
         std::thread::spawn(move || {
             let mut answerer = match factory() {
-                Ok(a) => {
+                Ok(mut a) => {
+                    a.planner.set_deadline(deadline);
                     let _ = ready_tx.send(Ok(a.planner.name()));
                     a
                 }
@@ -472,7 +475,10 @@ pub fn run_node(
         subs.push(Sub::create(&mut node, *kind, topic)?);
     }
     let outputs = Outputs::new(&mut node, cfg)?;
-    let worker = Worker::start(answerer)?;
+    let worker = Worker::start(
+        answerer,
+        Duration::from_secs_f64(cfg.ros.decision_deadline_s as f64),
+    )?;
     let mut recorder = match &opts.record {
         Some(f) => Some(BagWriter::create(f)?),
         None => None,
