@@ -96,42 +96,38 @@ fn shift(h: &mut Header, dt: f64) {
     h.stamp = Time::from_secs(h.stamp.secs() + dt);
 }
 
-#[test]
-#[ignore = "DDS: run inside a loopback-only network namespace via scripts/dds-tests"]
-fn fixture_played_over_dds_drives_the_agent_node() {
-    require_loopback_namespace();
-    let input = fixture("objnav-000.mcap");
-    let mut cfg: AgentConfig = config_for(&input);
-    cfg.ros.domain_id = 37;
-    cfg.ros.only_loopback = true;
-    // The first answer takes 1.5 s: past this deadline it falls back, and control must not wait.
-    cfg.ros.decision_deadline_s = 0.5;
-    // The agent node, on its own thread, with its own DDS participant.
+/// What the agent node did while a fixture was played into it.
+struct Played {
+    /// `cmd_vel` received (wall time, message) before, while and after playing.
+    cmds: Vec<(f64, Twist)>,
+    /// The index of the first command received after playing started.
+    n_before: usize,
+    t_play0: f64,
+    t_end: f64,
+    /// Decision records published.
+    decisions: Vec<String>,
+    report: instructnav_agent::io::session::SessionReport,
+    timings: instructnav_agent::io::ros2::NodeTimings,
+}
+
+/// Plays the first `seconds` of `input` at 1× (stamps moved to now) into an agent node run with
+/// `answerer` and `opts` on its own thread and DDS participant, listens to its `cmd_vel` and
+/// decisions until 2 s after the stream stops, then stops the node.
+fn play_fixture_into_node(
+    cfg: &AgentConfig,
+    input: &std::path::Path,
+    seconds: f64,
+    answerer: instructnav_agent::io::ros2::AnswererFactory,
+    opts: impl FnOnce(Arc<AtomicBool>) -> NodeOptions2,
+) -> Played {
     let stop = Arc::new(AtomicBool::new(false));
     let agent = {
         let cfg = cfg.clone();
-        let stop = stop.clone();
-        std::thread::spawn(move || {
-            run_node(
-                &cfg,
-                Box::new(|| {
-                    Ok(Answerer::new(Box::new(SlowFirst {
-                        inner: HeuristicPlanner::default(),
-                        answered: 0,
-                    })))
-                }),
-                {
-                    // Every plan (value maps + A*) takes 1.2 s more: a slow decision that control
-                    // must not wait for either.
-                    let mut o = NodeOptions2::new(None, stop);
-                    o.plan_delay = Duration::from_millis(PLAN_DELAY_MS);
-                    o
-                },
-            )
-        })
+        let opts = opts(stop.clone());
+        std::thread::spawn(move || run_node(&cfg, answerer, opts))
     };
     // The test's participant: a player for the fixture and a listener for the agent's outputs.
-    let ctx = context(&cfg).unwrap();
+    let ctx = context(cfg).unwrap();
     let mut n = node(&ctx, "/", "fixture_player").unwrap();
     let topics = TopicMap::from_config(&cfg.ros);
     let r = &cfg.ros;
@@ -180,7 +176,7 @@ fn fixture_played_over_dds_drives_the_agent_node() {
         .all(|(_, c)| c.linear.x == 0.0 && c.angular.z == 0.0));
 
     // Play the first 10 s of the fixture at 1x, stamps moved to now.
-    let (msgs, _) = read_all(&input);
+    let (msgs, _) = read_all(input);
     let t_rec0 = msgs[0].log_time as f64 * 1e-9;
     let t_play0 = now_s() + 0.2;
     let dt = t_play0 - t_rec0;
@@ -196,7 +192,7 @@ fn fixture_played_over_dds_drives_the_agent_node() {
     let n_before = cmds.len();
     for m in msgs
         .iter()
-        .filter(|m| (m.log_time as f64 * 1e-9) < t_rec0 + 10.0)
+        .filter(|m| (m.log_time as f64 * 1e-9) < t_rec0 + seconds)
     {
         let Some(kind) = topics.kind(m.topic()) else {
             continue;
@@ -238,7 +234,53 @@ fn fixture_played_over_dds_drives_the_agent_node() {
     }
     stop.store(true, Ordering::SeqCst);
     let (report, timings) = agent.join().unwrap().unwrap();
+    Played {
+        cmds,
+        n_before,
+        t_play0,
+        t_end,
+        decisions,
+        report,
+        timings,
+    }
+}
 
+#[test]
+#[ignore = "DDS: run inside a loopback-only network namespace via scripts/dds-tests"]
+fn fixture_played_over_dds_drives_the_agent_node() {
+    require_loopback_namespace();
+    let input = fixture("objnav-000.mcap");
+    let mut cfg: AgentConfig = config_for(&input);
+    cfg.ros.domain_id = 37;
+    cfg.ros.only_loopback = true;
+    // The first answer takes 1.5 s: past this deadline it falls back, and control must not wait.
+    cfg.ros.decision_deadline_s = 0.5;
+    let Played {
+        cmds,
+        n_before,
+        t_play0,
+        t_end,
+        decisions,
+        report,
+        timings,
+    } = play_fixture_into_node(
+        &cfg,
+        &input,
+        10.0,
+        Box::new(|| {
+            Ok(Answerer::new(Box::new(SlowFirst {
+                inner: HeuristicPlanner::default(),
+                answered: 0,
+            })))
+        }),
+        |stop| {
+            // Every plan (value maps + A*) takes 1.2 s more: a slow decision that control
+            // must not wait for either.
+            let mut o = NodeOptions2::new(None, stop);
+            o.plan_delay = Duration::from_millis(PLAN_DELAY_MS);
+            o
+        },
+    );
     let during: Vec<_> = cmds[n_before..]
         .iter()
         .filter(|(t, _)| *t >= t_play0 && *t <= t_end)
@@ -327,6 +369,101 @@ fn fixture_played_over_dds_drives_the_agent_node() {
         node_gap < PLAN_DELAY_MS as f64 * 0.8,
         "longest gap between the node's commands {node_gap:.0} ms"
     );
+}
+
+/// The node planning through a misbehaving endpoint (`instructnav_hil_tests::chaos`, on 127.0.0.1
+/// in the namespace): every other request is a fault, through every class in turn. Control never
+/// waits for the endpoint: `cmd_vel` keeps its rate and limits, and every decision is answered or
+/// has fallen back by its deadline, the fallback saying why.
+#[test]
+#[ignore = "DDS: run inside a loopback-only network namespace via scripts/dds-tests"]
+fn the_node_keeps_control_while_its_endpoint_misbehaves() {
+    use instructnav_hil_tests::chaos::{ChaosServer, Fault};
+    require_loopback_namespace();
+    let input = fixture("objnav-000.mcap");
+    let mut cfg: AgentConfig = config_for(&input);
+    cfg.ros.domain_id = 39;
+    cfg.ros.only_loopback = true;
+    cfg.ros.decision_deadline_s = 1.0;
+    let mut schedule = Vec::new();
+    for f in Fault::ALL {
+        schedule.push(f);
+        schedule.push(Fault::None);
+    }
+    let server = ChaosServer::start(schedule);
+    let dir = scratch("chaos-node");
+    let backend = server.backend_file(&dir, 0.8, 2);
+    let Played {
+        cmds,
+        t_play0,
+        t_end,
+        decisions,
+        report,
+        timings,
+        ..
+    } = play_fixture_into_node(
+        &cfg,
+        &input,
+        30.0,
+        Box::new(move || {
+            let b = instructnav_models::build_backend(&backend).map_err(|e| e.to_string())?;
+            Ok(Answerer::new(Box::new(
+                instructnav_agent::dcon::planner::LlmPlanner::new(b, "chaos"),
+            )))
+        }),
+        |stop| NodeOptions2::new(None, stop),
+    );
+    let during: Vec<_> = cmds
+        .iter()
+        .filter(|(t, _)| *t >= t_play0 && *t <= t_end)
+        .collect();
+    let seconds = t_end - t_play0;
+    assert!(
+        during.len() as f64 >= seconds * 20.0 * 0.6,
+        "{} commands in {seconds:.1} s",
+        during.len()
+    );
+    let lim = &cfg.robot;
+    for (_, c) in &during {
+        assert!(c.linear.x.abs() <= lim.max_linear_mps as f64 + 1e-6);
+        assert!(c.angular.z.abs() <= lim.max_angular_rps as f64 + 1e-6);
+    }
+    let gap = during
+        .windows(2)
+        .map(|w| w[1].0 - w[0].0)
+        .fold(0.0f64, f64::max);
+    assert!(gap < 1.0, "longest gap between commands {gap:.3} s");
+    let node_gap = timings.cmd_gap_ms.summary().max;
+    assert!(
+        node_gap < 500.0,
+        "the node's longest cmd_vel gap {node_gap:.0} ms"
+    );
+    let d: Vec<serde_json::Value> = decisions
+        .iter()
+        .map(|s| serde_json::from_str(s).unwrap())
+        .collect();
+    let fell_back: Vec<&str> = d.iter().filter_map(|r| r["fallback"].as_str()).collect();
+    eprintln!(
+        "over DDS with a faulty endpoint: {} cmd_vel in {seconds:.1} s (node gap max {node_gap:.0} ms), {} decisions, {} fell back, {} requests: {fell_back:#?}",
+        during.len(),
+        d.len(),
+        fell_back.len(),
+        server.requests.load(std::sync::atomic::Ordering::SeqCst)
+    );
+    assert!(d.len() >= 2, "{} decisions", d.len());
+    assert!(!fell_back.is_empty(), "no decision met a fault");
+    assert!(
+        d.iter().any(|r| r["fallback"].is_null()),
+        "no decision was answered"
+    );
+    // Published records carry no wall-clock latency; the node's own timings do: dispatch to
+    // adoption, the deadline plus planning at most.
+    let slowest = timings.decision_ms.summary().max;
+    assert!(
+        slowest <= cfg.ros.decision_deadline_s as f64 * 1e3 + 1000.0,
+        "a decision took {slowest:.0} ms"
+    );
+    assert!(report.decisions >= 2);
 }
 
 /// The closed loop over real DDS: the simulator serves objnav-mini as a ROS 2 robot (sensor topics
