@@ -63,7 +63,7 @@ pub fn write(target: &str, dir: &Path) -> anyhow::Result<usize> {
             // Whole recordings are hundreds of kB: the seeds are their first messages,
             // rewritten by our writer (chunked, zstd), which the fuzzer then mutates.
             for (i, f) in fixtures().iter().enumerate() {
-                for take in [4usize, 12] {
+                for take in [3usize, 8] {
                     let path = dir.join(format!("fixture{i}-first{take}.mcap"));
                     let mut w = BagWriter::create(&path)?;
                     for m in fixture_messages(f)

@@ -1,7 +1,39 @@
 //! Every fuzz target's seeds, and every input a fuzzer ever crashed on (kept in
 //! `fuzz/regressions/TARGET/`), through the target's body: none may panic or abort.
 
+use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// The system allocator, remembering the largest single allocation: libFuzzer's `-malloc_limit_mb`
+/// on stable, so an input that once made a count drive a huge allocation fails here too (on this
+/// machine such an allocation would simply succeed, untouched).
+struct Largest;
+
+static LARGEST: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Largest {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        LARGEST.fetch_max(layout.size(), Ordering::Relaxed);
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` came from `alloc` above with this layout.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        LARGEST.fetch_max(new_size, Ordering::Relaxed);
+        // SAFETY: as for `alloc`.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: Largest = Largest;
+
+/// The most one input may allocate at once (`scripts/fuzz`'s default malloc limit).
+const MALLOC_LIMIT: usize = 512 << 20;
 
 #[test]
 fn every_seed_and_every_recorded_crash_is_handled() {
@@ -21,7 +53,15 @@ fn every_seed_and_every_recorded_crash_is_handled() {
         for f in inputs {
             let data = std::fs::read(&f).unwrap();
             eprintln!("{}: {}", t.name, f.display());
+            LARGEST.store(0, Ordering::Relaxed);
             (t.body)(&data);
+            let largest = LARGEST.load(Ordering::Relaxed);
+            assert!(
+                largest <= MALLOC_LIMIT,
+                "{}: {} allocated {largest} bytes at once",
+                t.name,
+                f.display()
+            );
         }
     }
     let _ = std::fs::remove_dir_all(&tmp);

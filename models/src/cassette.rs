@@ -1,9 +1,9 @@
 //! Cassettes: every request and response recorded to JSONL, and a replay backend that answers from
 //! them deterministically by request hash.
 //!
-//! The hash is SHA-256 over the canonical JSON of the request (messages and options; no key, no URL),
-//! so the same prompt with the same options always finds its answer, and anything else is a miss —
-//! an error naming the cassette and the hash, never a guess.
+//! The hash is SHA-256 over the canonical JSON of the request (messages and options but the
+//! deadline; no key, no URL), so the same prompt with the same options always finds its answer,
+//! and anything else is a miss — an error naming the cassette and the hash, never a guess.
 
 use crate::chat::{ChatRequest, Completion, TextBackend};
 use crate::BackendError;
@@ -22,8 +22,12 @@ pub struct Entry {
     pub response: Completion,
 }
 
+/// The request's identity: SHA-256 of its canonical JSON with the deadline left out (what is left
+/// of a decision's time budget differs from run to run; the question does not).
 pub fn request_hash(req: &ChatRequest) -> String {
-    let canonical = serde_json::to_string(req).expect("requests serialise");
+    let mut req = req.clone();
+    req.options.deadline = std::time::Duration::ZERO;
+    let canonical = serde_json::to_string(&req).expect("requests serialise");
     let digest = Sha256::digest(canonical.as_bytes());
     digest.iter().map(|b| format!("{b:02x}")).collect()
 }

@@ -70,8 +70,12 @@ mod secs {
     pub fn serialize<S: Serializer>(d: &Duration, s: S) -> Result<S::Ok, S::Error> {
         s.serialize_f64(d.as_secs_f64())
     }
+    /// Seconds, negative taken as 0; a value no `Duration` holds (1e30, infinity) is an error,
+    /// not the panic of `Duration::from_secs_f64` (found by fuzzing cassettes).
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Duration, D::Error> {
-        Ok(Duration::from_secs_f64(f64::deserialize(d)?.max(0.0)))
+        let s = f64::deserialize(d)?.max(0.0);
+        Duration::try_from_secs_f64(s)
+            .map_err(|e| serde::de::Error::custom(format!("deadline of {s} s: {e}")))
     }
 }
 

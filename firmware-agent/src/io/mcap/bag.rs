@@ -178,7 +178,7 @@ impl Bag {
 
 /// Streams the messages of an MCAP buffer; see the module docs for how damage is handled.
 pub struct BagReader<'a> {
-    records: mcap::read::LinearReader<'a>,
+    records: super::records::Records<'a>,
     schemas: HashMap<u16, (String, String, Vec<u8>)>,
     channels: HashMap<u16, Arc<ChannelInfo>>,
     pending_channels: HashMap<u16, mcap::records::Channel>,
@@ -191,11 +191,7 @@ pub struct BagReader<'a> {
 impl<'a> BagReader<'a> {
     pub fn new(buf: &'a [u8]) -> Self {
         let mut r = BagReader {
-            records: mcap::read::LinearReader::new_with_options(
-                buf,
-                mcap::read::Options::IgnoreEndMagic.into(),
-            )
-            .expect("LinearReader::new_with_options does not fail"),
+            records: super::records::Records::file(buf),
             schemas: HashMap::new(),
             channels: HashMap::new(),
             pending_channels: HashMap::new(),
@@ -205,31 +201,11 @@ impl<'a> BagReader<'a> {
             done: false,
         };
         // The summary (when the file has one) defines every channel up front, so messages after a
-        // skipped chunk keep their channels.
-        // A corrupt summary is only a lost shortcut (channels are defined in the data too), also
-        // when the mcap crate panics on it.
-        let summary = std::panic::catch_unwind(|| mcap::read::Summary::read(buf));
-        if let Ok(Ok(Some(summary))) = summary {
-            for (id, s) in &summary.schemas {
-                r.schemas
-                    .insert(*id, (s.name.clone(), s.encoding.clone(), s.data.to_vec()));
-            }
-            for (id, c) in &summary.channels {
-                let (type_name, schema_encoding, schema) = match &c.schema {
-                    Some(s) => (s.name.clone(), s.encoding.clone(), s.data.to_vec()),
-                    None => (String::new(), String::new(), Vec::new()),
-                };
-                r.channels.insert(
-                    *id,
-                    Arc::new(ChannelInfo {
-                        topic: c.topic.clone(),
-                        type_name,
-                        schema_encoding,
-                        schema,
-                        message_encoding: c.message_encoding.clone(),
-                    }),
-                );
-            }
+        // skipped chunk keep their channels. A corrupt summary is only a lost shortcut (channels
+        // are defined in the data too).
+        let mut out = Vec::new();
+        for rec in super::records::summary_definitions(buf) {
+            r.handle(rec, &mut out);
         }
         r
     }
@@ -318,8 +294,8 @@ impl<'a> BagReader<'a> {
         // panic inside a decoder on corrupt bytes is that chunk's damage, not the replay's end.
         let decoded = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             let content = decompress_chunk(&header, data)?;
-            mcap::read::LinearReader::sans_magic(&content)
-                .map(|rec| rec.map(|r| r.into_owned()).map_err(|e| e.to_string()))
+            super::records::Records::content(&content)
+                .map(|rec| rec.map(|r| r.into_owned()))
                 .collect::<Result<Vec<_>, String>>()
         }));
         let records = match decoded {
@@ -423,6 +399,8 @@ impl Iterator for BagReader<'_> {
                     }
                 }
                 Some(Ok(Record::Chunk { header, data })) => self.read_chunk(header, &data),
+                // The footer is the last record; the closing magic follows.
+                Some(Ok(Record::Footer(_))) => self.done = true,
                 Some(Ok(rec)) => {
                     let mut out = Vec::new();
                     self.handle(rec, &mut out);
