@@ -140,6 +140,51 @@ fn line_after<'a>(prompt: &'a str, key: &str) -> &'a str {
         .trim()
 }
 
+/// objnav-mini (seed 2024, `config/sim/small.toml`, episodes of at most `max_seconds`) on the
+/// discrete robot with `planner` deciding; returns the policy with its decision records.
+pub fn objnav_mini_with(
+    planner: Box<dyn Planner>,
+    max_seconds: Option<f32>,
+) -> instructnav_agent::io::sim::policy::AgentPolicy {
+    use instructnav_agent::io::sim::policy::{Ablation, AgentPolicy, IntuitionSource, MapPictures};
+    use instructnav_sim::runner::{run_episode, HouseCache};
+    let mut cfg = instructnav_sim::SimConfig::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/sim/small.toml"
+    )))
+    .expect("config/sim/small.toml");
+    if let Some(s) = max_seconds {
+        cfg.robot.max_seconds = s;
+    }
+    let suite = instructnav_sim::Suite::generate("objnav-mini", 2024, &cfg).expect("objnav-mini");
+    let agent_cfg = instructnav_agent::io::sim::agent_config_for(&cfg, &AgentConfig::embedded());
+    let mut policy = AgentPolicy::new(
+        &agent_cfg,
+        planner,
+        IntuitionSource::None,
+        Ablation::default(),
+        MapPictures::None,
+        None,
+    )
+    .expect("the agent policy");
+    let mut cache = HouseCache::default();
+    for ep in &suite.episodes {
+        let (house, scene) = cache.get(ep.house_seed, &suite, &cfg);
+        let r = run_episode(
+            ep,
+            house,
+            scene,
+            &mut policy,
+            instructnav_sim::policy::RobotMode::Discrete,
+            &cfg,
+            &mut (),
+        )
+        .expect("the episode runs");
+        eprintln!("{}: success {} in {} steps", ep.id, r.success, r.steps);
+    }
+    policy
+}
+
 /// A chat-completion response body whose answer is `content`.
 pub fn completion_body(content: &str) -> String {
     serde_json::json!({"choices": [{"index": 0, "message": {"role": "assistant", "content": content}}]})

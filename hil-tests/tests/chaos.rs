@@ -7,15 +7,10 @@
 //! the simulator: an episode whose every other request is a fault runs to its end, every decision
 //! inside its deadline. (The ROS 2 node under the same server: `ros2_loopback.rs`.)
 
-use instructnav_agent::config::AgentConfig;
 use instructnav_agent::dcon::planner::{LlmPlanner, Planner};
 use instructnav_agent::dcon::prompt::DecisionRequest;
-use instructnav_agent::io::sim::policy::{Ablation, AgentPolicy, IntuitionSource, MapPictures};
 use instructnav_hil_tests::chaos::{ChaosServer, Fault, HUGE_BYTES};
-use instructnav_hil_tests::scratch;
-use instructnav_sim::policy::RobotMode;
-use instructnav_sim::runner::{run_episode, HouseCache};
-use instructnav_sim::{SimConfig, Suite};
+use instructnav_hil_tests::{objnav_mini_with, scratch};
 use std::path::Path;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
@@ -157,38 +152,7 @@ fn episodes_in_the_simulator_survive_a_faulty_endpoint() {
     }
     let server = ChaosServer::start(schedule);
     let backend = server.backend_file(&dir, TIMEOUT_S, 2);
-    let mut cfg = SimConfig::load(Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../config/sim/small.toml"
-    )))
-    .unwrap();
-    cfg.robot.max_seconds = 60.0;
-    let suite = Suite::generate("objnav-mini", 2024, &cfg).unwrap();
-    let agent_cfg = instructnav_agent::io::sim::agent_config_for(&cfg, &AgentConfig::embedded());
-    let mut policy = AgentPolicy::new(
-        &agent_cfg,
-        Box::new(planner(&backend)),
-        IntuitionSource::None,
-        Ablation::default(),
-        MapPictures::None,
-        None,
-    )
-    .unwrap();
-    let mut cache = HouseCache::default();
-    for ep in &suite.episodes {
-        let (house, scene) = cache.get(ep.house_seed, &suite, &cfg);
-        let r = run_episode(
-            ep,
-            house,
-            scene,
-            &mut policy,
-            RobotMode::Discrete,
-            &cfg,
-            &mut (),
-        )
-        .unwrap();
-        eprintln!("{}: success {} in {} steps", ep.id, r.success, r.steps);
-    }
+    let mut policy = objnav_mini_with(Box::new(planner(&backend)), Some(60.0));
     let records = policy.records_mut();
     let fell_back = records.iter().filter(|d| d.fallback.is_some()).count();
     let mut reasons: Vec<String> = records.iter().filter_map(|d| d.fallback.clone()).collect();

@@ -6,49 +6,15 @@
 //!
 //! (Here rather than in the agent's own tests: the agent no longer dev-depends on this crate.)
 
-use instructnav_agent::config::AgentConfig;
 use instructnav_agent::dcon::planner::LlmPlanner;
-use instructnav_agent::io::sim::policy::{Ablation, AgentPolicy, IntuitionSource, MapPictures};
-use instructnav_hil_tests::{scratch, HeuristicLlmServer};
-use instructnav_sim::policy::RobotMode;
-use instructnav_sim::runner::{run_episode, HouseCache};
-use instructnav_sim::{SimConfig, Suite};
+use instructnav_hil_tests::{objnav_mini_with, scratch, HeuristicLlmServer};
 use std::path::Path;
 
 /// objnav-mini on the discrete robot with the planner behind `backend`; the decisions (latency and
 /// planner name left out) one per line.
 fn run(backend: &Path) -> String {
-    let cfg = SimConfig::load(Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../config/sim/small.toml"
-    )))
-    .unwrap();
-    let suite = Suite::generate("objnav-mini", 2024, &cfg).unwrap();
-    let agent_cfg = instructnav_agent::io::sim::agent_config_for(&cfg, &AgentConfig::embedded());
     let planner = LlmPlanner::new(instructnav_models::build_backend(backend).unwrap(), "llm");
-    let mut policy = AgentPolicy::new(
-        &agent_cfg,
-        Box::new(planner),
-        IntuitionSource::None,
-        Ablation::default(),
-        MapPictures::None,
-        None,
-    )
-    .unwrap();
-    let mut cache = HouseCache::default();
-    for ep in &suite.episodes {
-        let (house, scene) = cache.get(ep.house_seed, &suite, &cfg);
-        run_episode(
-            ep,
-            house,
-            scene,
-            &mut policy,
-            RobotMode::Discrete,
-            &cfg,
-            &mut (),
-        )
-        .unwrap();
-    }
+    let mut policy = objnav_mini_with(Box::new(planner), None);
     policy
         .records_mut()
         .iter()

@@ -110,6 +110,47 @@ struct Played {
     timings: instructnav_agent::io::ros2::NodeTimings,
 }
 
+impl Played {
+    /// The commands received while the fixture played, each checked against the robot's limits.
+    fn during(&self, cfg: &AgentConfig) -> Vec<&(f64, Twist)> {
+        let during: Vec<_> = self.cmds[self.n_before..]
+            .iter()
+            .filter(|(t, _)| *t >= self.t_play0 && *t <= self.t_end)
+            .collect();
+        let lim = &cfg.robot;
+        for (_, c) in &during {
+            assert!(c.linear.x.abs() <= lim.max_linear_mps as f64 + 1e-6);
+            assert!(c.angular.z.abs() <= lim.max_angular_rps as f64 + 1e-6);
+        }
+        during
+    }
+
+    /// The decision records published, parsed.
+    fn decision_records(&self) -> Vec<serde_json::Value> {
+        self.decisions
+            .iter()
+            .map(|s| serde_json::from_str(s).unwrap())
+            .collect()
+    }
+}
+
+/// The longest gap between consecutive received commands (s).
+fn longest_gap(cmds: &[&(f64, Twist)]) -> f64 {
+    cmds.windows(2)
+        .map(|w| w[1].0 - w[0].0)
+        .fold(0.0f64, f64::max)
+}
+
+/// The agent config for playing `input` into a node on DDS domain `domain` (loopback only) with
+/// decisions due within `deadline_s`.
+fn fixture_node_config(input: &std::path::Path, domain: u16, deadline_s: f32) -> AgentConfig {
+    let mut cfg: AgentConfig = config_for(input);
+    cfg.ros.domain_id = domain;
+    cfg.ros.only_loopback = true;
+    cfg.ros.decision_deadline_s = deadline_s;
+    cfg
+}
+
 /// Plays the first `seconds` of `input` at 1× (stamps moved to now) into an agent node run with
 /// `answerer` and `opts` on its own thread and DDS participant, listens to its `cmd_vel` and
 /// decisions until 2 s after the stream stops, then stops the node.
@@ -250,20 +291,10 @@ fn play_fixture_into_node(
 fn fixture_played_over_dds_drives_the_agent_node() {
     require_loopback_namespace();
     let input = fixture("objnav-000.mcap");
-    let mut cfg: AgentConfig = config_for(&input);
-    cfg.ros.domain_id = 37;
-    cfg.ros.only_loopback = true;
-    // The first answer takes 1.5 s: past this deadline it falls back, and control must not wait.
-    cfg.ros.decision_deadline_s = 0.5;
-    let Played {
-        cmds,
-        n_before,
-        t_play0,
-        t_end,
-        decisions,
-        report,
-        timings,
-    } = play_fixture_into_node(
+    // The first answer takes 1.5 s: past this 0.5 s deadline it falls back, and control must not
+    // wait.
+    let cfg = fixture_node_config(&input, 37, 0.5);
+    let played = play_fixture_into_node(
         &cfg,
         &input,
         10.0,
@@ -281,21 +312,22 @@ fn fixture_played_over_dds_drives_the_agent_node() {
             o
         },
     );
-    let during: Vec<_> = cmds[n_before..]
-        .iter()
-        .filter(|(t, _)| *t >= t_play0 && *t <= t_end)
-        .collect();
+    let during = played.during(&cfg);
+    let Played {
+        cmds,
+        t_end,
+        decisions,
+        report,
+        timings,
+        ..
+    } = &played;
+    let t_end = *t_end;
     // 20 Hz for 10 s, less discovery and camera start-up.
     assert!(
         during.len() >= 120,
         "{} commands while playing",
         during.len()
     );
-    let lim = &cfg.robot;
-    for (_, c) in &during {
-        assert!(c.linear.x.abs() <= lim.max_linear_mps as f64 + 1e-6);
-        assert!(c.angular.z.abs() <= lim.max_angular_rps as f64 + 1e-6);
-    }
     assert!(
         during.iter().any(|(_, c)| c.linear.x.abs() > 0.01),
         "the agent never drove"
@@ -305,10 +337,7 @@ fn fixture_played_over_dds_drives_the_agent_node() {
         "{} decisions published",
         decisions.len()
     );
-    let d: Vec<serde_json::Value> = decisions
-        .iter()
-        .map(|s| serde_json::from_str(s).unwrap())
-        .collect();
+    let d = played.decision_records();
     // The stuck first answer missed its deadline and fell back to Explore...
     assert!(
         d[0]["fallback"].as_str().unwrap_or("").contains("deadline"),
@@ -322,10 +351,7 @@ fn fixture_played_over_dds_drives_the_agent_node() {
         .any(|r| r["fallback"].is_null() && r["planner"] == "slow-first-heuristic"));
     // Control did not wait for the stuck planner: a blocked loop would leave a gap of the stall
     // (1.5 s) in the commands; scheduling on a loaded machine leaves a few hundred ms at most.
-    let gaps = during
-        .windows(2)
-        .map(|w| w[1].0 - w[0].0)
-        .fold(0.0f64, f64::max);
+    let gaps = longest_gap(&during);
     assert!(gaps < 1.0, "longest gap between commands {gaps:.3} s");
     for (t, c) in cmds.iter().filter(|(t, _)| *t > t_end + 1.0) {
         assert!(
@@ -381,10 +407,7 @@ fn the_node_keeps_control_while_its_endpoint_misbehaves() {
     use instructnav_hil_tests::chaos::{ChaosServer, Fault};
     require_loopback_namespace();
     let input = fixture("objnav-000.mcap");
-    let mut cfg: AgentConfig = config_for(&input);
-    cfg.ros.domain_id = 39;
-    cfg.ros.only_loopback = true;
-    cfg.ros.decision_deadline_s = 1.0;
+    let cfg = fixture_node_config(&input, 39, 1.0);
     let mut schedule = Vec::new();
     for f in Fault::ALL {
         schedule.push(f);
@@ -393,15 +416,7 @@ fn the_node_keeps_control_while_its_endpoint_misbehaves() {
     let server = ChaosServer::start(schedule);
     let dir = scratch("chaos-node");
     let backend = server.backend_file(&dir, 0.8, 2);
-    let Played {
-        cmds,
-        t_play0,
-        t_end,
-        decisions,
-        report,
-        timings,
-        ..
-    } = play_fixture_into_node(
+    let played = play_fixture_into_node(
         &cfg,
         &input,
         30.0,
@@ -413,35 +428,22 @@ fn the_node_keeps_control_while_its_endpoint_misbehaves() {
         }),
         |stop| NodeOptions2::new(None, stop),
     );
-    let during: Vec<_> = cmds
-        .iter()
-        .filter(|(t, _)| *t >= t_play0 && *t <= t_end)
-        .collect();
-    let seconds = t_end - t_play0;
+    let during = played.during(&cfg);
+    let (timings, report) = (&played.timings, &played.report);
+    let seconds = played.t_end - played.t_play0;
     assert!(
         during.len() as f64 >= seconds * 20.0 * 0.6,
         "{} commands in {seconds:.1} s",
         during.len()
     );
-    let lim = &cfg.robot;
-    for (_, c) in &during {
-        assert!(c.linear.x.abs() <= lim.max_linear_mps as f64 + 1e-6);
-        assert!(c.angular.z.abs() <= lim.max_angular_rps as f64 + 1e-6);
-    }
-    let gap = during
-        .windows(2)
-        .map(|w| w[1].0 - w[0].0)
-        .fold(0.0f64, f64::max);
+    let gap = longest_gap(&during);
     assert!(gap < 1.0, "longest gap between commands {gap:.3} s");
     let node_gap = timings.cmd_gap_ms.summary().max;
     assert!(
         node_gap < 500.0,
         "the node's longest cmd_vel gap {node_gap:.0} ms"
     );
-    let d: Vec<serde_json::Value> = decisions
-        .iter()
-        .map(|s| serde_json::from_str(s).unwrap())
-        .collect();
+    let d = played.decision_records();
     let fell_back: Vec<&str> = d.iter().filter_map(|r| r["fallback"].as_str()).collect();
     eprintln!(
         "over DDS with a faulty endpoint: {} cmd_vel in {seconds:.1} s (node gap max {node_gap:.0} ms), {} decisions, {} fell back, {} requests: {fell_back:#?}",
