@@ -148,14 +148,21 @@ impl Body<'_> {
         self.skip(n, what)
     }
 
-    /// A map or array whose u32 prefix is its length in bytes; string maps are walked too (each
-    /// key and value is a prefixed string that must stay inside the map).
-    fn map(&mut self, what: &str, strings: bool) -> Result<(), String> {
+    /// A map or array whose u32 prefix is its length in bytes, of fixed-size entries (`entry`
+    /// bytes: the length must be whole entries, as the crate reads whole entries until it has
+    /// passed the length) or of string pairs (`entry` 0: each key and value is a prefixed string
+    /// that must stay inside the map).
+    fn map(&mut self, what: &str, entry: usize) -> Result<(), String> {
         let n = self.u32(what)? as usize;
         if n > self.left() {
             return Err(format!("{what}: claims {n} bytes, {} remain", self.left()));
         }
-        if strings {
+        if entry > 0 && n % entry != 0 {
+            return Err(format!(
+                "{what}: {n} bytes are not whole {entry}-byte entries"
+            ));
+        }
+        if entry == 0 {
             let mut inner = Body {
                 b: &self.b[self.p..self.p + n],
                 p: 0,
@@ -169,6 +176,9 @@ impl Body<'_> {
         Ok(())
     }
 }
+
+/// [`Body::map`]'s entry size for maps of string pairs.
+const STRINGS: usize = 0;
 
 /// Checks that every length in the body of a record with opcode `op` fits in the body (the
 /// layouts of the MCAP specification; an unknown opcode has nothing to check).
@@ -190,7 +200,7 @@ pub fn check_body(op: u8, body: &[u8]) -> Result<(), String> {
             b.skip(4, "channel ids")?;
             b.string("topic")?;
             b.string("message encoding")?;
-            b.map("channel metadata", true)?;
+            b.map("channel metadata", STRINGS)?;
         }
         op::MESSAGE => b.skip(22, "message header")?,
         op::CHUNK => {
@@ -206,11 +216,11 @@ pub fn check_body(op: u8, body: &[u8]) -> Result<(), String> {
         }
         op::MESSAGE_INDEX => {
             b.skip(2, "channel id")?;
-            b.map("message index", false)?;
+            b.map("message index", 16)?;
         }
         op::CHUNK_INDEX => {
             b.skip(32, "chunk index")?;
-            b.map("message index offsets", false)?;
+            b.map("message index offsets", 10)?;
             b.skip(8, "message index length")?;
             b.string("chunk compression")?;
             b.skip(16, "chunk sizes")?;
@@ -234,11 +244,11 @@ pub fn check_body(op: u8, body: &[u8]) -> Result<(), String> {
         }
         op::STATISTICS => {
             b.skip(8 + 2 + 16 + 16, "statistics")?;
-            b.map("channel message counts", false)?;
+            b.map("channel message counts", 10)?;
         }
         op::METADATA => {
             b.string("metadata name")?;
-            b.map("metadata", true)?;
+            b.map("metadata", STRINGS)?;
         }
         op::METADATA_INDEX => {
             b.skip(16, "metadata index")?;
@@ -328,6 +338,16 @@ mod tests {
         meta.extend((entries.len() as u32).to_le_bytes());
         meta.extend(entries);
         assert!(check_body(op::METADATA, &meta).is_err());
+        // A chunk index whose offsets map is not whole (u16, u64) entries: the crate would read
+        // on into the compression string's length.
+        let mut index = vec![0; 32];
+        index.extend(5u32.to_le_bytes());
+        index.extend([0; 5 + 8]);
+        index.extend(string(b"zstd"));
+        index.extend([0; 16]);
+        assert!(check_body(op::CHUNK_INDEX, &index)
+            .unwrap_err()
+            .contains("whole"));
         // A record longer than the file, and no magic.
         let mut cut = MAGIC.to_vec();
         cut.extend(record(op::DATA_END, &[0; 4]));
