@@ -157,7 +157,7 @@ impl Body<'_> {
         if n > self.left() {
             return Err(format!("{what}: claims {n} bytes, {} remain", self.left()));
         }
-        if entry > 0 && n % entry != 0 {
+        if entry > 0 && !n.is_multiple_of(entry) {
             return Err(format!(
                 "{what}: {n} bytes are not whole {entry}-byte entries"
             ));
