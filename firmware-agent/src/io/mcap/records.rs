@@ -20,19 +20,26 @@ pub const MAGIC: &[u8] = mcap::MAGIC;
 pub struct Records<'a> {
     buf: &'a [u8],
     pos: usize,
+    /// Set when the walk stopped; the next call reports `first_error` if there is one.
     failed: bool,
+    first_error: Option<String>,
 }
 
 impl<'a> Records<'a> {
     /// The records of a whole file (after its magic; a wrong magic is the first error).
     pub fn file(buf: &'a [u8]) -> Self {
-        let ok = buf.starts_with(MAGIC);
-        Records {
-            buf,
-            pos: if ok { MAGIC.len() } else { 0 },
-            failed: false,
+        if !buf.starts_with(MAGIC) {
+            return Records {
+                buf,
+                pos: 0,
+                failed: true,
+                first_error: Some("not an MCAP file (no magic at its start)".into()),
+            };
         }
-        .fail_unless(ok)
+        Records {
+            pos: MAGIC.len(),
+            ..Self::content(buf)
+        }
     }
 
     /// The records of a chunk's decompressed content (no magic).
@@ -41,15 +48,8 @@ impl<'a> Records<'a> {
             buf,
             pos: 0,
             failed: false,
+            first_error: None,
         }
-    }
-
-    fn fail_unless(mut self, ok: bool) -> Self {
-        if !ok {
-            // Marks the walk so that `next` reports the magic once.
-            self.pos = usize::MAX;
-        }
-        self
     }
 
     /// Byte offset of the next record.
@@ -63,11 +63,7 @@ impl<'a> Iterator for Records<'a> {
 
     fn next(&mut self) -> Option<Self::Item> {
         if self.failed {
-            return None;
-        }
-        if self.pos == usize::MAX {
-            self.failed = true;
-            return Some(Err("not an MCAP file (no magic at its start)".into()));
+            return self.first_error.take().map(Err);
         }
         let rest = &self.buf[self.pos..];
         if rest.is_empty() {
