@@ -116,6 +116,15 @@ enum Cmd {
         #[arg(long)]
         robot: Option<PathBuf>,
     },
+    /// DDS Security: an SROS2-style keystore (CA, governance) and its enclaves, whose permissions
+    /// come from the robot file's topics (the `security` feature, on by default).
+    Keystore {
+        /// Robot file: the topics the enclaves' permissions name.
+        #[arg(long, global = true)]
+        robot: Option<PathBuf>,
+        #[command(subcommand)]
+        what: cli::keystore::KeystoreCmd,
+    },
     /// Benchmarks: a plan of suites x planners x intuition x ablations x perception x seeds, run
     /// in parallel, sharded and restartable, and reported in the paper's table layouts.
     #[cfg(feature = "sim")]
@@ -263,6 +272,10 @@ fn run() -> Result<()> {
                 record.clone(),
                 *duration_s,
             )?;
+        }
+        Cmd::Keystore { robot, what } => {
+            let cfg = load_config(&cli, robot.as_ref())?;
+            cli::keystore::keystore_cmd(&cfg, what)?;
         }
         Cmd::Replay {
             input,

@@ -4,6 +4,8 @@
 //! standing in for a model) so cassettes can be recorded for real.
 
 pub mod chaos;
+#[cfg(feature = "ros2")]
+pub mod dds;
 
 use instructnav_agent::config::AgentConfig;
 use instructnav_agent::dcon::planner::{HeuristicPlanner, Planner};

@@ -10,61 +10,24 @@
 use instructnav_agent::config::AgentConfig;
 use instructnav_agent::dcon::planner::{HeuristicPlanner, Planner, PlannerError};
 use instructnav_agent::dcon::prompt::DecisionRequest;
-use instructnav_agent::io::ros::decode::decode;
 use instructnav_agent::io::ros::msgs::*;
-use instructnav_agent::io::ros::topics::{Input, TopicMap};
 use instructnav_agent::io::ros2::{
-    advertise, command_qos, context, latched_qos, node, now_s, run_node, sensor_qos, subscribe,
-    NodeOptions2,
+    advertise, context, node, now_s, sensor_qos, subscribe, NodeOptions2,
 };
 use instructnav_agent::runtime::Answerer;
+use instructnav_hil_tests::dds::*;
 use instructnav_hil_tests::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-/// Interfaces other than `lo` in this network namespace.
-fn other_interfaces() -> Vec<String> {
-    std::fs::read_dir("/sys/class/net")
-        .map(|d| {
-            d.flatten()
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .filter(|n| n != "lo")
-                .collect()
-        })
-        .unwrap_or_default()
-}
-
-/// Refuses to go on outside a network namespace that has only `lo` (DDS discovery multicasts).
-fn require_loopback_namespace() {
-    let others = other_interfaces();
-    assert!(
-        others.is_empty(),
-        "refusing to run DDS discovery outside a loopback-only network namespace (found {others:?}); use scripts/dds-tests"
-    );
-}
-
-/// The agent node with the heuristic planner on its own thread, until `stop` is set.
-fn heuristic_node(
-    cfg: &AgentConfig,
-    stop: &Arc<AtomicBool>,
-) -> std::thread::JoinHandle<
-    Result<
-        (
-            instructnav_agent::io::session::SessionReport,
-            instructnav_agent::io::ros2::NodeTimings,
-        ),
-        instructnav_agent::io::ros2::RosError,
-    >,
-> {
-    let (cfg, stop) = (cfg.clone(), stop.clone());
-    std::thread::spawn(move || {
-        run_node(
-            &cfg,
-            Box::new(|| Ok(Answerer::new(Box::new(HeuristicPlanner::default())))),
-            NodeOptions2::new(None, stop),
-        )
-    })
+/// The agent node with the heuristic planner on its own thread, until the flag is set.
+fn heuristic_node(cfg: &AgentConfig) -> (NodeThread, Arc<AtomicBool>) {
+    spawn_node(
+        cfg,
+        Box::new(|| Ok(Answerer::new(Box::new(HeuristicPlanner::default())))),
+        |stop| NodeOptions2::new(None, stop),
+    )
 }
 
 /// The heuristic planner, stuck for 1.5 s on its first answer (a slow model, a network stall).
@@ -92,200 +55,6 @@ impl Planner for SlowFirst {
 /// The fault-injected delay of each plan on the node's planning thread.
 const PLAN_DELAY_MS: u64 = 1200;
 
-fn shift(h: &mut Header, dt: f64) {
-    h.stamp = Time::from_secs(h.stamp.secs() + dt);
-}
-
-/// What the agent node did while a fixture was played into it.
-struct Played {
-    /// `cmd_vel` received (wall time, message) before, while and after playing.
-    cmds: Vec<(f64, Twist)>,
-    /// The index of the first command received after playing started.
-    n_before: usize,
-    t_play0: f64,
-    t_end: f64,
-    /// Decision records published.
-    decisions: Vec<String>,
-    report: instructnav_agent::io::session::SessionReport,
-    timings: instructnav_agent::io::ros2::NodeTimings,
-}
-
-impl Played {
-    /// The commands received while the fixture played, each checked against the robot's limits.
-    fn during(&self, cfg: &AgentConfig) -> Vec<&(f64, Twist)> {
-        let during: Vec<_> = self.cmds[self.n_before..]
-            .iter()
-            .filter(|(t, _)| *t >= self.t_play0 && *t <= self.t_end)
-            .collect();
-        let lim = &cfg.robot;
-        for (_, c) in &during {
-            assert!(c.linear.x.abs() <= lim.max_linear_mps as f64 + 1e-6);
-            assert!(c.angular.z.abs() <= lim.max_angular_rps as f64 + 1e-6);
-        }
-        during
-    }
-
-    /// The decision records published, parsed.
-    fn decision_records(&self) -> Vec<serde_json::Value> {
-        self.decisions
-            .iter()
-            .map(|s| serde_json::from_str(s).unwrap())
-            .collect()
-    }
-}
-
-/// The longest gap between consecutive received commands (s).
-fn longest_gap(cmds: &[&(f64, Twist)]) -> f64 {
-    cmds.windows(2)
-        .map(|w| w[1].0 - w[0].0)
-        .fold(0.0f64, f64::max)
-}
-
-/// The agent config for playing `input` into a node on DDS domain `domain` (loopback only) with
-/// decisions due within `deadline_s`.
-fn fixture_node_config(input: &std::path::Path, domain: u16, deadline_s: f32) -> AgentConfig {
-    let mut cfg: AgentConfig = config_for(input);
-    cfg.ros.domain_id = domain;
-    cfg.ros.only_loopback = true;
-    cfg.ros.decision_deadline_s = deadline_s;
-    cfg
-}
-
-/// Plays the first `seconds` of `input` at 1× (stamps moved to now) into an agent node run with
-/// `answerer` and `opts` on its own thread and DDS participant, listens to its `cmd_vel` and
-/// decisions until 2 s after the stream stops, then stops the node.
-fn play_fixture_into_node(
-    cfg: &AgentConfig,
-    input: &std::path::Path,
-    seconds: f64,
-    answerer: instructnav_agent::io::ros2::AnswererFactory,
-    opts: impl FnOnce(Arc<AtomicBool>) -> NodeOptions2,
-) -> Played {
-    let stop = Arc::new(AtomicBool::new(false));
-    let agent = {
-        let cfg = cfg.clone();
-        let opts = opts(stop.clone());
-        std::thread::spawn(move || run_node(&cfg, answerer, opts))
-    };
-    // The test's participant: a player for the fixture and a listener for the agent's outputs.
-    let ctx = context(cfg).unwrap();
-    let mut n = node(&ctx, "/", "fixture_player").unwrap();
-    let topics = TopicMap::from_config(&cfg.ros);
-    let r = &cfg.ros;
-    let cmd = subscribe::<Twist>(&mut n, &r.resolve(&r.topics.cmd_vel), command_qos()).unwrap();
-    let dec =
-        subscribe::<StringMsg>(&mut n, &r.resolve(&r.topics.decision), command_qos()).unwrap();
-    let p_img: Vec<_> = [&r.topics.depth, &r.topics.labels, &r.topics.rgb]
-        .iter()
-        .map(|t| {
-            let t = r.resolve(t);
-            (
-                t.clone(),
-                advertise::<Image>(&mut n, &t, sensor_qos()).unwrap(),
-            )
-        })
-        .collect();
-    let p_info =
-        advertise::<CameraInfo>(&mut n, &r.resolve(&r.topics.camera_info), sensor_qos()).unwrap();
-    let p_odom = advertise::<Odometry>(&mut n, &r.resolve(&r.topics.odom), sensor_qos()).unwrap();
-    let p_text: Vec<_> = [&r.topics.instruction, &r.topics.label_names]
-        .iter()
-        .map(|t| {
-            let t = r.resolve(t);
-            (
-                t.clone(),
-                advertise::<StringMsg>(&mut n, &t, latched_qos()).unwrap(),
-            )
-        })
-        .collect();
-
-    // Wait for the agent node: it publishes zero commands while it waits for CameraInfo.
-    let mut cmds: Vec<(f64, Twist)> = Vec::new();
-    let t_wait = now_s();
-    while cmds.is_empty() && now_s() - t_wait < 20.0 {
-        while let Ok(Some((m, _))) = cmd.take() {
-            cmds.push((now_s(), m));
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    assert!(
-        !cmds.is_empty(),
-        "no cmd_vel from the agent node within 20 s"
-    );
-    assert!(cmds
-        .iter()
-        .all(|(_, c)| c.linear.x == 0.0 && c.angular.z == 0.0));
-
-    // Play the first 10 s of the fixture at 1x, stamps moved to now.
-    let (msgs, _) = read_all(input);
-    let t_rec0 = msgs[0].log_time as f64 * 1e-9;
-    let t_play0 = now_s() + 0.2;
-    let dt = t_play0 - t_rec0;
-    let mut decisions = Vec::new();
-    let drain = |cmds: &mut Vec<(f64, Twist)>, decisions: &mut Vec<String>| {
-        while let Ok(Some((m, _))) = cmd.take() {
-            cmds.push((now_s(), m));
-        }
-        while let Ok(Some((m, _))) = dec.take() {
-            decisions.push(m.data);
-        }
-    };
-    let n_before = cmds.len();
-    for m in msgs
-        .iter()
-        .filter(|m| (m.log_time as f64 * 1e-9) < t_rec0 + seconds)
-    {
-        let Some(kind) = topics.kind(m.topic()) else {
-            continue;
-        };
-        let due = m.log_time as f64 * 1e-9 + dt;
-        while now_s() < due {
-            drain(&mut cmds, &mut decisions);
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        let topic = m.topic();
-        match decode(kind, topic, m.type_name(), &m.data).unwrap() {
-            Input::Depth(mut i) | Input::Labels(mut i) | Input::Rgb(mut i) => {
-                shift(&mut i.header, dt);
-                let p = &p_img.iter().find(|(t, _)| t == topic).unwrap().1;
-                p.publish(i).unwrap();
-            }
-            Input::CameraInfo(mut i) => {
-                shift(&mut i.header, dt);
-                p_info.publish(i).unwrap();
-            }
-            Input::Odom(mut o) => {
-                shift(&mut o.header, dt);
-                p_odom.publish(o).unwrap();
-            }
-            Input::Instruction(s) | Input::LabelNames(s) => {
-                let p = &p_text.iter().find(|(t, _)| t == topic).unwrap().1;
-                p.publish(s).unwrap();
-            }
-            _ => {}
-        }
-    }
-    let t_end = now_s();
-    // The stream stops: the watchdog zeroes the commands 0.5 s after the last frame (exactly
-    // checked on the recorded clock by the replay tests); here, on live time, allow 0.5 s more
-    // for delivery and scheduling.
-    while now_s() < t_end + 2.0 {
-        drain(&mut cmds, &mut decisions);
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    stop.store(true, Ordering::SeqCst);
-    let (report, timings) = agent.join().unwrap().unwrap();
-    Played {
-        cmds,
-        n_before,
-        t_play0,
-        t_end,
-        decisions,
-        report,
-        timings,
-    }
-}
-
 #[test]
 #[ignore = "DDS: run inside a loopback-only network namespace via scripts/dds-tests"]
 fn fixture_played_over_dds_drives_the_agent_node() {
@@ -295,6 +64,7 @@ fn fixture_played_over_dds_drives_the_agent_node() {
     // wait.
     let cfg = fixture_node_config(&input, 37, 0.5);
     let played = play_fixture_into_node(
+        &cfg,
         &cfg,
         &input,
         10.0,
@@ -418,6 +188,7 @@ fn the_node_keeps_control_while_its_endpoint_misbehaves() {
     let backend = server.backend_file(&dir, 0.8, 2);
     let played = play_fixture_into_node(
         &cfg,
+        &cfg,
         &input,
         30.0,
         Box::new(move || {
@@ -489,8 +260,7 @@ fn the_agent_node_drives_the_simulator_over_dds() {
     let mut cfg = instructnav_agent::io::sim::agent_config_for(&sim, &AgentConfig::embedded());
     cfg.ros.domain_id = 38;
     cfg.ros.only_loopback = true;
-    let stop = Arc::new(AtomicBool::new(false));
-    let agent = heuristic_node(&cfg, &stop);
+    let (agent, stop) = heuristic_node(&cfg);
     let ctx = context(&cfg).unwrap();
     let mut sink = DdsSink::new(node(&ctx, "/", "instructnav_sim").unwrap(), &cfg.ros);
     let mut policy = DdsDriven::new(sink.node_mut(), &cfg.ros).unwrap();
@@ -563,8 +333,7 @@ fn a_cyclone_dds_peer_streams_sensors_and_reads_our_cmd_vel() {
     cfg.ros.domain_id = 39;
     cfg.ros.only_loopback = true;
     cfg.ros.semantics = instructnav_agent::config::SemanticsSource::None;
-    let stop = Arc::new(AtomicBool::new(false));
-    let agent = heuristic_node(&cfg, &stop);
+    let (agent, stop) = heuristic_node(&cfg);
     let peer = std::process::Command::new(&python)
         .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/cyclone_peer.py"))
         .args(["--domain", "39", "--seconds", "10"])

@@ -2,6 +2,7 @@
 
 #[cfg(feature = "sim")]
 pub mod bench;
+pub mod keystore;
 #[cfg(feature = "local-models")]
 pub mod llm_bench;
 pub mod planner;

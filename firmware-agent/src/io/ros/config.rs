@@ -74,6 +74,8 @@ pub struct RosConfig {
     pub detections_image: Option<[u32; 2]>,
     pub labels: super::classes::LabelsConfig,
     pub topics: TopicsConfig,
+    /// DDS Security (`[ros.security]`; the `ROS_SECURITY_*` variables override it).
+    pub security: super::security::SecurityConfig,
 }
 
 impl Default for RosConfig {
@@ -94,6 +96,7 @@ impl Default for RosConfig {
             detections_image: None,
             labels: Default::default(),
             topics: TopicsConfig::default(),
+            security: Default::default(),
         }
     }
 }
@@ -185,6 +188,7 @@ impl crate::params::Params for RosConfig {
             count_in_range("detections_image[0]", w as usize, 1, 16_384)?;
             count_in_range("detections_image[1]", h as usize, 1, 16_384)?;
         }
-        crate::params::nested("labels", &self.labels)
+        crate::params::nested("labels", &self.labels)?;
+        crate::params::nested("security", &self.security)
     }
 }

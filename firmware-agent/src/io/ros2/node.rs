@@ -52,6 +52,8 @@ pub enum RosError {
     Bag(#[from] BagError),
     #[error("planner: {0}")]
     Planner(String),
+    #[error(transparent)]
+    Security(#[from] crate::io::ros::security::SecurityError),
 }
 
 fn create_err(what: impl Into<String>) -> impl FnOnce(String) -> RosError {
@@ -95,20 +97,57 @@ pub fn now_s() -> f64 {
         .unwrap_or(0.0)
 }
 
-/// The DDS context for the robot file: domain (`ROS_DOMAIN_ID` first), loopback-only if asked.
+/// The DDS context for the robot file: domain (`ROS_DOMAIN_ID` first), loopback-only if asked,
+/// secured with the enclave of `[ros.security]` / `ROS_SECURITY_*` when enabled (see
+/// [`crate::io::ros::security`]).
 pub fn context(cfg: &AgentConfig) -> Result<Context, RosError> {
     let domain = cfg.ros.effective_domain_id();
     let mut b = ros2_client::dds::rustdds::DomainParticipantBuilder::new(domain);
     if cfg.ros.only_loopback {
         b = b.with_only_networks([std::net::IpAddr::V4(std::net::Ipv4Addr::LOCALHOST)]);
     }
+    let enclave = cfg.ros.security.resolve()?;
+    let what = match &enclave {
+        Some(e) => format!("DDS participant (domain {domain}, enclave {})", e.name),
+        None => format!("DDS participant (domain {domain})"),
+    };
+    if let Some(e) = enclave {
+        b = secured(b, e)?;
+    }
     let dp = b
         .build()
         .map_err(|e| e.to_string())
-        .map_err(create_err(format!("DDS participant (domain {domain})")))?;
+        .map_err(create_err(what))?;
     Context::from_domain_participant(dp)
         .map_err(|e| e.to_string())
         .map_err(create_err("ROS 2 context"))
+}
+
+/// `b` with RustDDS's builtin security plugins on the enclave's files (SROS2's names; its key is
+/// not password-protected, as SROS2 writes it).
+#[cfg(feature = "security")]
+fn secured(
+    b: ros2_client::dds::rustdds::DomainParticipantBuilder,
+    e: crate::io::ros::security::Enclave,
+) -> Result<ros2_client::dds::rustdds::DomainParticipantBuilder, RosError> {
+    use ros2_client::dds::rustdds::DomainParticipantSecurityConfigFiles as Files;
+    tracing::info!("DDS Security on: enclave {} ({})", e.name, e.dir.display());
+    let governance = e.dir.join("governance.p7s");
+    if let Some(why) = std::fs::read(&governance)
+        .ok()
+        .and_then(|g| crate::io::ros::security::governance_problem(&g))
+    {
+        tracing::warn!("{}: {why}", governance.display());
+    }
+    Ok(b.builtin_security(Files::with_ros_default_names(&e.dir, String::new())))
+}
+
+#[cfg(not(feature = "security"))]
+fn secured(
+    _b: ros2_client::dds::rustdds::DomainParticipantBuilder,
+    e: crate::io::ros::security::Enclave,
+) -> Result<ros2_client::dds::rustdds::DomainParticipantBuilder, RosError> {
+    Err(crate::io::ros::security::SecurityError::NotBuilt { enclave: e.name }.into())
 }
 
 /// A node named `name` under the robot file's namespace, with its spinner on its own thread.
@@ -118,7 +157,14 @@ pub fn node(ctx: &Context, namespace: &str, name: &str) -> Result<Node, RosError
         .map_err(|e| e.to_string())
         .map_err(create_err(format!("node name {ns}/{name}")))?;
     let mut node = ctx
-        .new_node(nn, NodeOptions::new().enable_rosout(false))
+        // No parameter services: the node has no ROS parameters (its settings are the robot
+        // file), and each service is two more topics a secured deployment would have to grant.
+        .new_node(
+            nn,
+            NodeOptions::new()
+                .enable_rosout(false)
+                .start_parameter_services(false),
+        )
         .map_err(|e| e.to_string())
         .map_err(create_err(format!("node {name}")))?;
     let spinner = node
