@@ -89,6 +89,10 @@ enum Cmd {
         /// With --maps: fused (the fused map with path and waypoint) or all (also the four sources).
         #[arg(long, default_value = "fused")]
         maps_which: String,
+        /// Play the file this many times in one session, each pass after the one before (a soak:
+        /// hours of recorded time from a short file; `scripts/soak`).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+        loops: u32,
     },
     /// The CPU detector (YOLOv8 on candle) for robots whose camera runs none: every image on the
     /// robot file's rgb topic gets a `vision_msgs/Detection2DArray` on its detections topic, same
@@ -287,6 +291,7 @@ fn run() -> Result<()> {
             summary,
             maps,
             maps_which,
+            loops,
         } => {
             let cfg = load_config(&cli, robot.as_ref())?;
             let speed: instructnav_agent::io::mcap::replay::Speed =
@@ -301,6 +306,7 @@ fn run() -> Result<()> {
                 speed,
                 maps.as_deref(),
                 maps_which,
+                *loops,
             )?;
         }
         #[cfg(feature = "local-models")]

@@ -47,10 +47,6 @@ pub fn require_loopback_namespace() {
     }
 }
 
-fn shift(h: &mut Header, dt: f64) {
-    h.stamp = Time::from_secs(h.stamp.secs() + dt);
-}
-
 /// The agent config for playing `input` into a node on DDS domain `domain` (loopback only) with
 /// decisions due within `deadline_s`.
 pub fn fixture_node_config(input: &Path, domain: u16, deadline_s: f32) -> AgentConfig {
@@ -115,16 +111,16 @@ impl Player {
             let topic = m.topic();
             match decode(kind, topic, m.type_name(), &m.data).unwrap() {
                 Input::Depth(mut i) | Input::Labels(mut i) | Input::Rgb(mut i) => {
-                    shift(&mut i.header, dt);
+                    i.header.shift(dt);
                     let p = &self.images.iter().find(|(t, _)| t == topic).unwrap().1;
                     p.publish(i).unwrap();
                 }
                 Input::CameraInfo(mut i) => {
-                    shift(&mut i.header, dt);
+                    i.header.shift(dt);
                     self.info.publish(i).unwrap();
                 }
                 Input::Odom(mut o) => {
-                    shift(&mut o.header, dt);
+                    o.header.shift(dt);
                     self.odom.publish(o).unwrap();
                 }
                 Input::Instruction(s) | Input::LabelNames(s) => {

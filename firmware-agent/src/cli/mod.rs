@@ -11,31 +11,11 @@ pub mod robot;
 #[cfg(feature = "sim")]
 pub mod sim;
 
-/// Peak resident memory of this process (VmHWM), MiB.
-#[cfg_attr(not(any(feature = "sim", feature = "local-models")), allow(dead_code))]
-pub fn peak_rss_mib() -> Option<f64> {
-    proc_status_mib("VmHWM:")
-}
-
-/// Resident memory now (VmRSS), MiB.
-#[cfg_attr(not(feature = "sim"), allow(dead_code))]
-pub fn rss_mib() -> Option<f64> {
-    proc_status_mib("VmRSS:")
-}
-
-#[cfg_attr(not(any(feature = "sim", feature = "local-models")), allow(dead_code))]
-fn proc_status_mib(key: &str) -> Option<f64> {
-    let s = std::fs::read_to_string("/proc/self/status").ok()?;
-    let kb: f64 = s
-        .lines()
-        .find_map(|l| l.strip_prefix(key))?
-        .trim()
-        .trim_end_matches("kB")
-        .trim()
-        .parse()
-        .ok()?;
-    Some(kb / 1024.0)
-}
+#[cfg_attr(
+    not(any(feature = "sim", feature = "local-models")),
+    allow(unused_imports)
+)]
+pub use instructnav_agent::io::process::{peak_rss_mib, rss_mib};
 
 /// The CPU's model name and the widest int8 instruction set it has, for figures.
 #[cfg_attr(not(feature = "sim"), allow(dead_code))]

@@ -17,6 +17,7 @@ pub fn replay_cmd(
     speed: Speed,
     maps: Option<&Path>,
     which: &str,
+    loops: u32,
 ) -> Result<()> {
     planner.check()?;
     let cfg = camera_from_recording(cfg, input)?;
@@ -40,6 +41,7 @@ pub fn replay_cmd(
         intuition_views: planner
             .views()
             .unwrap_or(instructnav_agent::intuition::DEFAULT_SHOWN),
+        loops,
     };
     let s = replay(&cfg, input, out, &mut answerer, opts)?;
     pb.finish_and_clear();
@@ -66,6 +68,21 @@ pub fn replay_cmd(
         out.display(),
         file.display()
     );
+    if s.cmd_outside_limits > 0 {
+        eprintln!(
+            "error: {} cmd_vel outside the robot's limits",
+            s.cmd_outside_limits
+        );
+    }
+    if loops > 1 {
+        let (lo, hi) = s
+            .rss_mib
+            .iter()
+            .fold((f64::MAX, 0.0f64), |(a, b), &r| (a.min(r), b.max(r)));
+        println!(
+            "{loops} passes: resident memory {lo:.1}–{hi:.1} MiB over the passes (per pass in the summary's rss_mib)"
+        );
+    }
     if s.instruction.is_none() {
         eprintln!("warning: no instruction (none on the instruction topic and no --instruction): the agent mapped but never decided");
     }

@@ -360,6 +360,10 @@ impl Session {
         if let Some(o) = v.as_object_mut() {
             o.remove("latency_ms");
         }
+        // Published now, so only the newest is kept (the runtime reads it); a node that runs
+        // for hours would otherwise hold every prompt it ever sent.
+        let n = self.rt.nav.records.len();
+        self.rt.nav.records.drain(..n - 1);
         vec![
             Output::Decision {
                 stamp,

@@ -94,6 +94,10 @@ pub const ARRIVED_MAX_M: f32 = 1.0;
 pub const PROGRESS_RADIUS_M: f32 = 0.3;
 /// See [`PROGRESS_RADIUS_M`].
 pub const PROGRESS_TIMEOUT_S: f32 = 10.0;
+/// Previous actions the DCoN prompt's chain names, newest last: an episode's whole chain in the
+/// simulator (episodes decide far fewer times), the recent part of it on a robot that runs for
+/// hours, so the prompt and its latency stay bounded.
+pub const CHAIN_KEPT: usize = 32;
 
 /// One decision, as written to `decisions.jsonl` and the `decision` topic.
 #[derive(Debug, Clone, Serialize)]
@@ -441,6 +445,9 @@ impl Navigator {
             && action == NavAction::Approach
             && (at_waypoint || same_approach_reached)
             && aligned.as_deref().is_some_and(near_target);
+        if self.previous.len() == CHAIN_KEPT {
+            self.previous.remove(0);
+        }
         self.previous.push((action, landmark.clone()));
         self.last_plan_pos = [pose.x, pose.y];
         // A new plan gets its own 10 s (a robot that stood while a slow planner answered would

@@ -107,6 +107,12 @@ pub struct ReplaySummary {
     pub observe_ms_p99: f64,
     pub observe_ms_max: f64,
     pub outputs: BTreeMap<&'static str, u64>,
+    /// `cmd_vel` outside `[robot]`'s speed limits (must stay 0).
+    pub cmd_outside_limits: u64,
+    /// Passes through the file (`--loops`), each later one shifted to follow the one before.
+    pub loops: u32,
+    /// This process's resident memory (MiB) after each pass (Linux; empty elsewhere).
+    pub rss_mib: Vec<f64>,
     pub session: SessionReport,
 }
 
@@ -121,6 +127,11 @@ pub struct ReplayOptions<'a> {
     pub maps: Option<(&'a Path, crate::viz::MapPictures)>,
     /// Views shown to the intuition model (4, 6 or 12), when the answerer has one.
     pub intuition_views: usize,
+    /// Passes through the file in one session (a soak: hours of recorded time from a short
+    /// file). Pass k's log times and stamps are shifted by k × (the file's span + one control
+    /// period), so time only moves forward; the recorded robot jumps back to its start at each
+    /// pass, as a robot carried back would.
+    pub loops: u32,
 }
 
 impl Default for ReplayOptions<'_> {
@@ -131,6 +142,7 @@ impl Default for ReplayOptions<'_> {
             progress: None,
             maps: None,
             intuition_views: crate::intuition::DEFAULT_SHOWN,
+            loops: 1,
         }
     }
 }
@@ -150,6 +162,7 @@ pub fn replay(
         progress,
         maps,
         intuition_views,
+        loops,
     } = opts;
     let bag = Bag::open(input)?;
     let mut out = BagWriter::create(output)?;
@@ -164,14 +177,25 @@ pub fn replay(
         input: input.display().to_string(),
         output: output.display().to_string(),
         planner: answerer.planner.name(),
+        loops: loops.max(1),
         ..Default::default()
     };
+    let (v_max, w_max) = (cfg.robot.max_linear_mps, cfg.robot.max_angular_rps);
     let wall0 = Instant::now();
     let mut first: Option<f64> = None;
     let mut last = 0.0f64;
     let mut next_tick: Option<f64> = None;
     let emit = |out: &mut BagWriter, o: Output, s: &mut ReplaySummary| {
         *s.outputs.entry(output_name(&o)).or_default() += 1;
+        if let Output::CmdVel { v, w, .. } = o {
+            // A hair of slack for f32 rounding at the limit itself.
+            if v.abs() > v_max * 1.0001
+                || w.abs() > w_max * 1.0001
+                || !(v.is_finite() && w.is_finite())
+            {
+                s.cmd_outside_limits += 1;
+            }
+        }
         write_output(out, &cfg.ros, &o)
     };
     // One control tick; a decision due at it is answered and applied before its command.
@@ -200,46 +224,70 @@ pub fn replay(
             None => r,
         }
     };
-    for item in bag.reader() {
-        let m = match item {
-            BagItem::Message(m) => m,
-            BagItem::Damaged(d) => {
-                tracing::warn!("{}: {d}", input.display());
-                summary.damage.push(d.to_string());
+    // The file's span, known after the first pass.
+    let mut span = 0.0;
+    for pass in 0..summary.loops {
+        if pass == 1 {
+            span = last - first.unwrap_or(last);
+        }
+        // Each pass starts one control period after the one before ended.
+        let shift = f64::from(pass) * (span + period);
+        for item in bag.reader() {
+            let m = match item {
+                BagItem::Message(m) => m,
+                BagItem::Damaged(d) => {
+                    if pass == 0 {
+                        tracing::warn!("{}: {d}", input.display());
+                        summary.damage.push(d.to_string());
+                    }
+                    continue;
+                }
+            };
+            summary.messages += 1;
+            let t = m.log_time as f64 * 1e-9 + shift;
+            let t0 = *first.get_or_insert(t);
+            last = last.max(t);
+            if let Speed::Factor(f) = speed {
+                let due = Duration::from_secs_f64(((t - t0) / f).max(0.0));
+                if let Some(wait) = due.checked_sub(wall0.elapsed()) {
+                    std::thread::sleep(wait);
+                }
+            }
+            if let Some(nt) = next_tick.as_mut() {
+                while *nt <= t {
+                    tick(&mut session, &mut out, &mut summary, *nt)?;
+                    *nt += period;
+                }
+            }
+            if session.ingest.topics().kind(m.topic()).is_none() {
+                *summary
+                    .unmapped_topics
+                    .entry(m.topic().to_string())
+                    .or_default() += 1;
                 continue;
             }
-        };
-        summary.messages += 1;
-        let t = m.log_time as f64 * 1e-9;
-        let t0 = *first.get_or_insert(t);
-        last = last.max(t);
-        if let Speed::Factor(f) = speed {
-            let due = Duration::from_secs_f64(((t - t0) / f).max(0.0));
-            if let Some(wait) = due.checked_sub(wall0.elapsed()) {
-                std::thread::sleep(wait);
+            if pass == 0 {
+                session.input_serialized(m.topic(), m.type_name(), &m.data);
+            } else {
+                let kind = session.ingest.topics().kind(m.topic());
+                match kind.map(|k| decode(k, m.topic(), m.type_name(), &m.data)) {
+                    Some(Ok(mut i)) => {
+                        i.shift_stamps(shift);
+                        session.input(m.topic(), i);
+                    }
+                    // Rejected as on the first pass, and counted the same way.
+                    _ => session.input_serialized(m.topic(), m.type_name(), &m.data),
+                }
+            }
+            if next_tick.is_none() && session.report.frames_observed > 0 {
+                next_tick = Some(t);
+            }
+            if let Some(pb) = progress {
+                pb.set_position(summary.messages);
+                pb.set_message(format!("t = {:.1} s", t - t0));
             }
         }
-        if let Some(nt) = next_tick.as_mut() {
-            while *nt <= t {
-                tick(&mut session, &mut out, &mut summary, *nt)?;
-                *nt += period;
-            }
-        }
-        if session.ingest.topics().kind(m.topic()).is_none() {
-            *summary
-                .unmapped_topics
-                .entry(m.topic().to_string())
-                .or_default() += 1;
-            continue;
-        }
-        session.input_serialized(m.topic(), m.type_name(), &m.data);
-        if next_tick.is_none() && session.report.frames_observed > 0 {
-            next_tick = Some(t);
-        }
-        if let Some(pb) = progress {
-            pb.set_position(summary.messages);
-            pb.set_message(format!("t = {:.1} s", t - t0));
-        }
+        summary.rss_mib.extend(crate::io::process::rss_mib());
     }
     session.finish_inputs();
     if let Some(mut nt) = next_tick {

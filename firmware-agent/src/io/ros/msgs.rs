@@ -109,6 +109,11 @@ impl Header {
             frame_id: frame_id.to_string(),
         }
     }
+
+    /// Moves the stamp by `dt` seconds (a recording replayed later, or looped).
+    pub fn shift(&mut self, dt: f64) {
+        self.stamp = Time::from_secs(self.stamp.secs() + dt);
+    }
 }
 
 /// `std_msgs/String`.

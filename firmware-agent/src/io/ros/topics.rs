@@ -128,3 +128,28 @@ pub enum Input {
     LabelNames(StringMsg),
     Instruction(StringMsg),
 }
+
+impl Input {
+    /// Moves every stamp the message carries by `dt` seconds (its header's, and those of the
+    /// transforms or detections inside it), as a recording played again later must.
+    pub fn shift_stamps(&mut self, dt: f64) {
+        match self {
+            Input::Rgb(m) | Input::Depth(m) | Input::Labels(m) => m.header.shift(dt),
+            Input::CameraInfo(m) => m.header.shift(dt),
+            Input::Odom(m) => m.header.shift(dt),
+            Input::Tf(m) | Input::TfStatic(m) => {
+                m.transforms.iter_mut().for_each(|t| t.header.shift(dt))
+            }
+            Input::Detections(m) => {
+                m.header.shift(dt);
+                m.detections.iter_mut().for_each(|d| d.header.shift(dt));
+            }
+            Input::Detections3d(m) => {
+                m.header.shift(dt);
+                m.detections.iter_mut().for_each(|d| d.header.shift(dt));
+            }
+            Input::LabelInfo(m) => m.header.shift(dt),
+            Input::LabelNames(_) | Input::Instruction(_) => {}
+        }
+    }
+}

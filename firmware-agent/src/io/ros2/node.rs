@@ -490,6 +490,8 @@ pub struct NodeTimings {
     pub decision_ms: Samples,
     /// Per frame: `Agent::observe` on the loop thread, ms.
     pub observe_ms: Samples,
+    /// Control ticks skipped because the loop fell a period or more behind.
+    pub missed_ticks: u64,
 }
 
 /// Where the decision that is out stands.
@@ -694,6 +696,7 @@ pub fn run_node(
             next_tick += period;
             if next_tick < now {
                 // Missed ticks are skipped, not bunched (the watchdog reports the overrun).
+                timings.missed_ticks += ((now - next_tick) / period) as u64 + 1;
                 next_tick = now + period;
             }
         }
