@@ -35,7 +35,7 @@ pub enum IngestError {
         want_w: u32,
         want_h: u32,
     },
-    #[error("topic {topic}: {len} data bytes do not hold {width}x{height} pixels at step {step}")]
+    #[error("topic {topic}: {len} data bytes do not match {width}x{height} pixels at step {step} (at most step x height)")]
     DataLength {
         topic: String,
         len: usize,

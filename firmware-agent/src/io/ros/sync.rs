@@ -605,7 +605,12 @@ impl Ingest {
         self.check_size(topic, img.width, img.height, "the configured camera")?;
         let step = img.step as usize;
         let row = img.width as usize * bpp as usize;
-        if step < row || img.data.len() < step * (img.height as usize - 1) + row {
+        // At most step × height bytes (sensor_msgs/Image's own size): an image cannot carry an
+        // oversized buffer past the camera's dimensions.
+        if step < row
+            || img.data.len() < step * (img.height as usize - 1) + row
+            || img.data.len() > step * img.height as usize
+        {
             return Err(IngestError::DataLength {
                 topic: topic.to_string(),
                 len: img.data.len(),
@@ -1160,6 +1165,27 @@ mod tests {
         );
         assert_eq!(ing.stats.detections_low_score, SEM_QUEUE as u64 + 2);
         assert_eq!(ing.stats.detections, 2 * (SEM_QUEUE as u64 + 2));
+    }
+
+    /// An image's buffer must fit its dimensions both ways: one too short or longer than
+    /// step × height is refused, naming the topic.
+    #[test]
+    fn image_buffers_that_do_not_match_their_dimensions_are_refused() {
+        let c = cfg(SemanticsSource::Labels);
+        let mut ing = Ingest::new(&c);
+        let t = topic(&c, &c.ros.topics.depth);
+        for len in [23, 25, 1 << 20] {
+            let mut img = image(0.0, "16UC1", 1000);
+            img.data.resize(len, 0);
+            let e = ing.push(&t, Input::Depth(img)).unwrap_err().to_string();
+            assert!(
+                e.contains(&t) && e.contains(&format!("{len} data bytes")),
+                "{e}"
+            );
+        }
+        assert!(ing
+            .push(&t, Input::Depth(image(0.0, "16UC1", 1000)))
+            .is_ok());
     }
 
     /// A huge instruction is cut (at a character boundary) and counted, a huge label list capped.
