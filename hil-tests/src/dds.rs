@@ -254,15 +254,16 @@ pub fn play_fixture_into_node(
     let mut listener = Listener::new(&mut n, peer).unwrap();
     let player = Player::new(&mut n, peer).unwrap();
 
-    // Wait for the agent node: it publishes zero commands while it waits for CameraInfo.
+    // Wait for the agent node: it publishes zero commands while it waits for CameraInfo. (Up to
+    // 40 s: a secured domain's handshakes take seconds on two busy cores.)
     let t_wait = now_s();
-    while listener.cmds.is_empty() && now_s() - t_wait < 20.0 {
+    while listener.cmds.is_empty() && now_s() - t_wait < 40.0 {
         listener.drain();
         std::thread::sleep(Duration::from_millis(10));
     }
     assert!(
         !listener.cmds.is_empty(),
-        "no cmd_vel from the agent node within 20 s"
+        "no cmd_vel from the agent node within 40 s"
     );
     assert!(listener
         .cmds

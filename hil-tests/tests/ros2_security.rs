@@ -70,6 +70,10 @@ fn keystores(test: &str, cfg: &AgentConfig) -> Keystores {
     }
 }
 
+/// One test at a time: each runs a handful of secured participants, and on two cores three tests'
+/// handshakes at once starve each other (a test's first `cmd_vel` then misses its 20 s).
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// `cfg` secured with `enclave` of `keystore` (enforced: missing files are an error).
 fn secured(cfg: &AgentConfig, keystore: &Path, enclave: &str) -> AgentConfig {
     let mut c = cfg.clone();
@@ -92,6 +96,7 @@ fn heuristic() -> instructnav_agent::io::ros2::AnswererFactory {
 #[ignore = "DDS: run inside a loopback-only network namespace via scripts/dds-tests"]
 fn secured_participants_exchange_sensor_data_and_cmd_vel() {
     require_loopback_namespace();
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let input = fixture("objnav-000.mcap");
     let cfg = fixture_node_config(&input, 50, 2.0);
     let ks = keystores("security-a", &cfg);
@@ -162,8 +167,10 @@ fn trusted_listen(cfg: &AgentConfig, seconds: f64) -> Listener {
 /// Checks the node was alive (zero commands while it waits for a camera it never gets) and was
 /// never driven.
 fn assert_alive_and_still(robot: &Listener) {
+    // A second of commands: secured discovery and key exchange take from under one to several
+    // seconds on two busy cores, so the listener's first command comes that much later.
     assert!(
-        robot.cmds.len() >= 100,
+        robot.cmds.len() >= 20,
         "the trusted robot got {} commands",
         robot.cmds.len()
     );
@@ -186,6 +193,7 @@ fn assert_alive_and_still(robot: &Listener) {
 #[ignore = "DDS: run inside a loopback-only network namespace via scripts/dds-tests"]
 fn participants_without_credentials_cannot_drive_or_listen() {
     require_loopback_namespace();
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let input = fixture("objnav-000.mcap");
     let cfg = fixture_node_config(&input, 51, 2.0);
     let ks = keystores("security-b", &cfg);
@@ -242,6 +250,7 @@ fn participants_without_credentials_cannot_drive_or_listen() {
 #[ignore = "DDS: run inside a loopback-only network namespace via scripts/dds-tests"]
 fn a_participant_denied_the_instruction_topic_is_refused() {
     require_loopback_namespace();
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let input = fixture("objnav-000.mcap");
     let cfg = fixture_node_config(&input, 52, 2.0);
     let ks = keystores("security-c", &cfg);

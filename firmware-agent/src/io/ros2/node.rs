@@ -33,6 +33,7 @@ use ros2_client::{
     Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
     Subscription,
 };
+use std::future::Future;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
@@ -171,8 +172,25 @@ pub fn node(ctx: &Context, namespace: &str, name: &str) -> Result<Node, RosError
         .spinner()
         .map_err(|e| e.to_string())
         .map_err(create_err("node spinner"))?;
+    // The spinner's first poll creates its two readers (ros_discovery_info, the clock); the
+    // caller creates its topics only after that. With DDS Security, RustDDS 0.15.1 deadlocks
+    // when one participant creates entities from two threads at once (a lock-order inversion
+    // between the participant and its security plugins, seen in `ros2_security.rs`).
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     // Ends when the node is dropped (its stop channel closes).
-    std::thread::spawn(move || futures::executor::block_on(spinner.spin()));
+    std::thread::spawn(move || {
+        let spin = spinner.spin();
+        futures::pin_mut!(spin);
+        let waker = futures::task::noop_waker();
+        let first = spin
+            .as_mut()
+            .poll(&mut std::task::Context::from_waker(&waker));
+        let _ = ready_tx.send(());
+        if first.is_pending() {
+            let _ = futures::executor::block_on(spin);
+        }
+    });
+    let _ = ready_rx.recv_timeout(std::time::Duration::from_secs(10));
     Ok(node)
 }
 
