@@ -1,6 +1,6 @@
 //! The agent node soaked over DDS: a recorded fixture played into it at 1x again and again
-//! (stamps moved onto the system clock each pass; the robot jumps back to its start at each) for
-//! `INSTRUCTNAV_SOAK_NODE_S` seconds (30 by default, as CI runs it; `scripts/soak` runs 600).
+//! (stamps moved onto the system clock each pass; the robot jumps back to its start at each), whole
+//! passes until `INSTRUCTNAV_SOAK_NODE_S` seconds have gone by (30 by default, as CI runs it; `scripts/soak` runs 600).
 //! Resident memory must stay flat after the warm-up, every command within the robot's limits,
 //! no control tick missed, every decision answered or fallen back.
 //!
@@ -68,9 +68,7 @@ fn the_node_soaks_with_flat_memory_and_every_tick() {
         .filter(|(t, _)| *t >= seconds * 0.2)
         .map(|(_, m)| *m)
         .collect();
-    let (lo, hi) = after
-        .iter()
-        .fold((f64::MAX, 0.0f64), |(a, b), &m| (a.min(m), b.max(m)));
+    let (lo, hi) = instructnav_agent::io::process::band(&after).expect("memory samples");
     eprintln!(
         "node soak: {:.0} s, {passes} passes, {cmds} cmd_vel heard ({outside} outside the limits), {} ticks ({} missed), {decisions} decisions heard ({} made, {} fell back), longest cmd gap {:.0} ms, RSS after warm-up {lo:.1}–{hi:.1} MiB (max − min {:.2}), {} input errors",
         now_s() - t0,

@@ -48,9 +48,7 @@ fn looped_replay_keeps_memory_flat_and_every_tick() {
     let recorded = s.stream_end_s - s.stream_start_s;
     let warm = (loops as usize / 10).max(1);
     let after = &s.rss_mib[warm..];
-    let (lo, hi) = after
-        .iter()
-        .fold((f64::MAX, 0.0f64), |(a, b), &m| (a.min(m), b.max(m)));
+    let (lo, hi) = instructnav_agent::io::process::band(after).expect("memory samples");
     // Ticks run from the first observed frame to one second past the last message.
     let ticked_s = one.session.ticks as f64 / cfg.robot.control_rate_hz as f64;
     let per_pass = one.session.ticks as f64 - cfg.robot.control_rate_hz as f64;

@@ -74,11 +74,7 @@ pub fn replay_cmd(
             s.cmd_outside_limits
         );
     }
-    if loops > 1 {
-        let (lo, hi) = s
-            .rss_mib
-            .iter()
-            .fold((f64::MAX, 0.0f64), |(a, b), &r| (a.min(r), b.max(r)));
+    if let (true, Some((lo, hi))) = (loops > 1, instructnav_agent::io::process::band(&s.rss_mib)) {
         println!(
             "{loops} passes: resident memory {lo:.1}–{hi:.1} MiB over the passes (per pass in the summary's rss_mib)"
         );

@@ -11,6 +11,16 @@ pub fn rss_mib() -> Option<f64> {
     status_mib("VmRSS:")
 }
 
+/// The lowest and highest of memory samples (MiB), `None` for none: a soak's band.
+pub fn band(samples: &[f64]) -> Option<(f64, f64)> {
+    let first = *samples.first()?;
+    Some(
+        samples
+            .iter()
+            .fold((first, first), |(lo, hi), &m| (lo.min(m), hi.max(m))),
+    )
+}
+
 fn status_mib(key: &str) -> Option<f64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
     let kb: f64 = s
@@ -31,5 +41,7 @@ mod tests {
         let now = super::rss_mib().expect("VmRSS on Linux");
         let peak = super::peak_rss_mib().expect("VmHWM on Linux");
         assert!(now > 0.0 && peak >= now, "{now} {peak}");
+        assert_eq!(super::band(&[3.0, 1.0, 2.0]), Some((1.0, 3.0)));
+        assert_eq!(super::band(&[]), None);
     }
 }
