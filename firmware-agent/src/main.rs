@@ -136,6 +136,13 @@ enum Cmd {
         #[command(subcommand)]
         what: cli::bench::BenchCmd,
     },
+    /// Distillation of the privileged expert's DCoN decisions into a local model: `collect`
+    /// (train suites only) and `train` (a LoRA adapter on the CPU).
+    #[cfg(feature = "sim")]
+    Distil {
+        #[command(subcommand)]
+        what: cli::distil::DistilCmd,
+    },
     /// The simulator: procedural houses, episodes, baselines.
     #[cfg(feature = "sim")]
     Sim {
@@ -372,6 +379,8 @@ fn run() -> Result<()> {
         }
         #[cfg(feature = "sim")]
         Cmd::Bench { what } => cli::bench::bench_cmd(what, || load_config(&cli, None))?,
+        #[cfg(feature = "sim")]
+        Cmd::Distil { what } => cli::distil::distil_cmd(what, || load_config(&cli, None))?,
         #[cfg(feature = "sim")]
         Cmd::Sim {
             sim_config,

@@ -65,6 +65,9 @@ impl<B: TextBackend> TextBackend for Recorder<B> {
             self.file.display()
         )
     }
+    fn prompt_template(&self) -> Option<String> {
+        self.inner.prompt_template()
+    }
     fn generate(&mut self, req: &ChatRequest) -> Result<Completion, BackendError> {
         let response = self.inner.generate(req)?;
         let e = Entry {

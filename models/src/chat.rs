@@ -97,4 +97,9 @@ pub trait TextBackend: Send {
     /// A label for logs and outputs (`remote:gpt-4o`, `cassette:run.jsonl`, ...).
     fn name(&self) -> String;
     fn generate(&mut self, req: &ChatRequest) -> Result<Completion, crate::BackendError>;
+    /// The DCoN prompt template this backend's model was trained with (a distilled adapter ships
+    /// one, [`crate::local::lora`]); the planner then renders its prompt with it.
+    fn prompt_template(&self) -> Option<String> {
+        None
+    }
 }

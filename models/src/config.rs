@@ -196,6 +196,7 @@ pub fn build_backend(file: &Path) -> Result<Box<dyn TextBackend>, BackendError> 
                 .clone()
                 .ok_or_else(|| err("kind = \"local\" needs a [local] table"))?;
             local.model = dir.join(&local.model);
+            local.adapter = local.adapter.map(|a| dir.join(a));
             let b = crate::local::LocalBackend::load(local, file)?;
             match &cfg.record {
                 Some(r) => Ok(Box::new(Recorder::new(b, &dir.join(r))?)),

@@ -14,6 +14,7 @@ use std::sync::{Arc, Condvar, Mutex};
 /// `n` interchangeable backends (the same model or endpoint).
 pub struct BackendPool {
     name: String,
+    prompt_template: Option<String>,
     free: Mutex<Vec<Box<dyn TextBackend>>>,
     returned: Condvar,
     size: usize,
@@ -25,6 +26,7 @@ impl BackendPool {
         assert!(!items.is_empty(), "a backend pool needs an instance");
         Arc::new(Self {
             name: items[0].name(),
+            prompt_template: items[0].prompt_template(),
             size: items.len(),
             free: Mutex::new(items),
             returned: Condvar::new(),
@@ -132,6 +134,10 @@ impl PoolHandle {
 impl TextBackend for PoolHandle {
     fn name(&self) -> String {
         self.pool.name.clone()
+    }
+
+    fn prompt_template(&self) -> Option<String> {
+        self.pool.prompt_template.clone()
     }
 
     fn generate(&mut self, req: &ChatRequest) -> Result<Completion, BackendError> {

@@ -119,6 +119,7 @@ fn backend(prefix_cache: bool) -> LocalBackend {
             kernels: "auto".into(),
             prefix_cache,
             reason_tokens: 16,
+            adapter: None,
         },
         Path::new("test.toml"),
     )

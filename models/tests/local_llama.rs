@@ -410,6 +410,7 @@ fn backend_gives_a_constrained_answer_with_the_llama3_template() {
             kernels: "auto".into(),
             prefix_cache: true,
             reason_tokens: 8,
+            adapter: None,
         },
         Path::new("tiny.toml"),
     )
@@ -654,6 +655,7 @@ fn the_gguf_chat_template_is_used_and_errors_name_the_file() {
                 kernels: "auto".into(),
                 prefix_cache: true,
                 reason_tokens: 8,
+                adapter: None,
             },
             Path::new("tiny.toml"),
         )

@@ -2,6 +2,8 @@
 
 #[cfg(feature = "sim")]
 pub mod bench;
+#[cfg(feature = "sim")]
+pub mod distil;
 pub mod keystore;
 #[cfg(feature = "local-models")]
 pub mod llm_bench;

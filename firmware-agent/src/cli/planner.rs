@@ -8,7 +8,14 @@ use instructnav_models::TextBackend;
 use std::path::{Path, PathBuf};
 
 /// The planners `--dcon` names.
-pub const DCON: [&str; 5] = ["heuristic", "oracle", "local", "remote", "cassette"];
+pub const DCON: [&str; 6] = [
+    "heuristic",
+    "oracle",
+    "expert",
+    "local",
+    "remote",
+    "cassette",
+];
 /// The intuition sources `sim run --intuition` names (`oracle` only in the simulator).
 #[cfg(feature = "sim")]
 pub const INTUITION_SOURCES: [&str; 5] = ["none", "oracle", "local", "remote", "cassette"];
@@ -47,8 +54,11 @@ impl PlannerArgs {
 
     /// Checks the options without loading anything (before a node starts its threads).
     pub fn check(&self) -> Result<()> {
-        if self.dcon == "oracle" {
-            anyhow::bail!("--dcon oracle needs the simulator's ground truth; the robot and recordings have none");
+        if self.dcon == "oracle" || self.dcon == "expert" {
+            anyhow::bail!(
+                "--dcon {} needs the simulator's ground truth; the robot and recordings have none",
+                self.dcon
+            );
         }
         match self.intuition.as_str() {
             "none" => {}
@@ -147,6 +157,7 @@ pub fn build_planner(
     let planner: Box<dyn Planner> = match dcon {
         "heuristic" => Box::new(HeuristicPlanner::with_embedder(embedder.clone())),
         "oracle" => Box::new(OraclePlanner::default()),
+        "expert" => Box::new(instructnav_agent::dcon::expert::ExpertPlanner::default()),
         d if MODEL_KINDS.contains(&d) => {
             let file = backend.with_context(|| format!("--dcon {dcon} needs --backend FILE.toml (see config/backends/; local: gemma3-270m.toml)"))?;
             let b = loader.backend(file)?;

@@ -4,6 +4,7 @@
 pub mod action;
 pub mod affordances;
 pub mod align;
+pub mod expert;
 pub mod parse;
 pub mod planner;
 pub mod prompt;

@@ -8,7 +8,9 @@
 //!   shared words or MiniLM similarity; step-by-step instructions followed as a route
 //!   ([`super::route`]); Explore otherwise. It never sees a benchmark's phrasing or demand tables.
 //! - [`OraclePlanner`]: simulator only, privileged — it is told the goal categories; an upper bound on
-//!   planning, labelled as such in every output.
+//!   planning, labelled as such in every output. [`super::expert::ExpertPlanner`] (also
+//!   privileged) adds the instruction's route for step-by-step instructions: the teacher of
+//!   `instructnav distil`.
 
 use super::affordances::{self, Affordance};
 use super::align::align;
@@ -21,12 +23,25 @@ pub enum PlannerError {
     Failed { name: String, message: String },
 }
 
+/// What a privileged planner is told about an episode before it starts (simulator only).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct EpisodeGoal {
+    pub episode: String,
+    /// The goal categories (ObjNav: one; DDN: every satisfying category present; VLN: the stop
+    /// landmark's).
+    pub categories: Vec<String>,
+    /// A step-by-step (VLN) instruction.
+    pub step_by_step: bool,
+}
+
 pub trait Planner {
     fn name(&self) -> String;
     /// Reads privileged simulator state (an upper bound, not a result).
     fn privileged(&self) -> bool {
         false
     }
+    /// The episode's true goal, given to privileged planners before [`Planner::reset`].
+    fn set_goal(&mut self, _goal: &EpisodeGoal) {}
     /// A new episode with this instruction.
     fn reset(&mut self, instruction: &str);
     fn answer(&mut self, req: &DecisionRequest, prompt: &str) -> Result<String, PlannerError>;
@@ -35,7 +50,7 @@ pub trait Planner {
     fn set_deadline(&mut self, _deadline: std::time::Duration) {}
 }
 
-fn answer_json(reason: &str, action: &str, landmark: &str, flag: bool) -> String {
+pub(crate) fn answer_json(reason: &str, action: &str, landmark: &str, flag: bool) -> String {
     serde_json::json!({"Reason": reason, "Action": action, "Landmark": landmark, "Flag": flag})
         .to_string()
 }
@@ -57,7 +72,7 @@ pub fn similarity_fn(e: &SharedEmbedder) -> impl Fn(&str, &str) -> f32 + '_ {
 }
 
 /// Approach the first target that is observed (final target: Flag), else Explore.
-fn target_or_explore(
+pub(crate) fn target_or_explore(
     targets: &[String],
     req: &DecisionRequest,
     embedder: Option<&SharedEmbedder>,
@@ -300,6 +315,9 @@ impl Planner for OraclePlanner {
     fn privileged(&self) -> bool {
         true
     }
+    fn set_goal(&mut self, goal: &EpisodeGoal) {
+        self.goals = goal.categories.clone();
+    }
     fn reset(&mut self, _instruction: &str) {}
     fn answer(&mut self, req: &DecisionRequest, _prompt: &str) -> Result<String, PlannerError> {
         Ok(target_or_explore(&self.goals, req, None))
@@ -364,6 +382,9 @@ impl Planner for LlmPlanner {
     fn reset(&mut self, _instruction: &str) {}
     fn answer(&mut self, req: &DecisionRequest, prompt: &str) -> Result<String, PlannerError> {
         use instructnav_models::{ChatMessage, ChatRequest, GenerateOptions, Role};
+        // A distilled model is asked in the prompt it was trained on.
+        let own = self.backend.prompt_template().map(|t| req.render(&t));
+        let prompt = own.as_deref().unwrap_or(prompt);
         let mut req = ChatRequest {
             messages: vec![ChatMessage::text(Role::User, prompt)],
             options: GenerateOptions {

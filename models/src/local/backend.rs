@@ -55,6 +55,8 @@ pub struct LocalBackend {
     /// Vocabulary mask for free JSON string text: 0 allowed, -inf not.
     free_mask: Tensor,
     prefix: Option<(Vec<u32>, KvCache)>,
+    /// The adapter's DCoN prompt template, when one is merged and ships one.
+    prompt_template: Option<String>,
     /// The kernels Q8_0 weights run on: a level's name, or `candle`.
     kernels: &'static str,
     pub load_s: f64,
@@ -71,15 +73,31 @@ impl LocalBackend {
         };
         let kernels =
             Kernels::parse(&cfg.kernels).map_err(|m| err(format!("[local] kernels = {m}")))?;
-        let (model, tok) = LocalModel::load(
+        let adapter = match &cfg.adapter {
+            Some(a) => Some(
+                super::lora::Adapter::load(a).map_err(|e| err(format!("[local] adapter: {e}")))?,
+            ),
+            None => None,
+        };
+        let (model, tok) = LocalModel::load_with_adapter(
             &cfg.model,
             LoadOptions {
                 context: cfg.context,
                 requantize: cfg.requantize,
                 kernels,
             },
+            cfg.adapter.as_deref().zip(adapter.as_ref()),
         )
         .map_err(|e| err(e.to_string()))?;
+        if let (Some(file), Some(a)) = (&cfg.adapter, &adapter) {
+            tracing::info!(
+                "{name}: adapter {} merged ({} matrices, rank {}; {})",
+                file.display(),
+                a.pairs.len(),
+                a.rank,
+                a.trained_on
+            );
+        }
         let template = resolve_template(&cfg, &tok, file).map_err(err)?;
         tracing::info!("{name}: chat template {}", template.describe());
         let n = model.vocab().min(tok.vocab_size());
@@ -102,6 +120,7 @@ impl LocalBackend {
             template,
             free_mask,
             prefix: None,
+            prompt_template: adapter.and_then(|a| a.prompt_template),
             // The model resolved the same value without an error.
             kernels: kernels
                 .level()
@@ -353,6 +372,55 @@ impl LocalBackend {
         Ok(text)
     }
 
+    /// One training example as this backend would see and produce it: the ids of `prompt` sent
+    /// as one user message under the chat template (BOS first), and the ids of `answer` (a flat
+    /// JSON object, as `(key, value)` in the schema's order) as constrained decoding emits them:
+    /// each JSON literal (`{"Reason": "`, `", "Action": "` ...) and each value tokenized on its own.
+    pub fn training_ids(
+        &self,
+        prompt: &str,
+        answer: &[(&str, serde_json::Value)],
+    ) -> Result<(Vec<u32>, Vec<u32>), BackendError> {
+        use crate::chat::{ChatMessage, Role};
+        let req = ChatRequest {
+            messages: vec![ChatMessage::text(Role::User, prompt)],
+            options: Default::default(),
+        };
+        let ids = self.tokenize(&self.render(&req)?)?;
+        let mut out = Vec::new();
+        let mut lit = String::from("{");
+        let push = |lit: &mut String, out: &mut Vec<u32>| -> Result<(), BackendError> {
+            out.extend(self.tok.encode(lit, false).map_err(|e| self.err(e))?);
+            lit.clear();
+            Ok(())
+        };
+        for (i, (key, value)) in answer.iter().enumerate() {
+            if i > 0 {
+                lit.push_str(", ");
+            }
+            lit.push_str(&serde_json::to_string(key).map_err(|e| self.err(e))?);
+            lit.push_str(": ");
+            let text = match value {
+                serde_json::Value::String(v) => {
+                    lit.push('"');
+                    push(&mut lit, &mut out)?;
+                    lit.push('"');
+                    super::grammar::escape(v)
+                }
+                other => {
+                    push(&mut lit, &mut out)?;
+                    other.to_string()
+                }
+            };
+            if !text.is_empty() {
+                out.extend(self.tok.encode(&text, false).map_err(|e| self.err(e))?);
+            }
+        }
+        lit.push('}');
+        push(&mut lit, &mut out)?;
+        Ok((ids, out))
+    }
+
     /// Token ids of `text` as this backend feeds it (BOS first).
     pub fn tokenize(&self, text: &str) -> Result<Vec<u32>, BackendError> {
         self.tok.encode(text, true).map_err(|e| self.err(e))
@@ -370,6 +438,10 @@ impl LocalBackend {
 }
 
 impl TextBackend for LocalBackend {
+    fn prompt_template(&self) -> Option<String> {
+        self.prompt_template.clone()
+    }
+
     fn name(&self) -> String {
         format!(
             "local:{}",

@@ -34,6 +34,10 @@ pub struct LocalConfig {
     /// Token budget of a constrained free-text field (the DCoN `Reason`).
     #[serde(default = "default_reason_tokens")]
     pub reason_tokens: usize,
+    /// A LoRA adapter (`instructnav distil train`'s safetensors, relative to the backend file)
+    /// merged into the weights at load; its prompt template, when it ships one, is the planner's.
+    #[serde(default)]
+    pub adapter: Option<PathBuf>,
 }
 
 fn default_template() -> String {

@@ -16,6 +16,7 @@
 use super::common::{attend, causal_mask, gguf_arch, rope_tables};
 pub use super::common::{KvCache, LoadOptions, ModelError};
 use super::linear::{EmbedOutput, Linear};
+use super::lora::{base_of, Adapter};
 use candle_core::quantized::{gguf_file, GgmlDType, QTensor};
 use candle_core::{DType, Device, IndexOp, Module, Tensor, D};
 use candle_transformers::quantized_nn::RmsNorm;
@@ -71,16 +72,20 @@ impl Gemma3 {
         if arch != "gemma3" {
             return Err(file_err(format!("architecture {arch:?} is not gemma3")));
         }
-        let m = Self::from_gguf(&ct, &mut f, path, opts)?;
+        let m = Self::from_gguf(&ct, &mut f, path, opts, None)?;
         Ok((m, ct))
     }
 
-    /// Builds the model from an open GGUF whose architecture is `gemma3`.
+    /// Builds the model from an open GGUF whose architecture is `gemma3`. With an adapter
+    /// (`file`, its pairs checked against this model first), every adapted matrix is merged at
+    /// load, `W' = W + (alpha / r) · B · A`, and stored as Q8_0 on the packed int8 path (F32
+    /// matrices stay F32).
     pub fn from_gguf(
         ct: &gguf_file::Content,
         f: &mut std::fs::File,
         path: &Path,
         opts: LoadOptions,
+        adapter: Option<(&Path, &Adapter)>,
     ) -> Result<Self, ModelError> {
         let context = opts.context;
         let level = opts.level(path)?;
@@ -120,6 +125,15 @@ impl Gemma3 {
             .unwrap_or(6) as usize;
         let context = context.min(max_ctx).max(16);
         let dev = Device::Cpu;
+        if let Some((file, a)) = adapter {
+            let shape_of = |name: &str| {
+                ct.tensor_infos
+                    .get(&format!("{name}.weight"))
+                    .and_then(|i| i.shape.dims2().ok())
+            };
+            a.check_fits(file, &base_of(ct, path), path, shape_of)
+                .map_err(|e| file_err(e.to_string()))?;
+        }
         let mut requantized = 0;
         let mut tensor = |name: &str| -> Result<QTensor, ModelError> {
             ct.tensor(f, name, &dev)
@@ -129,6 +143,17 @@ impl Gemma3 {
                           t: &mut dyn FnMut(&str) -> Result<QTensor, ModelError>|
          -> Result<Linear, ModelError> {
             let q = t(name)?;
+            let delta = match adapter {
+                Some((_, a)) => a.delta(name.trim_end_matches(".weight"))?,
+                None => None,
+            };
+            if let Some(d) = delta {
+                let w = (q.dequantize(&dev)?.to_dtype(DType::F32)? + d)?;
+                if q.dtype() == GgmlDType::F32 {
+                    return Ok(Linear::new(QTensor::quantize(&w, GgmlDType::F32)?, level)?);
+                }
+                return Ok(Linear::q8_0_from(&w, level)?);
+            }
             if opts.requantize && q.dtype() == GgmlDType::Q5_0 {
                 requantized += 1;
                 return Ok(Linear::q8_0_from(&q.dequantize(&dev)?, level)?);

@@ -84,7 +84,7 @@ pub fn segments(schema: &Value, free_tokens: usize) -> Result<Vec<Segment>, Stri
 }
 
 /// A JSON string body (without quotes).
-fn escape(s: &str) -> String {
+pub(crate) fn escape(s: &str) -> String {
     let q = serde_json::to_string(s).unwrap_or_default();
     q[1..q.len().saturating_sub(1)].to_string()
 }

@@ -24,11 +24,17 @@ pub mod llama;
 #[cfg(feature = "candle")]
 pub mod llava;
 #[cfg(feature = "candle")]
+pub mod lora;
+#[cfg(feature = "candle")]
 pub mod model;
 #[cfg(feature = "candle")]
 pub mod q8;
 #[cfg(feature = "candle")]
 pub mod tokenizer;
+#[cfg(feature = "candle")]
+pub mod train;
+#[cfg(feature = "candle")]
+pub mod trainer;
 
 #[cfg(feature = "candle")]
 pub use backend::LocalBackend;

@@ -5,6 +5,7 @@
 use super::common::{gguf_arch, open_gguf, KvCache, LoadOptions, ModelError};
 use super::gemma3::Gemma3;
 use super::llama::Llama;
+use super::lora::Adapter;
 use super::tokenizer::GgufTokenizer;
 use candle_core::Tensor;
 use std::path::Path;
@@ -17,11 +18,28 @@ pub enum LocalModel {
 impl LocalModel {
     /// Opens `path` and builds its model as `opts` says, and its tokenizer.
     pub fn load(path: &Path, opts: LoadOptions) -> Result<(Self, GgufTokenizer), ModelError> {
+        Self::load_with_adapter(path, opts, None)
+    }
+
+    /// The same with a LoRA adapter (read from `file`) merged into the weights (Gemma 3 GGUFs).
+    pub fn load_with_adapter(
+        path: &Path,
+        opts: LoadOptions,
+        adapter: Option<(&Path, &Adapter)>,
+    ) -> Result<(Self, GgufTokenizer), ModelError> {
         let file_err = |m: String| ModelError::File {
             file: path.display().to_string(),
             message: m,
         };
+        let gemma_only = |arch: &str| match adapter {
+            Some((file, _)) => Err(file_err(format!(
+                "adapter {}: adapters apply to Gemma 3 GGUF models only, this is {arch}",
+                file.display()
+            ))),
+            None => Ok(()),
+        };
         if path.is_dir() || path.extension().is_some_and(|e| e == "safetensors") {
+            gemma_only("a Llama checkpoint")?;
             let (m, cfg) = Llama::from_safetensors(path, opts.context)?;
             let dir = if path.is_dir() {
                 path
@@ -45,8 +63,11 @@ impl LocalModel {
             " (models/fetch-weights installs Gemma 3 270M; other models are yours to supply)",
         )?;
         let model = match gguf_arch(&ct).as_str() {
-            "gemma3" => LocalModel::Gemma3(Gemma3::from_gguf(&ct, &mut f, path, opts)?),
-            "llama" => LocalModel::Llama(Llama::from_gguf(&ct, &mut f, path, opts)?),
+            "gemma3" => LocalModel::Gemma3(Gemma3::from_gguf(&ct, &mut f, path, opts, adapter)?),
+            "llama" => {
+                gemma_only("llama")?;
+                LocalModel::Llama(Llama::from_gguf(&ct, &mut f, path, opts)?)
+            }
             other => {
                 return Err(file_err(format!(
                     "architecture {other:?} is not supported (supported: gemma3, llama)"

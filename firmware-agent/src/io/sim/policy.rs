@@ -4,11 +4,11 @@
 //! detector's boxes), the robot state into the pose, and the runtime's commands into the
 //! simulator's; everything the robot does around the core (look-around, view capture, bump and
 //! stall handling, triggers, the decision) is the [`Runtime`] the robot runs too. Decisions are
-//! answered in lock-step. The privileged sources (the oracle planner, the oracle intuition) live
+//! answered in lock-step. The privileged sources (the goal told to the oracle and expert planners, the oracle intuition) live
 //! here and nowhere else.
 
 use crate::config::AgentConfig;
-use crate::dcon::planner::{OraclePlanner, Planner};
+use crate::dcon::planner::{EpisodeGoal, Planner};
 use crate::dcon::prompt::Templates;
 use crate::frame::Detection;
 use crate::io::sim::{detections, frame, pose_of};
@@ -54,7 +54,6 @@ pub use crate::viz::MapPictures;
 pub struct AgentPolicy {
     rt: Runtime,
     answerer: Answerer,
-    oracle: bool,
     intuition: IntuitionSource,
     maps: MapPictures,
     maps_dir: Option<PathBuf>,
@@ -90,7 +89,6 @@ impl AgentPolicy {
                 v.w_intuition
             },
         });
-        let oracle = planner.name() == "oracle";
         let mut nav = Navigator::new(agent);
         nav.reuse_first_answer = ablation.dcon;
         let mut rt = Runtime::new(nav, Motion::Discrete);
@@ -105,7 +103,6 @@ impl AgentPolicy {
         Ok(Self {
             rt,
             answerer: Answerer::new(planner),
-            oracle,
             intuition,
             maps,
             maps_dir,
@@ -219,9 +216,11 @@ impl Policy for AgentPolicy {
     }
     fn reset(&mut self, ep: &Episode, house: &House) {
         self.labels = instance_labels(house);
-        if self.oracle {
-            self.answerer.planner = Box::new(OraclePlanner {
-                goals: ep.goal.categories.clone(),
+        if self.answerer.planner.privileged() {
+            self.answerer.planner.set_goal(&EpisodeGoal {
+                episode: ep.id.clone(),
+                categories: ep.goal.categories.clone(),
+                step_by_step: ep.kind == instructnav_sim::EpisodeKind::Vln,
             });
         }
         self.answerer.reset(&ep.instruction);
