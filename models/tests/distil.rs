@@ -137,6 +137,7 @@ fn opts() -> LoadOptions {
         context: 64,
         requantize: false,
         kernels: Kernels::Candle,
+        lora_runtime: false,
     }
 }
 
@@ -276,6 +277,29 @@ fn a_few_steps_lower_the_loss_and_merged_serving_matches() {
             d < 1e-3 * scale.max(1.0),
             "merged and unmerged logits differ by {d} (largest {scale})"
         );
+    }
+    // Applied at run time (the low-rank product added to each output) instead of merged.
+    let (mut f, ct) = instructnav_models::local::common::open_gguf(&path, "").unwrap();
+    let runtime = Gemma3::from_gguf(
+        &ct,
+        &mut f,
+        &path,
+        LoadOptions {
+            lora_runtime: true,
+            ..opts()
+        },
+        Some((&file, &back)),
+    )
+    .unwrap();
+    for e in &ex {
+        let seq: Vec<u32> = e.prompt.iter().chain(&e.answer).copied().collect();
+        let (mut c1, mut c2) = (merged.new_cache(), runtime.new_cache());
+        let d = max_diff(
+            &merged.forward(&seq, &mut c1).unwrap(),
+            &runtime.forward(&seq, &mut c2).unwrap(),
+        );
+        assert!(d < 1e-3, "merged and run-time adapters differ by {d}");
+        assert_eq!(serve_greedy(&runtime, &e.prompt, 2), e.answer[..2]);
     }
     // The adapter changed the answers (it is not a no-op).
     let (base, _) = Gemma3::load(&path, opts()).unwrap();

@@ -120,6 +120,7 @@ fn backend(prefix_cache: bool) -> LocalBackend {
             prefix_cache,
             reason_tokens: 16,
             adapter: None,
+            adapter_mode: "merge".into(),
         },
         Path::new("test.toml"),
     )

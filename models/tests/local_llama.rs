@@ -411,6 +411,7 @@ fn backend_gives_a_constrained_answer_with_the_llama3_template() {
             prefix_cache: true,
             reason_tokens: 8,
             adapter: None,
+            adapter_mode: "merge".into(),
         },
         Path::new("tiny.toml"),
     )
@@ -656,6 +657,7 @@ fn the_gguf_chat_template_is_used_and_errors_name_the_file() {
                 prefix_cache: true,
                 reason_tokens: 8,
                 adapter: None,
+                adapter_mode: "merge".into(),
             },
             Path::new("tiny.toml"),
         )

@@ -42,6 +42,11 @@ pub trait Planner {
     }
     /// The episode's true goal, given to privileged planners before [`Planner::reset`].
     fn set_goal(&mut self, _goal: &EpisodeGoal) {}
+    /// The DCoN template this planner asks in, when it is not the agent's (a distilled model
+    /// ships the one it was trained with); the caller renders the prompt with it.
+    fn prompt_template(&self) -> Option<String> {
+        None
+    }
     /// A new episode with this instruction.
     fn reset(&mut self, instruction: &str);
     fn answer(&mut self, req: &DecisionRequest, prompt: &str) -> Result<String, PlannerError>;
@@ -375,6 +380,9 @@ impl LlmPlanner {
 impl Planner for LlmPlanner {
     fn name(&self) -> String {
         self.label.clone()
+    }
+    fn prompt_template(&self) -> Option<String> {
+        self.backend.prompt_template()
     }
     fn set_deadline(&mut self, deadline: std::time::Duration) {
         self.deadline = deadline;

@@ -130,6 +130,9 @@ pub struct Answered {
     pub intuition: Option<IntuitionOutcome>,
     /// The yaw the intuition map uses: the caller's fixed one, else the model's.
     pub intuition_yaw: Option<f32>,
+    /// The prompt the planner was asked in, when it has its own template (a distilled model's),
+    /// which the decision record then shows instead of the navigator's.
+    pub prompt: Option<String>,
 }
 
 /// Who answers decisions: the DCoN planner, the intuition model (optional) and the embedder used
@@ -168,11 +171,16 @@ impl Answerer {
             self.reset(&instruction.clone());
         }
         let t0 = Instant::now();
+        let own = self
+            .planner
+            .prompt_template()
+            .map(|t| job.pending.request.render(&t));
         let text = match &job.reuse {
             Some(a) => Ok(a.clone()),
-            None => self
-                .planner
-                .answer(&job.pending.request, &job.pending.prompt),
+            None => self.planner.answer(
+                &job.pending.request,
+                own.as_deref().unwrap_or(&job.pending.prompt),
+            ),
         };
         let latency_ms = t0.elapsed().as_secs_f64() * 1e3;
         let sim = self.embedder.as_ref().map(similarity_fn);
@@ -201,6 +209,7 @@ impl Answerer {
             .fixed_yaw
             .or_else(|| intuition.as_ref().and_then(|o| o.yaw));
         Answered {
+            prompt: own,
             interpreted,
             latency_ms,
             who: (self.planner.name(), self.planner.privileged()),

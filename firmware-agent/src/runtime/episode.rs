@@ -346,11 +346,14 @@ impl Runtime {
 
     fn record(
         &mut self,
-        pending: PendingDecision,
+        mut pending: PendingDecision,
         a: Answered,
         out: PlanOutcome,
     ) -> &DecisionRecord {
         self.awaiting = false;
+        if let Some(p) = a.prompt {
+            pending.prompt = p;
+        }
         if a.intuition.as_ref().is_some_and(|o| o.yaw.is_none()) {
             self.stats.intuition_empty += 1;
         }

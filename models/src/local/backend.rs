@@ -85,6 +85,15 @@ impl LocalBackend {
                 context: cfg.context,
                 requantize: cfg.requantize,
                 kernels,
+                lora_runtime: match cfg.adapter_mode.as_str() {
+                    "merge" => false,
+                    "runtime" => true,
+                    other => {
+                        return Err(err(format!(
+                            "[local] adapter_mode = {other:?}: expected \"merge\" or \"runtime\""
+                        )))
+                    }
+                },
             },
             cfg.adapter.as_deref().zip(adapter.as_ref()),
         )

@@ -24,6 +24,9 @@ pub struct LoadOptions {
     /// Which kernels run Q8_0 weights ([`super::q8`]): ours at the best level this CPU has by
     /// default; candle's for every weight with [`Kernels::Candle`].
     pub kernels: Kernels,
+    /// An adapter's low-rank product is added at run time (`W·x + s·B·(A·x)`) instead of merged
+    /// into `W` at load.
+    pub lora_runtime: bool,
 }
 
 impl LoadOptions {
@@ -33,6 +36,7 @@ impl LoadOptions {
             context,
             requantize: true,
             kernels: Kernels::Auto,
+            lora_runtime: false,
         }
     }
 

@@ -38,6 +38,14 @@ pub struct LocalConfig {
     /// merged into the weights at load; its prompt template, when it ships one, is the planner's.
     #[serde(default)]
     pub adapter: Option<PathBuf>,
+    /// `merge` (the default: `W + (alpha / r)·B·A` re-quantized at load, no cost per token) or
+    /// `runtime` (the low-rank product added to each adapted matrix's output).
+    #[serde(default = "default_adapter_mode")]
+    pub adapter_mode: String,
+}
+
+fn default_adapter_mode() -> String {
+    "merge".into()
 }
 
 fn default_template() -> String {

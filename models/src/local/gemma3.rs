@@ -143,8 +143,22 @@ impl Gemma3 {
                           t: &mut dyn FnMut(&str) -> Result<QTensor, ModelError>|
          -> Result<Linear, ModelError> {
             let q = t(name)?;
+            let key = name.trim_end_matches(".weight");
+            if let Some((a_, b_)) = adapter
+                .and_then(|(_, a)| a.pairs.get(key))
+                .filter(|_| opts.lora_runtime)
+            {
+                let scale = adapter.map_or(1.0, |(_, a)| a.scale());
+                let base = if opts.requantize && q.dtype() == GgmlDType::Q5_0 {
+                    requantized += 1;
+                    Linear::q8_0_from(&q.dequantize(&dev)?, level)?
+                } else {
+                    Linear::new(q, level)?
+                };
+                return Ok(base.with_low_rank(a_, b_, scale)?);
+            }
             let delta = match adapter {
-                Some((_, a)) => a.delta(name.trim_end_matches(".weight"))?,
+                Some((_, a)) => a.delta(key)?,
                 None => None,
             };
             if let Some(d) = delta {

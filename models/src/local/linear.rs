@@ -11,6 +11,13 @@ use candle_core::{DType, Device, Module, Tensor};
 pub enum Linear {
     Packed(Q8Matrix),
     Candle(QMatMul),
+    /// A LoRA adapter applied at run time: `y = x·Wᵀ + s·(x·Aᵀ)·Bᵀ`, with `a_t = Aᵀ (k, r)` and
+    /// `b_t = s·Bᵀ (r, n)`, f32.
+    LowRank {
+        base: Box<Linear>,
+        a_t: Tensor,
+        b_t: Tensor,
+    },
 }
 
 impl Linear {
@@ -53,7 +60,17 @@ impl Linear {
         match self {
             Linear::Packed(p) => Some(p),
             Linear::Candle(_) => None,
+            Linear::LowRank { base, .. } => base.packed(),
         }
+    }
+
+    /// `self` with the low-rank update `scale·B·A` (`A (r, k)`, `B (n, r)`) added to its output.
+    pub fn with_low_rank(self, a: &Tensor, b: &Tensor, scale: f64) -> candle_core::Result<Self> {
+        Ok(Linear::LowRank {
+            base: Box::new(self),
+            a_t: a.to_dtype(DType::F32)?.t()?.contiguous()?,
+            b_t: (b.to_dtype(DType::F32)? * scale)?.t()?.contiguous()?,
+        })
     }
 }
 
@@ -68,6 +85,15 @@ impl Module for Linear {
         match self {
             Linear::Packed(p) => x.contiguous()?.apply_op1_no_bwd(p),
             Linear::Candle(m) => m.forward(x),
+            Linear::LowRank { base, a_t, b_t } => {
+                let y = base.forward(x)?;
+                let low = x
+                    .to_dtype(DType::F32)?
+                    .broadcast_matmul(a_t)?
+                    .broadcast_matmul(b_t)?;
+                let dt = y.dtype();
+                y + low.to_dtype(dt)?
+            }
         }
     }
 }

@@ -662,6 +662,7 @@ pub fn run_node(
                     who: (worker.name.clone(), false),
                     intuition: None,
                     intuition_yaw: None,
+                    prompt: None,
                 };
                 to_plan = Some((pending, answered, sent));
             }
