@@ -148,4 +148,32 @@ fn train_skips_bad_lines_and_the_adapter_is_served() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(err.contains("adapter") && err.contains("merged"), "{err}");
+    // DAgger: the student drives every decision (beta 0); the expert's answers are recorded.
+    let dagger = tmp.path().join("dagger.jsonl");
+    let small = root().join("config/sim/small.toml");
+    let o = instructnav(&[
+        "distil",
+        "collect",
+        "--sim-config",
+        small.to_str().unwrap(),
+        "--suites",
+        "objnav-train",
+        "--max-episodes",
+        "1",
+        "--student",
+        served.to_str().unwrap(),
+        "--beta",
+        "0",
+        "--out",
+        dagger.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&dagger).unwrap();
+    assert!(text.lines().count() > 0);
+    for line in text.lines() {
+        let r: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert_eq!(r["driver"], "student", "{line}");
+        let action = r["answer"]["Action"].as_str().unwrap();
+        assert!(["Explore", "Approach"].contains(&action), "the expert's answer: {line}");
+    }
 }

@@ -476,12 +476,20 @@ fn train(
         Some(template),
         &trained_on,
         |p| {
-            bar.set_length(p.steps);
-            bar.set_position(p.step);
-            bar.set_message(format!(
+            let msg = format!(
                 "{:.4}  {:.0} tok/s  {:.2} ex/s",
                 p.loss, p.tokens_per_s, p.examples_per_s
-            ));
+            );
+            if bar.is_hidden() {
+                // Not a terminal (a log file): a line every 10 steps instead of the bar.
+                if p.step % 10 == 0 || p.step == p.steps {
+                    eprintln!("distil train: step {}/{}  loss {msg}", p.step, p.steps);
+                }
+            } else {
+                bar.set_length(p.steps);
+                bar.set_position(p.step);
+                bar.set_message(msg);
+            }
         },
     )?;
     bar.finish_and_clear();
