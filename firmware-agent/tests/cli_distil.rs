@@ -174,6 +174,9 @@ fn train_skips_bad_lines_and_the_adapter_is_served() {
         let r: serde_json::Value = serde_json::from_str(line).unwrap();
         assert_eq!(r["driver"], "student", "{line}");
         let action = r["answer"]["Action"].as_str().unwrap();
-        assert!(["Explore", "Approach"].contains(&action), "the expert's answer: {line}");
+        assert!(
+            ["Explore", "Approach"].contains(&action),
+            "the expert's answer: {line}"
+        );
     }
 }
