@@ -4,8 +4,8 @@
 //! detector's boxes), the robot state into the pose, and the runtime's commands into the
 //! simulator's; everything the robot does around the core (look-around, view capture, bump and
 //! stall handling, triggers, the decision) is the [`Runtime`] the robot runs too. Decisions are
-//! answered in lock-step. The privileged sources (the goal told to the oracle and expert planners, the oracle intuition) live
-//! here and nowhere else.
+//! answered in lock-step. The privileged sources (the goal told to the oracle and expert
+//! planners, the oracle intuition) live here and nowhere else.
 
 use crate::config::AgentConfig;
 use crate::dcon::planner::{EpisodeGoal, Planner};
