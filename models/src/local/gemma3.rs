@@ -39,6 +39,62 @@ struct Layer {
     sliding: bool,
 }
 
+/// What a Gemma 3 GGUF's `gemma3.*` metadata says about its shape, with `context` bounded by
+/// the file's `context_length` (at least 16 positions).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hparams {
+    pub n_head: usize,
+    pub n_kv: usize,
+    pub layers: usize,
+    pub hidden: usize,
+    pub head_dim: usize,
+    pub window: usize,
+    pub eps: f64,
+    /// RoPE bases of the global and the sliding-window layers.
+    pub base_global: f32,
+    pub base_local: f32,
+    /// Every `pattern`-th layer is global.
+    pub pattern: usize,
+    pub context: usize,
+}
+
+impl Hparams {
+    pub fn read(ct: &gguf_file::Content, path: &Path, context: usize) -> Result<Self, ModelError> {
+        let file_err = |m: String| ModelError::File {
+            file: path.display().to_string(),
+            message: m,
+        };
+        let md = |k: &str| {
+            ct.metadata
+                .get(&format!("gemma3.{k}"))
+                .ok_or_else(|| file_err(format!("no `gemma3.{k}` in the metadata")))
+        };
+        let u = |k: &str| -> Result<usize, ModelError> {
+            Ok(md(k)?.to_u32().map_err(|e| file_err(e.to_string()))? as usize)
+        };
+        let f = |k: &str| md(k).ok().and_then(|v| v.to_f32().ok());
+        let max_ctx = u("context_length").unwrap_or(context);
+        Ok(Self {
+            n_head: u("attention.head_count")?,
+            n_kv: u("attention.head_count_kv")?,
+            layers: u("block_count")?,
+            hidden: u("embedding_length")?,
+            head_dim: u("attention.key_length")?,
+            window: u("attention.sliding_window")?,
+            eps: md("attention.layer_norm_rms_epsilon")?
+                .to_f32()
+                .map_err(|e| file_err(e.to_string()))? as f64,
+            base_global: f("rope.freq_base").unwrap_or(1_000_000.0),
+            base_local: f("rope.local_freq_base").unwrap_or(10_000.0),
+            pattern: md("attention.sliding_window_type")
+                .ok()
+                .and_then(|v| v.to_u32().ok())
+                .unwrap_or(6) as usize,
+            context: context.min(max_ctx).max(16),
+        })
+    }
+}
+
 pub struct Gemma3 {
     embed: EmbedOutput,
     hidden: usize,
@@ -93,37 +149,19 @@ impl Gemma3 {
             file: path.display().to_string(),
             message: m,
         };
-        let md = |k: &str| {
-            ct.metadata
-                .get(&format!("gemma3.{k}"))
-                .ok_or_else(|| file_err(format!("no `gemma3.{k}` in the metadata")))
-        };
-        let u = |k: &str| -> Result<usize, ModelError> {
-            Ok(md(k)?.to_u32().map_err(|e| file_err(e.to_string()))? as usize)
-        };
-        let n_head = u("attention.head_count")?;
-        let n_kv = u("attention.head_count_kv")?;
-        let layers_n = u("block_count")?;
-        let hidden = u("embedding_length")?;
-        let head_dim = u("attention.key_length")?;
-        let window = u("attention.sliding_window")?;
-        let max_ctx = u("context_length").unwrap_or(context);
-        let eps = md("attention.layer_norm_rms_epsilon")?
-            .to_f32()
-            .map_err(|e| file_err(e.to_string()))? as f64;
-        let base_global = md("rope.freq_base")
-            .ok()
-            .and_then(|v| v.to_f32().ok())
-            .unwrap_or(1_000_000.0);
-        let base_local = md("rope.local_freq_base")
-            .ok()
-            .and_then(|v| v.to_f32().ok())
-            .unwrap_or(10_000.0);
-        let pattern = md("attention.sliding_window_type")
-            .ok()
-            .and_then(|v| v.to_u32().ok())
-            .unwrap_or(6) as usize;
-        let context = context.min(max_ctx).max(16);
+        let Hparams {
+            n_head,
+            n_kv,
+            layers: layers_n,
+            hidden,
+            head_dim,
+            window,
+            eps,
+            base_global,
+            base_local,
+            pattern,
+            context,
+        } = Hparams::read(ct, path, context)?;
         let dev = Device::Cpu;
         if let Some((file, a)) = adapter {
             let shape_of = |name: &str| {

@@ -200,32 +200,19 @@ impl TrainModel {
             )));
         }
         let base = base_of(&ct, path);
-        let md = |k: &str| {
-            ct.metadata
-                .get(&format!("gemma3.{k}"))
-                .ok_or_else(|| file_err(format!("no `gemma3.{k}` in the metadata")))
-        };
-        let u = |k: &str| -> Result<usize, ModelError> {
-            Ok(md(k)?.to_u32().map_err(|e| file_err(e.to_string()))? as usize)
-        };
-        let n_head = u("attention.head_count")?;
-        let n_kv = u("attention.head_count_kv")?;
-        let layers_n = u("block_count")?;
-        let hidden = u("embedding_length")?;
-        let head_dim = u("attention.key_length")?;
-        let window = u("attention.sliding_window")?;
-        let max_ctx = u("context_length").unwrap_or(context);
-        let eps = md("attention.layer_norm_rms_epsilon")?
-            .to_f32()
-            .map_err(|e| file_err(e.to_string()))? as f64;
-        let f32_of = |k: &str| md(k).ok().and_then(|v| v.to_f32().ok());
-        let base_global = f32_of("rope.freq_base").unwrap_or(1_000_000.0);
-        let base_local = f32_of("rope.local_freq_base").unwrap_or(10_000.0);
-        let pattern = md("attention.sliding_window_type")
-            .ok()
-            .and_then(|v| v.to_u32().ok())
-            .unwrap_or(6) as usize;
-        let context = context.min(max_ctx).max(16);
+        let super::gemma3::Hparams {
+            n_head,
+            n_kv,
+            layers: layers_n,
+            hidden,
+            head_dim,
+            window,
+            eps,
+            base_global,
+            base_local,
+            pattern,
+            context,
+        } = super::gemma3::Hparams::read(&ct, path, context)?;
         let dev = Device::Cpu;
         let mut dense = |name: &str| -> Result<Tensor, ModelError> {
             let q = ct
