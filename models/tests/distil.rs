@@ -4,8 +4,11 @@
 //! unmerged training model, an interrupted run resumes to the same adapter, and an adapter for
 //! another model (by name or by shape) is refused naming both.
 
+mod support;
+use support::{max_diff, random, tmp};
+
 use candle_core::quantized::{gguf_file, GgmlDType, QTensor};
-use candle_core::{Device, Tensor};
+use candle_core::Device;
 use instructnav_models::local::common::{Kernels, LoadOptions};
 use instructnav_models::local::gemma3::{argmax, Gemma3};
 use instructnav_models::local::lora::Adapter;
@@ -21,27 +24,13 @@ const HEAD_DIM: usize = 16;
 const LAYERS: usize = 2;
 const FFN: usize = 64;
 
-fn random(seed: u64, shape: &[usize], std: f32) -> Tensor {
-    let n: usize = shape.iter().product();
-    let mut x = 0x9e37_79b9_7f4a_7c15u64 ^ seed.wrapping_mul(0x2545_f491_4f6c_dd1d);
-    let v: Vec<f32> = (0..n)
-        .map(|_| {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            ((x >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 2.0 * std
-        })
-        .collect();
-    Tensor::from_vec(v, shape, &Device::Cpu).unwrap()
-}
-
 /// A Gemma 3 GGUF with random F32 weights, named `name`; one sliding and one global layer.
 fn write_tiny_gemma(dir: &Path, name: &str) -> PathBuf {
     let mut tensors: Vec<(String, QTensor)> = Vec::new();
     let mut seed = 0u64;
     let mut add = |n: String, shape: &[usize], std: f32, offset: f32| {
         seed += 1;
-        let t = (random(seed, shape, std) + offset as f64).unwrap();
+        let t = (random(seed, shape, std, &Device::Cpu) + offset as f64).unwrap();
         tensors.push((n, QTensor::quantize(&t, GgmlDType::F32).unwrap()));
     };
     add("token_embd.weight".into(), &[VOCAB, HIDDEN], 0.5, 0.0);
@@ -111,25 +100,6 @@ fn write_tiny_gemma(dir: &Path, name: &str) -> PathBuf {
     let t_refs: Vec<(&str, &QTensor)> = tensors.iter().map(|(k, t)| (k.as_str(), t)).collect();
     gguf_file::write(&mut f, &md_refs, &t_refs).unwrap();
     path
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("instructnav-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
-    (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
 }
 
 fn opts() -> LoadOptions {

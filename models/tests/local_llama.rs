@@ -5,6 +5,7 @@
 //! backend returns a constrained DCoN answer that parses with the Llama 3 chat template.
 
 mod support;
+use support::{max_diff, random, tmp};
 
 use candle_core::quantized::{gguf_file, GgmlDType, QTensor};
 use candle_core::{Device, Tensor};
@@ -49,21 +50,6 @@ fn vocab() -> (Vec<String>, Vec<String>, Vec<i32>) {
         merges.iter().map(|m| m.to_string()).collect(),
         types,
     )
-}
-
-/// A fixed pseudo-random fill in `[-std, std)` (candle's `randn` takes no seed on the CPU).
-fn random(seed: u64, shape: &[usize], std: f32, dev: &Device) -> Tensor {
-    let n: usize = shape.iter().product();
-    let mut x = 0x9e37_79b9_7f4a_7c15u64 ^ seed.wrapping_mul(0x2545_f491_4f6c_dd1d);
-    let v: Vec<f32> = (0..n)
-        .map(|_| {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            ((x >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 2.0 * std
-        })
-        .collect();
-    Tensor::from_vec(v, shape, dev).unwrap()
 }
 
 /// The same kind of model as a Hugging Face checkpoint: `model.safetensors`, `config.json` (with
@@ -219,25 +205,6 @@ fn write_tiny_llama_with(dir: &Path, dtype: GgmlDType, template: Option<&str>) -
     let t_refs: Vec<(&str, &QTensor)> = tensors.iter().map(|(k, t)| (k.as_str(), t)).collect();
     gguf_file::write(&mut f, &md_refs, &t_refs).unwrap();
     path
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("instructnav-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
-    (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
 }
 
 #[test]

@@ -1,5 +1,46 @@
-//! What the local-model tests share: the DCoN answer schema they constrain decoding with, and the
-//! check that an answer parses and uses only the allowed values.
+//! What the local-model tests share: the DCoN answer schema they constrain decoding with, the
+//! check that an answer parses and uses only the allowed values, and the helpers of the tests that
+//! write tiny random models (not every test crate uses every one of them).
+#![allow(dead_code)]
+
+use candle_core::{Device, Tensor};
+use std::path::PathBuf;
+
+/// A fixed pseudo-random fill in `[-std, std)` (candle's `randn` takes no seed on the CPU).
+pub fn random(seed: u64, shape: &[usize], std: f32, dev: &Device) -> Tensor {
+    let n: usize = shape.iter().product();
+    let mut x = 0x9e37_79b9_7f4a_7c15u64 ^ seed.wrapping_mul(0x2545_f491_4f6c_dd1d);
+    let v: Vec<f32> = (0..n)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            ((x >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 2.0 * std
+        })
+        .collect();
+    Tensor::from_vec(v, shape, dev).unwrap()
+}
+
+/// A fresh directory for one test's files.
+pub fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("instructnav-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The largest absolute difference of two tensors of one shape.
+pub fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
+    (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .max(0)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap()
+}
 
 /// `Action` from three DCoN actions, `Landmark` from two labels or empty.
 pub fn dcon_schema() -> serde_json::Value {
