@@ -191,12 +191,11 @@ pub fn build_backend(file: &Path) -> Result<Box<dyn TextBackend>, BackendError> 
         )),
         #[cfg(feature = "candle")]
         Kind::Local => {
-            let mut local = cfg
+            let local = cfg
                 .local
                 .clone()
-                .ok_or_else(|| err("kind = \"local\" needs a [local] table"))?;
-            local.model = dir.join(&local.model);
-            local.adapter = local.adapter.map(|a| dir.join(a));
+                .ok_or_else(|| err("kind = \"local\" needs a [local] table"))?
+                .relative_to(file);
             let b = crate::local::LocalBackend::load(local, file)?;
             match &cfg.record {
                 Some(r) => Ok(Box::new(Recorder::new(b, &dir.join(r))?)),

@@ -109,6 +109,52 @@ fn tokenizer_model_requantization_and_prefix_cache() {
     assert!(d < 1e-3, "resumed logits differ by {d}");
 }
 
+/// A constrained decoder computes only the allowed rows of the 262 144 × 640 output matrix: each
+/// logit must be exactly the full product's, so every greedy choice stays what it was.
+#[test]
+fn logits_of_allowed_rows_are_exactly_the_full_ones() {
+    let (tk, ids) = {
+        let (_, ct) = Gemma3::load(&gguf(), LoadOptions::new(256)).unwrap();
+        let tk = GgufTokenizer::from_gguf(&ct).unwrap();
+        let ids = tk.encode("{\"Action\": \"", true).unwrap();
+        (tk, ids)
+    };
+    let allowed: Vec<u32> = [
+        "Explore", "Approach", "Enter", "Exit", "true", "false", "\"",
+    ]
+    .iter()
+    .map(|w| tk.encode(w, false).unwrap()[0])
+    .chain([0, 262_143, 131_072])
+    .collect();
+    for kernels in [Kernels::Auto, Kernels::Candle] {
+        let (m, _) = Gemma3::load(
+            &gguf(),
+            LoadOptions {
+                kernels,
+                ..LoadOptions::new(256)
+            },
+        )
+        .unwrap();
+        let h = m.forward_hidden(&ids, &mut m.new_cache()).unwrap();
+        let full: Vec<f32> = m.head().logits(&h).unwrap().to_vec1().unwrap();
+        let rows = m.head().logits_of(&h, &allowed).unwrap();
+        for (&t, v) in allowed.iter().zip(&rows) {
+            assert_eq!(
+                v.to_bits(),
+                full[t as usize].to_bits(),
+                "{kernels:?} token {t}"
+            );
+        }
+        if kernels == Kernels::Auto && instructnav_models::local::q8::Level::detect().is_some() {
+            assert!(
+                m.head().output.packed().is_some(),
+                "the output matrix is packed"
+            );
+        }
+        assert!(m.head().logits_of(&h, &[262_144]).is_err());
+    }
+}
+
 fn backend(prefix_cache: bool) -> LocalBackend {
     LocalBackend::load(
         LocalConfig {

@@ -387,16 +387,15 @@ fn train(
     };
     let template = read_template(template)?;
     let bc = instructnav_models::config::BackendConfig::load(backend_file)?;
-    let mut local = bc
+    let local = bc
         .local
-        .with_context(|| format!("{}: not a local backend ([local])", backend_file.display()))?;
+        .with_context(|| format!("{}: not a local backend ([local])", backend_file.display()))?
+        .relative_to(backend_file);
     anyhow::ensure!(
         local.adapter.is_none(),
         "{}: train against the base model's backend file (this one merges an adapter already)",
         backend_file.display()
     );
-    let dir = backend_file.parent().unwrap_or(Path::new("."));
-    local.model = dir.join(&local.model);
     let model_path = local.model.clone();
     let context = local.context;
     let backend = instructnav_models::local::LocalBackend::load(local, backend_file)?;

@@ -40,16 +40,20 @@ pub fn llm_bench(
             file.display()
         );
     }
-    let mut local = cfg
+    let local = cfg
         .local
         .clone()
-        .with_context(|| format!("{}: kind = \"local\" needs a [local] table", file.display()))?;
-    local.model = file.parent().unwrap_or(Path::new(".")).join(&local.model);
+        .with_context(|| format!("{}: kind = \"local\" needs a [local] table", file.display()))?
+        .relative_to(file);
     let mut b = LocalBackend::load(local, file)?;
+    // A distilled adapter is asked in the template it was trained with, as the planner asks it.
+    let dcon = b
+        .prompt_template()
+        .unwrap_or_else(|| templates.dcon.clone());
     let ask = |step: usize, schema: bool, max_tokens: u32| {
         let req = sample_request(step);
         ChatRequest {
-            messages: vec![ChatMessage::text(Role::User, req.render(&templates.dcon))],
+            messages: vec![ChatMessage::text(Role::User, req.render(&dcon))],
             options: GenerateOptions {
                 max_tokens,
                 json_schema: schema.then(|| LlmPlanner::schema(&req)),
@@ -97,6 +101,8 @@ pub fn llm_bench(
         "next_decision_prompt_s": next.prompt_s,
         "next_decision_cached_tokens": next.cached_tokens,
         "next_decision_prompt_tokens": next.prompt_tokens,
+        "next_decision_answer_s": next.gen_s,
+        "next_decision_s": next.prompt_s + next.gen_s,
         "cold_prompt_s": cold.prompt_s,
         "peak_rss_mib": peak_rss_mib(),
     });

@@ -177,7 +177,8 @@ impl LocalBackend {
         self.template.describe()
     }
 
-    /// Runs the prompt, reusing the prefix cache; returns the cache and the last logits.
+    /// Runs the prompt, reusing the prefix cache; returns the cache and the last hidden state
+    /// (its logits are computed only where the decoder needs them).
     fn prefill(&mut self, ids: &[u32]) -> Result<(KvCache, Tensor), BackendError> {
         let t0 = Instant::now();
         // Taken, not shared: this pass writes into the cache in place (a failed pass leaves no
@@ -192,9 +193,9 @@ impl LocalBackend {
             }
             _ => (self.model.new_cache(), 0),
         };
-        let logits = self
+        let h = self
             .model
-            .forward(&ids[start..], &mut cache)
+            .forward_hidden(&ids[start..], &mut cache)
             .map_err(|e| self.err(e))?;
         self.last = GenStats {
             prompt_tokens: ids.len(),
@@ -206,19 +207,29 @@ impl LocalBackend {
             let kept = cache.fork().map_err(|e| self.err(e))?;
             self.prefix = Some((ids.to_vec(), kept));
         }
-        Ok((cache, logits))
+        Ok((cache, h))
     }
 
+    /// One token more; the new last hidden state.
     fn step(&mut self, t: u32, cache: &mut KvCache) -> Result<Tensor, BackendError> {
-        self.model.forward(&[t], cache).map_err(|e| self.err(e))
+        self.model
+            .forward_hidden(&[t], cache)
+            .map_err(|e| self.err(e))
     }
 
-    /// Decodes the answer segment by segment (see [`super::grammar`]).
+    fn logits(&self, h: &Tensor) -> Result<Tensor, BackendError> {
+        self.model.logits(h).map_err(|e| self.err(e))
+    }
+
+    /// Decodes the answer segment by segment (see [`super::grammar`]). Logits are computed only
+    /// where a token is chosen: every row for a free string, the allowed rows for a choice
+    /// ([`LocalModel::logits_of`], bit-identical, so the greedy pick is the same), none after the
+    /// closing literal, which is not run through the model at all.
     fn constrained(
         &mut self,
         segs: &[Segment],
         mut cache: KvCache,
-        mut logits: Tensor,
+        mut h: Tensor,
         deadline: Instant,
     ) -> Result<String, BackendError> {
         let t0 = Instant::now();
@@ -241,15 +252,18 @@ impl LocalBackend {
         while i < segs.len() {
             match &segs[i] {
                 Segment::Literal(text) => {
-                    // Forced text needs no choice: one forward pass over all its tokens.
+                    // Forced text needs no choice: one forward pass over all its tokens, and
+                    // none for the last literal, after which nothing is chosen.
                     let toks = self.tok.encode(text, false).map_err(|e| self.err(e))?;
                     if cache.len() + toks.len() + 1 >= budget {
                         return Err(self.err("the answer ran past the configured context"));
                     }
-                    logits = self
-                        .model
-                        .forward(&toks, &mut cache)
-                        .map_err(|e| self.err(e))?;
+                    if i + 1 < segs.len() {
+                        h = self
+                            .model
+                            .forward_hidden(&toks, &mut cache)
+                            .map_err(|e| self.err(e))?;
+                    }
                     forced += toks.len();
                     out.extend(toks);
                 }
@@ -266,6 +280,7 @@ impl LocalBackend {
                         if n >= *max_tokens || Instant::now() > deadline {
                             break;
                         }
+                        let logits = self.logits(&h)?;
                         let tg = Instant::now();
                         let masked = (&logits + &self.free_mask).map_err(|e| self.err(e))?;
                         let best_free = argmax(&masked).map_err(|e| self.err(e))?;
@@ -282,7 +297,7 @@ impl LocalBackend {
                             }
                         }
                         grammar_s += tg.elapsed().as_secs_f64();
-                        logits = push(self, best_free, &mut cache, &mut out)?;
+                        h = push(self, best_free, &mut cache, &mut out)?;
                         n += 1;
                     }
                 }
@@ -310,11 +325,9 @@ impl LocalBackend {
                         let tg = Instant::now();
                         let end = node.terminal.then_some(close).flatten();
                         let allowed: Vec<u32> = node.next().chain(end).collect();
-                        let ids = Tensor::new(allowed.as_slice(), &Device::Cpu)
-                            .map_err(|e| self.err(e))?;
-                        let v = logits
-                            .index_select(&ids, 0)
-                            .and_then(|x| x.to_vec1::<f32>())
+                        let v = self
+                            .model
+                            .logits_of(&h, &allowed)
                             .map_err(|e| self.err(e))?;
                         let pick = (0..allowed.len())
                             .max_by(|&a, &b| v[a].total_cmp(&v[b]))
@@ -324,7 +337,7 @@ impl LocalBackend {
                         if Some(pick) == end {
                             break;
                         }
-                        logits = push(self, pick, &mut cache, &mut out)?;
+                        h = push(self, pick, &mut cache, &mut out)?;
                         node = node.child(pick).expect("picked among the children");
                     }
                 }
@@ -343,7 +356,7 @@ impl LocalBackend {
         &mut self,
         req: &ChatRequest,
         mut cache: KvCache,
-        mut logits: Tensor,
+        mut h: Tensor,
         deadline: Instant,
     ) -> Result<String, BackendError> {
         let t0 = Instant::now();
@@ -358,6 +371,7 @@ impl LocalBackend {
         let mut out = Vec::new();
         let mut text = String::new();
         while out.len() < o.max_tokens as usize && Instant::now() < deadline {
+            let logits = self.logits(&h)?;
             let t = match sampler.as_mut() {
                 Some(s) => s.sample(&logits).map_err(|e| self.err(e))?,
                 None => argmax(&logits).map_err(|e| self.err(e))?,
@@ -374,7 +388,7 @@ impl LocalBackend {
             if cache.len() + 1 >= self.model.context() {
                 break;
             }
-            logits = self.step(t, &mut cache)?;
+            h = self.step(t, &mut cache)?;
         }
         self.last.gen_tokens = out.len();
         self.last.gen_s = t0.elapsed().as_secs_f64();
@@ -473,13 +487,13 @@ impl TextBackend for LocalBackend {
                 self.model.context()
             )));
         }
-        let (cache, logits) = self.prefill(&ids)?;
+        let (cache, h) = self.prefill(&ids)?;
         let text = match &req.options.json_schema {
             Some(schema) => {
                 let segs = segments(schema, self.cfg.reason_tokens).map_err(|e| self.err(e))?;
-                self.constrained(&segs, cache, logits, deadline)?
+                self.constrained(&segs, cache, h, deadline)?
             }
-            None => self.free(req, cache, logits, deadline)?,
+            None => self.free(req, cache, h, deadline)?,
         };
         Ok(Completion {
             text,

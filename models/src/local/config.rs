@@ -3,7 +3,7 @@
 //! without the `candle` feature too.
 
 use serde::Deserialize;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// `[local]` in a backend file.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -42,6 +42,17 @@ pub struct LocalConfig {
     /// `runtime` (the low-rank product added to each adapted matrix's output).
     #[serde(default = "default_adapter_mode")]
     pub adapter_mode: String,
+}
+
+impl LocalConfig {
+    /// The same with its file paths (model, adapter) taken relative to `backend_file`'s directory,
+    /// as a backend file writes them.
+    pub fn relative_to(mut self, backend_file: &Path) -> Self {
+        let dir = backend_file.parent().unwrap_or(Path::new("."));
+        self.model = dir.join(&self.model);
+        self.adapter = self.adapter.map(|a| dir.join(a));
+        self
+    }
 }
 
 fn default_adapter_mode() -> String {

@@ -272,6 +272,22 @@ impl Gemma3 {
 
     /// Runs `tokens` after what `cache` holds; returns the logits `(vocab,)` of the last one.
     pub fn forward(&self, tokens: &[u32], cache: &mut KvCache) -> Result<Tensor, ModelError> {
+        let h = self.forward_hidden(tokens, cache)?;
+        Ok(self.embed.logits(&h)?)
+    }
+
+    /// The output projection: logits of a [`Self::forward_hidden`] state.
+    pub fn head(&self) -> &EmbedOutput {
+        &self.embed
+    }
+
+    /// Runs `tokens` after what `cache` holds; returns the final (normalized) hidden state
+    /// `(1, hidden)` of the last one, from which [`EmbedOutput::logits`] gives its logits.
+    pub fn forward_hidden(
+        &self,
+        tokens: &[u32],
+        cache: &mut KvCache,
+    ) -> Result<Tensor, ModelError> {
         let l = tokens.len();
         let past = cache.len();
         cache.check(l, self.context, self.layers.len())?;
@@ -322,8 +338,7 @@ impl Gemma3 {
         }
         cache.advance(l);
         let last = x.i((.., l - 1, ..))?;
-        let logits = self.embed.output.forward(&self.norm.forward(&last)?)?;
-        Ok(logits.squeeze(0)?.to_dtype(DType::F32)?)
+        Ok(self.norm.forward(&last)?)
     }
 
     pub fn vocab(&self) -> usize {

@@ -169,6 +169,22 @@ impl EmbedOutput {
         self.vocab
     }
 
+    /// The logits `(vocab,)` f32 of one final hidden state `h (1, hidden)`.
+    pub fn logits(&self, h: &Tensor) -> candle_core::Result<Tensor> {
+        self.output.forward(h)?.squeeze(0)?.to_dtype(DType::F32)
+    }
+
+    /// The logits of `ids` only, each exactly as [`EmbedOutput::logits`] gives it: the packed
+    /// output reads just the tiles that hold them; other kernels compute every row and gather.
+    pub fn logits_of(&self, h: &Tensor, ids: &[u32]) -> candle_core::Result<Vec<f32>> {
+        if let Linear::Packed(p) = &self.output {
+            let x = h.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+            return p.matmul_rows(&x, ids).map_err(candle_core::Error::Msg);
+        }
+        let ids = Tensor::new(ids, h.device())?;
+        self.logits(h)?.index_select(&ids, 0)?.to_vec1()
+    }
+
     /// Rows of `tokens`, `(l, hidden)` f32. An id past the vocabulary is an error.
     pub fn embed(&self, tokens: &[u32], dev: &Device) -> candle_core::Result<Tensor> {
         if let Some(&bad) = tokens.iter().find(|&&t| t as usize >= self.vocab) {

@@ -4,6 +4,7 @@
 
 use super::common::{gguf_arch, open_gguf, KvCache, LoadOptions, ModelError};
 use super::gemma3::Gemma3;
+use super::linear::EmbedOutput;
 use super::llama::Llama;
 use super::lora::Adapter;
 use super::tokenizer::GgufTokenizer;
@@ -90,6 +91,36 @@ impl LocalModel {
             LocalModel::Gemma3(m) => m.forward(tokens, cache),
             LocalModel::Llama(m) => m.forward(tokens, cache),
         }
+    }
+
+    /// The final hidden state `(1, hidden)` of the last of `tokens` (see
+    /// [`LocalModel::logits`] and [`LocalModel::logits_of`]).
+    pub fn forward_hidden(
+        &self,
+        tokens: &[u32],
+        cache: &mut KvCache,
+    ) -> Result<Tensor, ModelError> {
+        match self {
+            LocalModel::Gemma3(m) => m.forward_hidden(tokens, cache),
+            LocalModel::Llama(m) => m.forward_hidden(tokens, cache),
+        }
+    }
+
+    fn head(&self) -> &EmbedOutput {
+        match self {
+            LocalModel::Gemma3(m) => m.head(),
+            LocalModel::Llama(m) => m.head(),
+        }
+    }
+
+    /// Every logit `(vocab,)` of a hidden state from [`LocalModel::forward_hidden`].
+    pub fn logits(&self, h: &Tensor) -> Result<Tensor, ModelError> {
+        Ok(self.head().logits(h)?)
+    }
+
+    /// The logits of `ids` only, bit-identical to those entries of [`LocalModel::logits`].
+    pub fn logits_of(&self, h: &Tensor, ids: &[u32]) -> Result<Vec<f32>, ModelError> {
+        Ok(self.head().logits_of(h, ids)?)
     }
 
     pub fn new_cache(&self) -> KvCache {

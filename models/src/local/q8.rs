@@ -311,6 +311,35 @@ impl Q8Matrix {
         });
     }
 
+    /// `x · W_rᵀ` for the weight rows `rows` only, `x` one row of `k` values: the tiles that hold
+    /// them, through the same activation quantization and kernels as [`Q8Matrix::matmul`], so each
+    /// value is bit-identical to that column of the full product (a constrained decoder that may
+    /// pick among a few tokens needs only their logits; the full output matrix of a small model
+    /// costs more than all its layers). A row past `n` is an error.
+    pub fn matmul_rows(&self, x: &[f32], rows: &[u32]) -> Result<Vec<f32>, String> {
+        if x.len() != self.k {
+            return Err(format!(
+                "Q8Matrix::matmul_rows: x has {} values, not {}",
+                x.len(),
+                self.k
+            ));
+        }
+        if let Some(&bad) = rows.iter().find(|&&r| r as usize >= self.n) {
+            return Err(format!("row {bad} is past the matrix's {} rows", self.n));
+        }
+        let a = QuantRows::new(x, 1, self.k, self.level);
+        let mut tiles: Vec<usize> = rows.iter().map(|&r| r as usize / TILE).collect();
+        tiles.sort_unstable();
+        tiles.dedup();
+        // Tile `t` writes columns 16t..16t+16 of a full-width row; only those are read back.
+        let mut y = vec![0f32; self.n];
+        for t in tiles {
+            // SAFETY: `y` holds 1 × n floats and only this thread writes it.
+            unsafe { self.tile(t, &a, y.as_mut_ptr()) };
+        }
+        Ok(rows.iter().map(|&r| y[r as usize]).collect())
+    }
+
     /// All `m` activation rows against tile `t`.
     ///
     /// # Safety
@@ -486,6 +515,26 @@ mod tests {
         (0..m * k)
             .map(|i| ((i * 7919 % 211) as f32 / 50.0 - 2.1) * (1.0 + (i % 5) as f32))
             .collect()
+    }
+
+    #[test]
+    fn selected_rows_are_bit_identical_to_the_full_product() {
+        for &level in &Level::available() {
+            // A padded last tile; rows repeated, unsorted, in one tile and across tiles.
+            let (n, k) = (1000, 640);
+            let (qt, _) = random_q8(n, k, 7);
+            let w = Q8Matrix::from_q8_0(&qt.data().unwrap(), n, k, level).unwrap();
+            let x = input(1, k);
+            let mut full = vec![0f32; n];
+            w.matmul(&x, 1, &mut full);
+            let rows = [999u32, 0, 17, 16, 15, 500, 17, 998];
+            let got = w.matmul_rows(&x, &rows).unwrap();
+            for (&r, g) in rows.iter().zip(&got) {
+                assert_eq!(g.to_bits(), full[r as usize].to_bits(), "{level:?} row {r}");
+            }
+            assert!(w.matmul_rows(&x, &[1000]).unwrap_err().contains("row 1000"));
+            assert!(w.matmul_rows(&x[1..], &[0]).is_err());
+        }
     }
 
     #[test]
