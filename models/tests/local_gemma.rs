@@ -201,6 +201,50 @@ fn constrained_answers_parse_and_use_allowed_values() {
     assert_eq!(fresh.generate(&prompt("doorway")).unwrap().text, a);
 }
 
+/// Forced tokens (literals, the rest of an option) run in one forward pass with the token chosen
+/// before them; the answers are the ones a decoder running one token at a time gives.
+#[test]
+fn batched_forced_runs_keep_every_answer() {
+    let schema = serde_json::json!({
+        "type": "object",
+        "properties": {
+            "Reason": {"type": "string"},
+            "Action": {"type": "string", "enum": ["Explore", "Approach", "Enter", "Exit", "Turn Around"]},
+            "Landmark": {"type": "string", "enum": ["tv_monitor", "potted plant", "doorway", "refrigerator", ""]},
+            "Flag": {"type": "boolean"}
+        },
+        "required": ["Reason", "Action", "Landmark", "Flag"]
+    });
+    let ask = |instruction: &str, obs: &str| {
+        ChatRequest {
+        messages: vec![ChatMessage::text(
+            Role::User,
+            format!("You guide a robot in a house. Instruction: {instruction}\nObserved: {obs}\nAnswer in JSON.\n"),
+        )],
+        options: GenerateOptions {
+            json_schema: Some(schema.clone()),
+            ..GenerateOptions::default()
+        },
+    }
+    };
+    let cases = [
+        ("go to the fridge.", "doorway"),
+        ("go to the fridge.", "refrigerator, doorway"),
+        ("find the tv.", "tv_monitor, potted plant"),
+        ("exit the room and find a plant.", "doorway, potted plant"),
+    ];
+    let mut batched = backend(false);
+    let mut single = backend(false);
+    single.set_batch_forced(false);
+    for (instruction, obs) in cases {
+        let a = batched.generate(&ask(instruction, obs)).unwrap();
+        let b = single.generate(&ask(instruction, obs)).unwrap();
+        assert_eq!(a.text, b.text, "{instruction} / {obs}");
+        assert_eq!(batched.last.gen_tokens, single.last.gen_tokens);
+        serde_json::from_str::<serde_json::Value>(&a.text).unwrap();
+    }
+}
+
 #[test]
 fn bad_files_are_named() {
     let e = Gemma3::load(Path::new("/nonexistent/model.gguf"), LoadOptions::new(512))

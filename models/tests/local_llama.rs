@@ -133,6 +133,16 @@ fn write_tiny_llama_as(dir: &Path, dtype: GgmlDType) -> PathBuf {
 
 /// The same with `tokenizer.chat_template` set to `template`.
 fn write_tiny_llama_with(dir: &Path, dtype: GgmlDType, template: Option<&str>) -> PathBuf {
+    write_tiny_llama_meta(dir, dtype, template, vec![])
+}
+
+/// The same with metadata keys replaced (`Some`) or removed (`None`).
+fn write_tiny_llama_meta(
+    dir: &Path,
+    dtype: GgmlDType,
+    template: Option<&str>,
+    edits: Vec<(&'static str, Option<gguf_file::Value>)>,
+) -> PathBuf {
     let dev = Device::Cpu;
     let (tokens, merges, types) = vocab();
     let n_vocab = tokens.len();
@@ -198,6 +208,10 @@ fn write_tiny_llama_with(dir: &Path, dtype: GgmlDType, template: Option<&str>) -
     let mut md = md;
     if let Some(t) = template {
         md.push(("tokenizer.chat_template", V::String(t.into())));
+    }
+    for (key, value) in edits {
+        md.retain(|(k, _)| *k != key);
+        md.extend(value.map(|v| (key, v)));
     }
     let path = dir.join("tiny-llama.gguf");
     let mut f = std::fs::File::create(&path).unwrap();
@@ -669,5 +683,60 @@ fn the_gguf_chat_template_is_used_and_errors_name_the_file() {
         e.contains("tiny-llama.gguf: tokenizer.chat_template"),
         "{e}"
     );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A tokenizer without its end-of-sequence token (or with ids past its vocabulary) is refused,
+/// naming the file and the key, instead of decoding with a made-up id.
+#[test]
+fn a_tokenizer_missing_its_special_tokens_is_refused_naming_the_key() {
+    use gguf_file::Value as V;
+    let dir = tmp("llama-special");
+    let (tokens, _, _) = vocab();
+    let n = tokens.len() as u32;
+    let renamed: Vec<V> = tokens
+        .iter()
+        .map(|t| V::String(t.replace("_of_text|>", "|>")))
+        .collect();
+    let cases: Vec<(Vec<(&'static str, Option<V>)>, &str)> = vec![
+        (
+            vec![
+                ("tokenizer.ggml.eos_token_id", None),
+                ("tokenizer.ggml.tokens", Some(V::Array(renamed.clone()))),
+            ],
+            "`tokenizer.ggml.eos_token_id` is missing and no <|end_of_text|> token",
+        ),
+        (
+            vec![
+                ("tokenizer.ggml.bos_token_id", None),
+                ("tokenizer.ggml.tokens", Some(V::Array(renamed))),
+            ],
+            "`tokenizer.ggml.bos_token_id` is missing and no <|begin_of_text|> token",
+        ),
+        (
+            vec![("tokenizer.ggml.eos_token_id", Some(V::U32(n + 7)))],
+            "`tokenizer.ggml.eos_token_id` = ",
+        ),
+    ];
+    for (edits, want) in cases {
+        let path = write_tiny_llama_meta(&dir, GgmlDType::F32, None, edits);
+        let e = LocalModel::load(&path, LoadOptions::new(64))
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(e.contains("tiny-llama.gguf") && e.contains(want), "{e}");
+    }
+    // Without BOS prepended, a file need not name one.
+    let path = write_tiny_llama_meta(
+        &dir,
+        GgmlDType::F32,
+        None,
+        vec![
+            ("tokenizer.ggml.bos_token_id", None),
+            ("tokenizer.ggml.add_bos_token", Some(V::Bool(false))),
+        ],
+    );
+    let (_, tok) = LocalModel::load(&path, LoadOptions::new(64)).unwrap();
+    assert!(!tok.add_bos);
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -59,6 +59,9 @@ pub struct LocalBackend {
     prompt_template: Option<String>,
     /// The kernels Q8_0 weights run on: a level's name, or `candle`.
     kernels: &'static str,
+    /// Forced tokens of a constrained answer run in one forward pass (see
+    /// [`LocalBackend::set_batch_forced`]).
+    batch_forced: bool,
     pub load_s: f64,
     pub last: GenStats,
 }
@@ -137,8 +140,15 @@ impl LocalBackend {
                 .flatten()
                 .map_or("candle", |l| l.name()),
             load_s: t0.elapsed().as_secs_f64(),
+            batch_forced: true,
             last: GenStats::default(),
         })
+    }
+
+    /// Off: every token of a constrained answer runs through the model on its own, as a plain
+    /// decoder would (the reference the batched runs are compared with; slower).
+    pub fn set_batch_forced(&mut self, on: bool) {
+        self.batch_forced = on;
     }
 
     pub fn threads(&self) -> usize {
@@ -221,10 +231,13 @@ impl LocalBackend {
         self.model.logits(h).map_err(|e| self.err(e))
     }
 
-    /// Decodes the answer segment by segment (see [`super::grammar`]). Logits are computed only
-    /// where a token is chosen: every row for a free string, the allowed rows for a choice
-    /// ([`LocalModel::logits_of`], bit-identical, so the greedy pick is the same), none after the
-    /// closing literal, which is not run through the model at all.
+    /// Decodes the answer segment by segment (see [`super::grammar`]).
+    ///
+    /// Tokens the grammar forces (literals, the rest of an option once only one continues it) and
+    /// each chosen token wait in `pending` and run through the model together, in one forward
+    /// pass, only when the next choice needs the hidden state; the closing literal never runs.
+    /// Logits are computed only where a token is chosen: every row for a free string, only the
+    /// allowed rows for a choice ([`LocalModel::logits_of`], bit-identical to the full product).
     fn constrained(
         &mut self,
         segs: &[Segment],
@@ -234,52 +247,58 @@ impl LocalBackend {
     ) -> Result<String, BackendError> {
         let t0 = Instant::now();
         let mut out: Vec<u32> = Vec::new();
+        let mut pending: Vec<u32> = Vec::new();
         let mut forced = 0;
         let mut grammar_s = 0.0;
         let budget = self.model.context();
-        let push = |me: &mut Self,
-                    t: u32,
-                    cache: &mut KvCache,
-                    out: &mut Vec<u32>|
-         -> Result<Tensor, BackendError> {
-            if cache.len() + 1 >= budget {
-                return Err(me.err("the answer ran past the configured context"));
+        let batch = self.batch_forced;
+        // Runs what is pending; the hidden state after it.
+        let flush = |me: &mut Self,
+                     pending: &mut Vec<u32>,
+                     cache: &mut KvCache,
+                     h: &mut Tensor|
+         -> Result<(), BackendError> {
+            if pending.is_empty() {
+                return Ok(());
             }
-            out.push(t);
-            me.step(t, cache)
+            *h = if batch {
+                me.model
+                    .forward_hidden(pending, cache)
+                    .map_err(|e| me.err(e))?
+            } else {
+                // One token at a time: the reference the batched runs are tested against.
+                let mut last = None;
+                for &t in pending.iter() {
+                    last = Some(me.step(t, cache)?);
+                }
+                last.expect("pending is not empty")
+            };
+            pending.clear();
+            Ok(())
         };
-        let mut i = 0;
-        while i < segs.len() {
-            match &segs[i] {
+        let room = |cache: &KvCache, pending: &[u32], more: usize| {
+            cache.len() + pending.len() + more < budget
+        };
+        for (i, seg) in segs.iter().enumerate() {
+            // The first token of the literal that follows, which ends a free string or an option.
+            let close = match segs.get(i + 1) {
+                Some(Segment::Literal(l)) => self.tok.encode(l, false).map_err(|e| self.err(e))?,
+                _ => Vec::new(),
+            };
+            match seg {
                 Segment::Literal(text) => {
-                    // Forced text needs no choice: one forward pass over all its tokens, and
-                    // none for the last literal, after which nothing is chosen.
                     let toks = self.tok.encode(text, false).map_err(|e| self.err(e))?;
-                    if cache.len() + toks.len() + 1 >= budget {
+                    if !room(&cache, &pending, toks.len() + 1) {
                         return Err(self.err("the answer ran past the configured context"));
                     }
-                    if i + 1 < segs.len() {
-                        h = self
-                            .model
-                            .forward_hidden(&toks, &mut cache)
-                            .map_err(|e| self.err(e))?;
-                    }
                     forced += toks.len();
-                    out.extend(toks);
+                    out.extend_from_slice(&toks);
+                    pending.extend(toks);
                 }
                 Segment::FreeString { max_tokens } => {
-                    // The closing literal's first token ends the string when the model picks it.
-                    let close = match segs.get(i + 1) {
-                        Some(Segment::Literal(l)) => {
-                            self.tok.encode(l, false).map_err(|e| self.err(e))?
-                        }
-                        _ => Vec::new(),
-                    };
                     let mut n = 0;
-                    loop {
-                        if n >= *max_tokens || Instant::now() > deadline {
-                            break;
-                        }
+                    while n < *max_tokens && Instant::now() <= deadline {
+                        flush(self, &mut pending, &mut cache, &mut h)?;
                         let logits = self.logits(&h)?;
                         let tg = Instant::now();
                         let masked = (&logits + &self.free_mask).map_err(|e| self.err(e))?;
@@ -297,7 +316,11 @@ impl LocalBackend {
                             }
                         }
                         grammar_s += tg.elapsed().as_secs_f64();
-                        h = push(self, best_free, &mut cache, &mut out)?;
+                        if !room(&cache, &pending, 2) {
+                            return Err(self.err("the answer ran past the configured context"));
+                        }
+                        out.push(best_free);
+                        pending.push(best_free);
                         n += 1;
                     }
                 }
@@ -308,41 +331,39 @@ impl LocalBackend {
                         .collect::<Result<_, _>>()
                         .map_err(|e| self.err(e))?;
                     let trie = Trie::build(&toks);
-                    let close = match segs.get(i + 1) {
-                        Some(Segment::Literal(l)) => self
-                            .tok
-                            .encode(l, false)
-                            .map_err(|e| self.err(e))?
-                            .first()
-                            .copied(),
-                        _ => None,
-                    };
                     let mut node = &trie;
-                    loop {
-                        if node.is_leaf() {
-                            break;
-                        }
+                    while !node.is_leaf() {
                         let tg = Instant::now();
-                        let end = node.terminal.then_some(close).flatten();
+                        let end = node.terminal.then_some(close.first().copied()).flatten();
                         let allowed: Vec<u32> = node.next().chain(end).collect();
-                        let v = self
-                            .model
-                            .logits_of(&h, &allowed)
-                            .map_err(|e| self.err(e))?;
-                        let pick = (0..allowed.len())
-                            .max_by(|&a, &b| v[a].total_cmp(&v[b]))
-                            .map(|k| allowed[k])
-                            .ok_or_else(|| self.err("empty choice"))?;
+                        let pick = if let [only] = allowed[..] {
+                            // Forced: no logits needed.
+                            forced += 1;
+                            only
+                        } else {
+                            flush(self, &mut pending, &mut cache, &mut h)?;
+                            let v = self
+                                .model
+                                .logits_of(&h, &allowed)
+                                .map_err(|e| self.err(e))?;
+                            (0..allowed.len())
+                                .max_by(|&a, &b| v[a].total_cmp(&v[b]))
+                                .map(|k| allowed[k])
+                                .ok_or_else(|| self.err("empty choice"))?
+                        };
                         grammar_s += tg.elapsed().as_secs_f64();
                         if Some(pick) == end {
                             break;
                         }
-                        h = push(self, pick, &mut cache, &mut out)?;
+                        if !room(&cache, &pending, 2) {
+                            return Err(self.err("the answer ran past the configured context"));
+                        }
+                        out.push(pick);
+                        pending.push(pick);
                         node = node.child(pick).expect("picked among the children");
                     }
                 }
             }
-            i += 1;
         }
         let gen_tokens = out.len();
         self.last.gen_tokens = gen_tokens;

@@ -58,6 +58,59 @@ fn strings(v: &Value, key: &str) -> Result<Vec<String>, String> {
         .collect()
 }
 
+/// BOS, EOS and whether BOS is prepended (`tokenizer.ggml.add_bos_token`, default true), from the
+/// GGUF's `tokenizer.ggml.bos_token_id` / `eos_token_id`, else the tokens named in `by_name`. EOS
+/// is required (a generation could not end without it), BOS when it is prepended; an id past the
+/// vocabulary is an error. Errors name the key.
+fn special_ids(
+    ct: &Content,
+    tokens: &[String],
+    by_name: Option<(&str, &str)>,
+) -> Result<(u32, u32, bool), String> {
+    let add_bos = ct
+        .metadata
+        .get("tokenizer.ggml.add_bos_token")
+        .and_then(|v| v.to_bool().ok())
+        .unwrap_or(true);
+    let find = |key: &str, name: Option<&str>| -> Result<Option<u32>, String> {
+        let id = match ct.metadata.get(key) {
+            Some(v) => Some(v.to_u32().map_err(|e| format!("`{key}`: {e}"))?),
+            None => name.and_then(|n| tokens.iter().position(|t| t == n).map(|i| i as u32)),
+        };
+        match id {
+            Some(i) if i as usize >= tokens.len() => Err(format!(
+                "`{key}` = {i} is past the vocabulary of {} tokens",
+                tokens.len()
+            )),
+            other => Ok(other),
+        }
+    };
+    let missing = |key: &str, what: &str, name: Option<&str>| {
+        let also = name.map_or(String::new(), |n| format!(" and no {n} token"));
+        format!("the tokenizer has no {what}: `{key}` is missing{also}")
+    };
+    let (bos_name, eos_name) = by_name.unzip();
+    let eos = find("tokenizer.ggml.eos_token_id", eos_name)?.ok_or_else(|| {
+        missing(
+            "tokenizer.ggml.eos_token_id",
+            "end-of-sequence token (a generation could not stop)",
+            eos_name,
+        )
+    })?;
+    let bos = match find("tokenizer.ggml.bos_token_id", bos_name)? {
+        Some(b) => b,
+        None if add_bos => {
+            return Err(missing(
+                "tokenizer.ggml.bos_token_id",
+                "beginning-of-sequence token, which `tokenizer.ggml.add_bos_token` asks for",
+                bos_name,
+            ))
+        }
+        None => 0,
+    };
+    Ok((bos, eos, add_bos))
+}
+
 impl GgufTokenizer {
     pub fn from_gguf(ct: &Content) -> Result<Self, String> {
         let model = meta(ct, "tokenizer.ggml.model")?
@@ -93,20 +146,12 @@ impl GgufTokenizer {
                 types.len()
             ));
         }
-        let id = |k: &str, default: u32| {
-            ct.metadata
-                .get(k)
-                .and_then(|v| v.to_u32().ok())
-                .unwrap_or(default)
-        };
-        let bos = id("tokenizer.ggml.bos_token_id", 1);
-        let eos = id("tokenizer.ggml.eos_token_id", 2);
-        let unk = id("tokenizer.ggml.unknown_token_id", 0);
-        let add_bos = ct
+        let (bos, eos, add_bos) = special_ids(ct, &tokens, None)?;
+        let unk = ct
             .metadata
-            .get("tokenizer.ggml.add_bos_token")
-            .and_then(|v| v.to_bool().ok())
-            .unwrap_or(true);
+            .get("tokenizer.ggml.unknown_token_id")
+            .and_then(|v| v.to_u32().ok())
+            .unwrap_or(0);
         let space_prefix = ct
             .metadata
             .get("tokenizer.ggml.add_space_prefix")
@@ -235,19 +280,8 @@ impl GgufTokenizer {
         )));
         tk.with_decoder(Some(ByteLevel::default()));
         add_control_tokens(&mut tk, &tokens, &types)?;
-        let id = |k: &str| ct.metadata.get(k).and_then(|v| v.to_u32().ok());
-        let by_name = |n: &str| tokens.iter().position(|t| t == n).map(|i| i as u32);
-        let bos = id("tokenizer.ggml.bos_token_id")
-            .or_else(|| by_name("<|begin_of_text|>"))
-            .unwrap_or(0);
-        let eos = id("tokenizer.ggml.eos_token_id")
-            .or_else(|| by_name("<|end_of_text|>"))
-            .unwrap_or(0);
-        let add_bos = ct
-            .metadata
-            .get("tokenizer.ggml.add_bos_token")
-            .and_then(|v| v.to_bool().ok())
-            .unwrap_or(true);
+        let (bos, eos, add_bos) =
+            special_ids(ct, &tokens, Some(("<|begin_of_text|>", "<|end_of_text|>")))?;
         // A token's text is its bytes; one that is only part of a UTF-8 character (or a control
         // token) is never free text.
         let pieces = (0..tokens.len() as u32)
