@@ -136,12 +136,15 @@ fn write_tiny_llama_with(dir: &Path, dtype: GgmlDType, template: Option<&str>) -
     write_tiny_llama_meta(dir, dtype, template, vec![])
 }
 
-/// The same with metadata keys replaced (`Some`) or removed (`None`).
+/// A metadata key replaced (`Some`) or removed (`None`).
+type MetaEdit = (&'static str, Option<gguf_file::Value>);
+
+/// The same with metadata keys replaced or removed.
 fn write_tiny_llama_meta(
     dir: &Path,
     dtype: GgmlDType,
     template: Option<&str>,
-    edits: Vec<(&'static str, Option<gguf_file::Value>)>,
+    edits: Vec<MetaEdit>,
 ) -> PathBuf {
     let dev = Device::Cpu;
     let (tokens, merges, types) = vocab();
@@ -698,7 +701,7 @@ fn a_tokenizer_missing_its_special_tokens_is_refused_naming_the_key() {
         .iter()
         .map(|t| V::String(t.replace("_of_text|>", "|>")))
         .collect();
-    let cases: Vec<(Vec<(&'static str, Option<V>)>, &str)> = vec![
+    let cases: Vec<(Vec<MetaEdit>, &str)> = vec![
         (
             vec![
                 ("tokenizer.ggml.eos_token_id", None),
