@@ -9,6 +9,7 @@ use support::{max_diff, random, tmp};
 
 use candle_core::quantized::{gguf_file, GgmlDType, QTensor};
 use candle_core::Device;
+use instructnav_models::local::common::Decoder;
 use instructnav_models::local::common::{Kernels, LoadOptions};
 use instructnav_models::local::gemma3::{argmax, Gemma3};
 use instructnav_models::local::lora::Adapter;

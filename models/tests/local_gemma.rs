@@ -4,6 +4,7 @@
 
 mod support;
 
+use instructnav_models::local::common::Decoder;
 use instructnav_models::local::common::{Kernels, LoadOptions};
 use instructnav_models::local::gemma3::{argmax, Gemma3};
 use instructnav_models::local::tokenizer::GgufTokenizer;

@@ -306,6 +306,21 @@ pub(crate) fn attend(
         .reshape((1, l, n_head * head_dim))
 }
 
+/// A decoder's forward pass to the final hidden state, and the output projection that turns it
+/// into logits (a constrained decoder asks for only the rows it may choose among).
+pub trait Decoder {
+    /// Runs `tokens` after what `cache` holds; the final (normalized) hidden state `(1, hidden)`
+    /// of the last one.
+    fn forward_hidden(&self, tokens: &[u32], cache: &mut KvCache) -> Result<Tensor, ModelError>;
+    /// The output projection (tied to the embedding or not).
+    fn head(&self) -> &super::linear::EmbedOutput;
+    /// The logits `(vocab,)` of the last of `tokens`.
+    fn forward(&self, tokens: &[u32], cache: &mut KvCache) -> Result<Tensor, ModelError> {
+        let h = self.forward_hidden(tokens, cache)?;
+        Ok(self.head().logits(&h)?)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -13,7 +13,7 @@
 //! candle's scalar Q5_0 kernel; with `requantize` they are converted to Q8_0 at load, and Q8_0
 //! weights run on our int8 kernels ([`super::linear`]) at the level `kernels` names.
 
-use super::common::{attend, causal_mask, gguf_arch, rope_tables};
+use super::common::{attend, causal_mask, gguf_arch, rope_tables, Decoder};
 pub use super::common::{KvCache, LoadOptions, ModelError};
 use super::linear::{EmbedOutput, Linear};
 use super::lora::{base_of, Adapter};
@@ -270,19 +270,7 @@ impl Gemma3 {
         KvCache::new(self.layers.len())
     }
 
-    /// Runs `tokens` after what `cache` holds; returns the logits `(vocab,)` of the last one.
-    pub fn forward(&self, tokens: &[u32], cache: &mut KvCache) -> Result<Tensor, ModelError> {
-        let h = self.forward_hidden(tokens, cache)?;
-        Ok(self.embed.logits(&h)?)
-    }
-
-    /// The output projection: logits of a [`Self::forward_hidden`] state.
-    pub fn head(&self) -> &EmbedOutput {
-        &self.embed
-    }
-
-    /// Runs `tokens` after what `cache` holds; returns the final (normalized) hidden state
-    /// `(1, hidden)` of the last one, from which [`EmbedOutput::logits`] gives its logits.
+    /// [`Decoder::forward_hidden`].
     pub fn forward_hidden(
         &self,
         tokens: &[u32],
@@ -349,4 +337,13 @@ impl Gemma3 {
 /// Index of the largest value.
 pub fn argmax(logits: &Tensor) -> candle_core::Result<u32> {
     logits.argmax(D::Minus1)?.to_scalar::<u32>()
+}
+
+impl Decoder for Gemma3 {
+    fn forward_hidden(&self, tokens: &[u32], cache: &mut KvCache) -> Result<Tensor, ModelError> {
+        Gemma3::forward_hidden(self, tokens, cache)
+    }
+    fn head(&self) -> &EmbedOutput {
+        &self.embed
+    }
 }

@@ -12,7 +12,7 @@
 //! or the tied embedding.
 
 use super::common::{
-    attend, causal_mask, gguf_usize, rope_tables, KvCache, LoadOptions, ModelError,
+    attend, causal_mask, gguf_usize, rope_tables, Decoder, KvCache, LoadOptions, ModelError,
 };
 use super::linear::{EmbedOutput, Linear};
 use candle_core::quantized::{gguf_file, QMatMul};
@@ -346,19 +346,7 @@ impl Llama {
         self.embed.vocab()
     }
 
-    /// Runs `tokens` after what `cache` holds; returns the logits `(vocab,)` of the last one.
-    pub fn forward(&self, tokens: &[u32], cache: &mut KvCache) -> Result<Tensor, ModelError> {
-        let h = self.forward_hidden(tokens, cache)?;
-        Ok(self.embed.logits(&h)?)
-    }
-
-    /// The output projection: logits of a [`Self::forward_hidden`] state.
-    pub fn head(&self) -> &EmbedOutput {
-        &self.embed
-    }
-
-    /// Runs `tokens` after what `cache` holds; returns the final (normalized) hidden state
-    /// `(1, hidden)` of the last one, from which [`EmbedOutput::logits`] gives its logits.
+    /// [`Decoder::forward_hidden`].
     pub fn forward_hidden(
         &self,
         tokens: &[u32],
@@ -424,4 +412,13 @@ fn safetensors_files(path: &Path) -> Result<(PathBuf, Vec<PathBuf>), ModelError>
         return Err(err("no *.safetensors file in this directory".into()));
     }
     Ok((path.to_path_buf(), files))
+}
+
+impl Decoder for Llama {
+    fn forward_hidden(&self, tokens: &[u32], cache: &mut KvCache) -> Result<Tensor, ModelError> {
+        Llama::forward_hidden(self, tokens, cache)
+    }
+    fn head(&self) -> &EmbedOutput {
+        &self.embed
+    }
 }

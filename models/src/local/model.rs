@@ -2,7 +2,7 @@
 //! tokenizer from its metadata) or a Hugging Face Llama checkpoint (a directory or `.safetensors`
 //! file with `config.json` and `tokenizer.json` beside it).
 
-use super::common::{gguf_arch, open_gguf, KvCache, LoadOptions, ModelError};
+use super::common::{gguf_arch, open_gguf, Decoder, KvCache, LoadOptions, ModelError};
 use super::gemma3::Gemma3;
 use super::linear::EmbedOutput;
 use super::llama::Llama;
