@@ -279,21 +279,26 @@ impl LocalBackend {
         let room = |cache: &KvCache, pending: &[u32], more: usize| {
             cache.len() + pending.len() + more < budget
         };
+        // Each literal's tokens, encoded once: its own forced run, and its first token closes the
+        // free string or option before it.
+        let lits: Vec<Vec<u32>> = segs
+            .iter()
+            .map(|s| match s {
+                Segment::Literal(text) => self.tok.encode(text, false).map_err(|e| self.err(e)),
+                _ => Ok(Vec::new()),
+            })
+            .collect::<Result<_, _>>()?;
         for (i, seg) in segs.iter().enumerate() {
-            // The first token of the literal that follows, which ends a free string or an option.
-            let close = match segs.get(i + 1) {
-                Some(Segment::Literal(l)) => self.tok.encode(l, false).map_err(|e| self.err(e))?,
-                _ => Vec::new(),
-            };
+            let close = lits.get(i + 1).map_or(&[][..], Vec::as_slice);
             match seg {
-                Segment::Literal(text) => {
-                    let toks = self.tok.encode(text, false).map_err(|e| self.err(e))?;
+                Segment::Literal(_) => {
+                    let toks = &lits[i];
                     if !room(&cache, &pending, toks.len() + 1) {
                         return Err(self.err("the answer ran past the configured context"));
                     }
                     forced += toks.len();
-                    out.extend_from_slice(&toks);
-                    pending.extend(toks);
+                    out.extend_from_slice(toks);
+                    pending.extend_from_slice(toks);
                 }
                 Segment::FreeString { max_tokens } => {
                     let mut n = 0;

@@ -306,7 +306,7 @@ impl Q8Matrix {
             for t in tiles {
                 // SAFETY: tile `t` writes only columns `16t..16t+16` of `y`'s m rows, so the
                 // workers' writes are disjoint; `y` outlives the pool call.
-                unsafe { self.tile(t, &a, out.0) };
+                unsafe { self.tile(t, &a, out.0.add(t * TILE), self.n) };
             }
         });
     }
@@ -328,30 +328,35 @@ impl Q8Matrix {
             return Err(format!("row {bad} is past the matrix's {} rows", self.n));
         }
         let a = QuantRows::new(x, 1, self.k, self.level);
-        let mut tiles: Vec<usize> = rows.iter().map(|&r| r as usize / TILE).collect();
-        tiles.sort_unstable();
-        tiles.dedup();
-        // Tile `t` writes columns 16t..16t+16 of a full-width row; only those are read back.
-        let mut y = vec![0f32; self.n];
-        for t in tiles {
-            // SAFETY: `y` holds 1 × n floats and only this thread writes it.
-            unsafe { self.tile(t, &a, y.as_mut_ptr()) };
+        // One tile's 16 outputs at a time; rows of one tile are usually neighbours.
+        let mut tile = [0f32; TILE];
+        let mut done = None;
+        let mut out = Vec::with_capacity(rows.len());
+        for &r in rows {
+            let t = r as usize / TILE;
+            if done != Some(t) {
+                // SAFETY: `tile` holds the tile's (at most 16) outputs of the one row.
+                unsafe { self.tile(t, &a, tile.as_mut_ptr(), TILE) };
+                done = Some(t);
+            }
+            out.push(tile[r as usize % TILE]);
         }
-        Ok(rows.iter().map(|&r| y[r as usize]).collect())
+        Ok(out)
     }
 
-    /// All `m` activation rows against tile `t`.
+    /// All `m` activation rows against tile `t`: row `i`'s outputs go to `y + i·stride`.
     ///
     /// # Safety
-    /// `y` points to `m × n` floats; no other thread writes this tile's columns.
-    unsafe fn tile(&self, t: usize, a: &QuantRows, y: *mut f32) {
+    /// `y` has room for the tile's (at most 16) outputs of each of the `m` rows, `stride` floats
+    /// apart; no other thread writes them.
+    unsafe fn tile(&self, t: usize, a: &QuantRows, y: *mut f32, stride: usize) {
         #[cfg(target_arch = "x86_64")]
         unsafe {
-            x86::tile(self, t, a, y)
+            x86::tile(self, t, a, y, stride)
         }
         #[cfg(not(target_arch = "x86_64"))]
         unsafe {
-            scalar_tile(self, t, a, y)
+            scalar_tile(self, t, a, y, stride)
         }
     }
 }
@@ -436,7 +441,13 @@ pub(crate) fn quantize_gguf_blocks(x: &[f32], out: &mut [u8]) {
 /// # Safety
 /// As [`Q8Matrix::tile`].
 #[cfg(any(test, not(target_arch = "x86_64")))]
-pub(crate) unsafe fn scalar_tile(w: &Q8Matrix, t: usize, a: &QuantRows, y: *mut f32) {
+pub(crate) unsafe fn scalar_tile(
+    w: &Q8Matrix,
+    t: usize,
+    a: &QuantRows,
+    y: *mut f32,
+    stride: usize,
+) {
     let valid = (w.n - t * TILE).min(TILE);
     for i in 0..a.m {
         for lane in 0..valid {
@@ -453,8 +464,8 @@ pub(crate) unsafe fn scalar_tile(w: &Q8Matrix, t: usize, a: &QuantRows, y: *mut 
                 }
                 acc += w.scales[slot * TILE + lane].to_f32() * a.d[i * w.kb + b] * dot as f32;
             }
-            // SAFETY: the caller's contract: `y` holds m × n floats.
-            unsafe { *y.add(i * w.n + t * TILE + lane) = acc };
+            // SAFETY: the caller's contract.
+            unsafe { *y.add(i * stride + lane) = acc };
         }
     }
 }
@@ -565,7 +576,7 @@ mod tests {
                 let a = QuantRows::new(&x, m, k, level);
                 let mut reference = vec![0f32; m * n];
                 for t in 0..w.tiles {
-                    unsafe { scalar_tile(&w, t, &a, reference.as_mut_ptr()) };
+                    unsafe { scalar_tile(&w, t, &a, reference.as_mut_ptr().add(t * TILE), n) };
                 }
                 for i in 0..m * n {
                     let tol = 1e-4 * want[i].abs().max(1.0);

@@ -10,14 +10,15 @@
 use super::{quantize_blocks, quantize_gguf_blocks, Level, Q8Matrix, QuantRows, GROUPS, QK, TILE};
 use std::arch::x86_64::*;
 
-type Kernel = unsafe fn(&Q8Matrix, usize, &QuantRows, usize, *mut f32);
+type Kernel = unsafe fn(&Q8Matrix, usize, &QuantRows, usize, *mut f32, usize);
 
 /// All activation rows against tile `t`, in groups as large as the level's kernels take.
 ///
 /// # Safety
-/// `w.level` runs on this CPU; `y` holds `a.m × w.n` floats and no other thread writes tile
-/// `t`'s columns.
-pub(super) unsafe fn tile(w: &Q8Matrix, t: usize, a: &QuantRows, y: *mut f32) {
+/// `w.level` runs on this CPU; `y` points at tile `t`'s first output of row 0, rows `stride`
+/// floats apart, with room for the tile's outputs of all `a.m` rows, which no other thread
+/// writes.
+pub(super) unsafe fn tile(w: &Q8Matrix, t: usize, a: &QuantRows, y: *mut f32, stride: usize) {
     let kernels: &[(usize, Kernel)] = match w.level {
         Level::Avx512Vnni => &[
             (8, avx512::<8>),
@@ -32,7 +33,7 @@ pub(super) unsafe fn tile(w: &Q8Matrix, t: usize, a: &QuantRows, y: *mut f32) {
     for &(c, kernel) in kernels {
         while i0 + c <= a.m {
             // SAFETY: rows i0..i0+c exist; the rest is the caller's contract.
-            unsafe { kernel(w, t, a, i0, y) };
+            unsafe { kernel(w, t, a, i0, y, stride) };
             i0 += c;
         }
     }
@@ -65,14 +66,21 @@ unsafe fn act4(a: &QuantRows, i: usize, b: usize, g: usize) -> i32 {
 
 /// Writes lanes `0..valid` of the tile's 16 outputs for row `i`.
 #[inline(always)]
-unsafe fn store16(w: &Q8Matrix, t: usize, i: usize, v: &[f32; TILE], y: *mut f32) {
+unsafe fn store16(w: &Q8Matrix, t: usize, i: usize, v: &[f32; TILE], y: *mut f32, stride: usize) {
     let valid = (w.n - t * TILE).min(TILE);
-    // SAFETY: row i, columns 16t..16t+valid lie inside y (caller's contract).
-    unsafe { std::ptr::copy_nonoverlapping(v.as_ptr(), y.add(i * w.n + t * TILE), valid) };
+    // SAFETY: row i's `valid` outputs of this tile lie inside y (caller's contract).
+    unsafe { std::ptr::copy_nonoverlapping(v.as_ptr(), y.add(i * stride), valid) };
 }
 
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
-unsafe fn avx512<const C: usize>(w: &Q8Matrix, t: usize, a: &QuantRows, i0: usize, y: *mut f32) {
+unsafe fn avx512<const C: usize>(
+    w: &Q8Matrix,
+    t: usize,
+    a: &QuantRows,
+    i0: usize,
+    y: *mut f32,
+    stride: usize,
+) {
     let kb = w.kb;
     let mut acc = [_mm512_setzero_ps(); C];
     for b in 0..kb {
@@ -108,13 +116,20 @@ unsafe fn avx512<const C: usize>(w: &Q8Matrix, t: usize, a: &QuantRows, i0: usiz
         let mut v = [0f32; TILE];
         unsafe {
             _mm512_storeu_ps(v.as_mut_ptr(), *s);
-            store16(w, t, i0 + c, &v, y);
+            store16(w, t, i0 + c, &v, y, stride);
         }
     }
 }
 
 #[target_feature(enable = "avx2,fma,f16c,avxvnni")]
-unsafe fn avxvnni<const C: usize>(w: &Q8Matrix, t: usize, a: &QuantRows, i0: usize, y: *mut f32) {
+unsafe fn avxvnni<const C: usize>(
+    w: &Q8Matrix,
+    t: usize,
+    a: &QuantRows,
+    i0: usize,
+    y: *mut f32,
+    stride: usize,
+) {
     let kb = w.kb;
     let mut acc = [[_mm256_setzero_ps(); 2]; C];
     for b in 0..kb {
@@ -143,7 +158,7 @@ unsafe fn avxvnni<const C: usize>(w: &Q8Matrix, t: usize, a: &QuantRows, i0: usi
             }
         }
     }
-    unsafe { store_halves(w, t, i0, &acc, y) };
+    unsafe { store_halves(w, t, i0, &acc, y, stride) };
 }
 
 /// AVX2 without VNNI: `vpmaddubsw` multiplies unsigned by signed bytes (and `q + 128` would
@@ -151,7 +166,14 @@ unsafe fn avxvnni<const C: usize>(w: &Q8Matrix, t: usize, a: &QuantRows, i0: usi
 /// onto them: `|x| · (q·sign x)`, the exact signed product, `|x|` once per broadcast. The
 /// activations are quantized without the correction (`ca = 0`).
 #[target_feature(enable = "avx2,fma,f16c")]
-unsafe fn avx2<const C: usize>(w: &Q8Matrix, t: usize, a: &QuantRows, i0: usize, y: *mut f32) {
+unsafe fn avx2<const C: usize>(
+    w: &Q8Matrix,
+    t: usize,
+    a: &QuantRows,
+    i0: usize,
+    y: *mut f32,
+    stride: usize,
+) {
     let kb = w.kb;
     let ones = _mm256_set1_epi16(1);
     let mut acc = [[_mm256_setzero_ps(); 2]; C];
@@ -182,7 +204,7 @@ unsafe fn avx2<const C: usize>(w: &Q8Matrix, t: usize, a: &QuantRows, i0: usize,
             }
         }
     }
-    unsafe { store_halves(w, t, i0, &acc, y) };
+    unsafe { store_halves(w, t, i0, &acc, y, stride) };
 }
 
 /// Block `b` of tile `t` for the 256-bit kernels: its lines (two halves of 8 rows each) and its
@@ -216,6 +238,7 @@ unsafe fn store_halves<const C: usize>(
     i0: usize,
     acc: &[[__m256; 2]; C],
     y: *mut f32,
+    stride: usize,
 ) {
     for (c, s) in acc.iter().enumerate() {
         let mut v = [0f32; TILE];
@@ -223,7 +246,7 @@ unsafe fn store_halves<const C: usize>(
         unsafe {
             _mm256_storeu_ps(v.as_mut_ptr(), s[0]);
             _mm256_storeu_ps(v.as_mut_ptr().add(8), s[1]);
-            store16(w, t, i0 + c, &v, y);
+            store16(w, t, i0 + c, &v, y, stride);
         }
     }
 }
