@@ -209,7 +209,8 @@ pub fn rope_tables(
 }
 
 /// Additive mask `(1, 1, L, T)` for `L` new positions after `past` cached ones: `-inf` on keys in
-/// the future and, with a `window`, on keys more than `window` positions back.
+/// the future and, with a `window` `w`, on keys `w` or more positions back, so each position sees
+/// itself and the `w - 1` before it (llama.cpp's and Hugging Face's sliding window).
 pub fn causal_mask(
     l: usize,
     past: usize,
@@ -221,7 +222,7 @@ pub fn causal_mask(
     for i in 0..l {
         let qi = past + i;
         for j in 0..t {
-            let hidden = j > qi || window.is_some_and(|w| qi - j > w);
+            let hidden = j > qi || window.is_some_and(|w| qi - j >= w);
             if hidden {
                 m[i * t + j] = f32::NEG_INFINITY;
             }
@@ -364,6 +365,25 @@ mod tests {
             .unwrap()
             .to_scalar()
             .unwrap()
+    }
+
+    /// With a window of 3, position 5 (one new position after five cached ones) sees keys 3, 4
+    /// and 5; without, keys 0 to 5; never a later one.
+    #[test]
+    fn the_window_keeps_itself_and_the_positions_just_before() {
+        let visible = |m: Tensor| -> Vec<Vec<usize>> {
+            let (_, _, l, t) = m.dims4().unwrap();
+            let v = m.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            (0..l)
+                .map(|i| (0..t).filter(|&j| v[i * t + j] == 0.0).collect())
+                .collect()
+        };
+        let m = causal_mask(1, 5, Some(3), &Device::Cpu).unwrap();
+        assert_eq!(visible(m), [vec![3, 4, 5]]);
+        let m = causal_mask(1, 5, None, &Device::Cpu).unwrap();
+        assert_eq!(visible(m), [vec![0, 1, 2, 3, 4, 5]]);
+        let m = causal_mask(2, 1, Some(2), &Device::Cpu).unwrap();
+        assert_eq!(visible(m), [vec![0, 1], vec![1, 2]]);
     }
 
     #[test]

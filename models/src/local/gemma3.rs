@@ -5,8 +5,9 @@
 //! `h = x + post_attn_norm(attn(attn_norm(x)))`, `y = h + post_ffn_norm(down(gelu(gate(h)) * up(h)))`.
 //! Attention: grouped-query, RMS-normed q and k per head, rotary embeddings (base 10 000 on the
 //! sliding-window layers — five of every six — and `rope.freq_base` on the global ones), scale
-//! `1/sqrt(head_dim)`, a causal mask that on sliding layers also hides keys more than
-//! `attention.sliding_window` positions back. Embeddings are scaled by `sqrt(hidden)`; the output
+//! `1/sqrt(head_dim)`, a causal mask that on sliding layers also hides keys
+//! `attention.sliding_window` or more positions back (as llama.cpp does; the mask applies to
+//! single decoding steps too once the window is full). Embeddings are scaled by `sqrt(hidden)`; the output
 //! projection is the tied embedding matrix.
 //!
 //! Q5_0 tensors (this GGUF stores q/k/v and gate/up so, as 640 is not a multiple of 256) run on
@@ -281,14 +282,14 @@ impl Gemma3 {
         cache.check(l, self.context, self.layers.len())?;
         let mut x = self.embed.embed(tokens, &self.device)?.unsqueeze(0)?;
         x = (x * (self.hidden as f64).sqrt())?;
-        let masks = if l > 1 {
-            Some((
-                causal_mask(l, past, Some(self.window), &self.device)?,
-                causal_mask(l, past, None, &self.device)?,
-            ))
-        } else {
-            None
-        };
+        // A single new position needs a mask only on sliding layers, once the window hides
+        // some cached key.
+        let sliding_mask = (l > 1 || past + l > self.window)
+            .then(|| causal_mask(l, past, Some(self.window), &self.device))
+            .transpose()?;
+        let global_mask = (l > 1)
+            .then(|| causal_mask(l, past, None, &self.device))
+            .transpose()?;
         for (layer, kv) in self.layers.iter().zip(cache.layers.iter_mut()) {
             let h = layer.attn_norm.forward(&x)?;
             let (cos, sin) = if layer.sliding {
@@ -310,9 +311,11 @@ impl Gemma3 {
                 candle_nn::rotary_emb::rope(&layer.q_norm.forward(&q)?.contiguous()?, &cos, &sin)?;
             let k =
                 candle_nn::rotary_emb::rope(&layer.k_norm.forward(&k)?.contiguous()?, &cos, &sin)?;
-            let mask = masks
-                .as_ref()
-                .map(|(ms, mg)| if layer.sliding { ms } else { mg });
+            let mask = if layer.sliding {
+                sliding_mask.as_ref()
+            } else {
+                global_mask.as_ref()
+            };
             let o = attend(&q, &k, &v, kv, past, self.context, mask)?;
             let o = layer.post_attn_norm.forward(&layer.wo.forward(&o)?)?;
             let h = (o + &x)?;

@@ -1,11 +1,11 @@
 //! The local decoder at a path: a GGUF file (the model chosen by its `general.architecture`, the
-//! tokenizer from its metadata) or a Hugging Face Llama checkpoint (a directory or `.safetensors`
-//! file with `config.json` and `tokenizer.json` beside it).
+//! tokenizer from its metadata) or a Hugging Face checkpoint of the Llama family (a directory or
+//! `.safetensors` file with `config.json` and `tokenizer.json` beside it).
 
 use super::common::{gguf_arch, open_gguf, Decoder, KvCache, LoadOptions, ModelError};
 use super::gemma3::Gemma3;
 use super::linear::EmbedOutput;
-use super::llama::Llama;
+use super::llama::{Llama, ARCHITECTURES};
 use super::lora::Adapter;
 use super::tokenizer::GgufTokenizer;
 use candle_core::Tensor;
@@ -13,6 +13,7 @@ use std::path::Path;
 
 pub enum LocalModel {
     Gemma3(Gemma3),
+    /// Llama, Mistral, Qwen 2 / 3, Phi-3 ([`super::llama`]).
     Llama(Llama),
 }
 
@@ -40,7 +41,7 @@ impl LocalModel {
             None => Ok(()),
         };
         if path.is_dir() || path.extension().is_some_and(|e| e == "safetensors") {
-            gemma_only("a Llama checkpoint")?;
+            gemma_only("a Hugging Face checkpoint")?;
             let (m, cfg) = Llama::from_safetensors(path, opts.context)?;
             let dir = if path.is_dir() {
                 path
@@ -65,13 +66,14 @@ impl LocalModel {
         )?;
         let model = match gguf_arch(&ct).as_str() {
             "gemma3" => LocalModel::Gemma3(Gemma3::from_gguf(&ct, &mut f, path, opts, adapter)?),
-            "llama" => {
-                gemma_only("llama")?;
+            a if ARCHITECTURES.contains(&a) => {
+                gemma_only(a)?;
                 LocalModel::Llama(Llama::from_gguf(&ct, &mut f, path, opts)?)
             }
             other => {
                 return Err(file_err(format!(
-                    "architecture {other:?} is not supported (supported: gemma3, llama)"
+                    "`general.architecture` {other:?} is not supported (supported: gemma3, {})",
+                    ARCHITECTURES.join(", ")
                 )))
             }
         };
@@ -79,10 +81,11 @@ impl LocalModel {
         Ok((model, tok))
     }
 
-    pub fn arch(&self) -> &'static str {
+    /// `general.architecture` (or a checkpoint's `model_type`).
+    pub fn arch(&self) -> &str {
         match self {
             LocalModel::Gemma3(_) => "gemma3",
-            LocalModel::Llama(_) => "llama",
+            LocalModel::Llama(m) => m.arch(),
         }
     }
 

@@ -2,9 +2,10 @@
 //! `tokenizer.ggml.model = "llama"` (SentencePiece BPE: Llama 2, Gemma, Mistral) or `"gpt2"`
 //! (byte-level BPE with a merge list: Llama 3).
 //!
-//! Byte-level BPE (`gpt2`): the merges are stored; text is split by Llama 3's pre-tokenizer pattern
-//! (contractions, letter runs with one leading non-letter, digit triples, punctuation runs,
-//! newlines, spaces), each piece mapped to the 256 printable byte symbols, then merged.
+//! Byte-level BPE (`gpt2`): the merges are stored; text is split by the pre-tokenizer pattern
+//! `tokenizer.ggml.pre` names, Llama 3's (contractions, letter runs with one leading non-letter,
+//! digit triples, punctuation runs, newlines, spaces) or Qwen's (the same with single digits), each
+//! piece mapped to the 256 printable byte symbols, then merged.
 //!
 //! SentencePiece BPE merges, at each step, the adjacent pair whose concatenation is the vocabulary
 //! piece with the highest score. The same result as a ranked merge list: every split of a normal
@@ -29,6 +30,30 @@ use tokenizers::{
 
 /// Llama 3's pre-tokenizer split pattern (`tokenizer.ggml.pre = "llama-bpe"`).
 const LLAMA3_SPLIT: &str = r"(?i:'s|'t|'re|'ve|'m|'ll|'d)|[^\r\n\p{L}\p{N}]?\p{L}+|\p{N}{1,3}| ?[^\s\p{L}\p{N}]+[\r\n]*|\s*[\r\n]+|\s+(?!\S)|\s+";
+
+/// Qwen 2 / 2.5 / 3's pattern (`tokenizer.ggml.pre = "qwen2"`): Llama 3's with every digit a
+/// piece of its own.
+const QWEN2_SPLIT: &str = r"(?i:'s|'t|'re|'ve|'m|'ll|'d)|[^\r\n\p{L}\p{N}]?\p{L}+|\p{N}| ?[^\s\p{L}\p{N}]+[\r\n]*|\s*[\r\n]+|\s+(?!\S)|\s+";
+
+/// The split pattern of a byte-level vocabulary's `tokenizer.ggml.pre`: Qwen's for `qwen2` (and
+/// the DeepSeek-R1 distillations of Qwen), Llama 3's for `llama-bpe`, `llama3`, `smaug-bpe` or no key; another
+/// value is refused, naming it, rather than splitting text unlike the model was trained.
+fn byte_level_split(ct: &Content) -> Result<&'static str, String> {
+    let pre = match ct.metadata.get("tokenizer.ggml.pre") {
+        None => return Ok(LLAMA3_SPLIT),
+        Some(v) => v
+            .to_string()
+            .map_err(|e| format!("`tokenizer.ggml.pre`: {e}"))?,
+    };
+    match pre.as_str() {
+        "llama-bpe" | "llama3" | "smaug-bpe" | "default" => Ok(LLAMA3_SPLIT),
+        "qwen2" | "deepseek-r1-qwen" => Ok(QWEN2_SPLIT),
+        other => Err(format!(
+            "`tokenizer.ggml.pre` {other:?} is not a pre-tokenizer we run \
+             (known: llama-bpe, llama3, smaug-bpe, qwen2, deepseek-r1-qwen)"
+        )),
+    }
+}
 
 /// SentencePiece token types as GGUF stores them.
 const NORMAL: i32 = 1;
@@ -233,7 +258,7 @@ impl GgufTokenizer {
         })
     }
 
-    /// The byte-level BPE (`tokenizer.ggml.model = "gpt2"`) of Llama 3.
+    /// The byte-level BPE (`tokenizer.ggml.model = "gpt2"`) of Llama 3 and Qwen.
     fn byte_level(ct: &Content) -> Result<Self, String> {
         let tokens = strings(meta(ct, "tokenizer.ggml.tokens")?, "tokenizer.ggml.tokens")?;
         let merges = strings(meta(ct, "tokenizer.ggml.merges")?, "tokenizer.ggml.merges")?;
@@ -267,7 +292,7 @@ impl GgufTokenizer {
             .map_err(|e| format!("BPE model: {e}"))?;
         let mut tk = Tokenizer::new(bpe);
         let split = Split::new(
-            SplitPattern::Regex(LLAMA3_SPLIT.into()),
+            SplitPattern::Regex(byte_level_split(ct)?.into()),
             SplitDelimiterBehavior::Isolated,
             false,
         )
