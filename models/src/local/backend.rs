@@ -110,7 +110,7 @@ impl LocalBackend {
                 a.trained_on
             );
         }
-        let template = resolve_template(&cfg, &tok, file).map_err(err)?;
+        let template = resolve_template(&cfg, &tok, model.arch(), file).map_err(err)?;
         tracing::info!("{name}: chat template {}", template.describe());
         let n = model.vocab().min(tok.vocab_size());
         let mut mask = vec![f32::NEG_INFINITY; model.vocab()];
@@ -539,6 +539,7 @@ pub fn render_prompt(template: &str, req: &ChatRequest) -> String {
 fn resolve_template(
     cfg: &LocalConfig,
     tok: &GgufTokenizer,
+    arch: &str,
     backend_file: &Path,
 ) -> Result<ChatTemplate, String> {
     let name = cfg.template.trim();
@@ -558,14 +559,14 @@ fn resolve_template(
     };
     match name {
         "auto" | "gguf" => {
-            let own = own_template(model, &bos, &eos)?;
+            let own = own_template(model, tok.chat_template.as_deref(), &bos, &eos)?;
             match (own, name) {
                 (Some(t), _) => Ok(ChatTemplate::Jinja(t)),
                 (None, "gguf") => Err(format!(
                     "template = \"gguf\": {} has no chat template (GGUF `tokenizer.chat_template` or a tokenizer_config.json `chat_template`); set [local] template to gemma3, llama3, plain or a .jinja file",
                     model.display()
                 )),
-                (None, _) => Ok(ChatTemplate::Named(fallback_for(model))),
+                (None, _) => Ok(ChatTemplate::Named(fallback_for(arch))),
             }
         }
         p if p.ends_with(".jinja") => super::template::from_jinja_file(&rel(p), &bos, &eos)
@@ -581,9 +582,15 @@ fn resolve_template(
     }
 }
 
-/// The model file's own template: GGUF `tokenizer.chat_template`, or the `chat_template` of the
-/// `tokenizer_config.json` next to a safetensors checkpoint; `None` when it has none.
-fn own_template(model: &Path, bos: &str, eos: &str) -> Result<Option<JinjaTemplate>, String> {
+/// The model file's own template: GGUF `tokenizer.chat_template` (`gguf_template`, read with the
+/// tokenizer), or the `chat_template` of the `tokenizer_config.json` next to a safetensors
+/// checkpoint; `None` when it has none.
+fn own_template(
+    model: &Path,
+    gguf_template: Option<&str>,
+    bos: &str,
+    eos: &str,
+) -> Result<Option<JinjaTemplate>, String> {
     if model.is_dir() || model.extension().is_some_and(|e| e == "safetensors") {
         let dir = if model.is_dir() {
             model
@@ -602,16 +609,11 @@ fn own_template(model: &Path, bos: &str, eos: &str) -> Result<Option<JinjaTempla
             .map(Some)
             .map_err(|e| e.to_string());
     }
-    let (_, ct) = super::common::open_gguf(model, "").map_err(|e| e.to_string())?;
-    let Some(v) = ct.metadata.get("tokenizer.chat_template") else {
+    let Some(source) = gguf_template else {
         return Ok(None);
     };
-    let source = v
-        .to_string()
-        .map_err(|e| format!("{}: tokenizer.chat_template: {e}", model.display()))?
-        .clone();
     let t = JinjaTemplate::new(
-        source,
+        source.to_string(),
         format!("{}: tokenizer.chat_template", model.display()),
         bos,
         eos,
@@ -620,20 +622,12 @@ fn own_template(model: &Path, bos: &str, eos: &str) -> Result<Option<JinjaTempla
     Ok(Some(t))
 }
 
-/// The hand-written template of a model's architecture (GGUF `general.architecture`).
-fn fallback_for(model: &Path) -> &'static str {
-    let arch = super::common::open_gguf(model, "")
-        .ok()
-        .and_then(|(_, ct)| {
-            ct.metadata
-                .get("general.architecture")
-                .and_then(|v| v.to_string().ok().cloned())
-        });
-    match arch.as_deref() {
-        Some(a) if a.starts_with("gemma") => "gemma3",
-        Some("llama") => "llama3",
-        // A Hugging Face Llama checkpoint (no GGUF) is a Llama.
-        None if model.is_dir() || model.extension().is_some_and(|e| e == "safetensors") => "llama3",
+/// The hand-written template of a model's architecture (GGUF `general.architecture`, or a
+/// checkpoint's `model_type`).
+fn fallback_for(arch: &str) -> &'static str {
+    match arch {
+        a if a.starts_with("gemma") => "gemma3",
+        "llama" => "llama3",
         _ => "plain",
     }
 }

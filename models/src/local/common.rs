@@ -261,6 +261,16 @@ pub fn open_gguf(
     Ok((f, ct))
 }
 
+/// Hands the allocator's free pages back to the system (glibc keeps what a large build freed,
+/// so the resident size would stay at its peak); a no-op elsewhere.
+pub fn release_free_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only returns unused heap pages; it touches no live allocation.
+    unsafe {
+        libc::malloc_trim(0);
+    }
+}
+
 /// `general.architecture` of a GGUF.
 pub fn gguf_arch(ct: &gguf_file::Content) -> String {
     ct.metadata

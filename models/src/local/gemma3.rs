@@ -174,6 +174,7 @@ impl Gemma3 {
                 .map_err(|e| file_err(e.to_string()))?;
         }
         let mut requantized = 0;
+        let embed = EmbedOutput::from_gguf(ct, f, path, level, DType::F16, &dev)?;
         let mut tensor = |name: &str| -> Result<QTensor, ModelError> {
             ct.tensor(f, name, &dev)
                 .map_err(|e| file_err(format!("tensor {name}: {e}")))
@@ -213,7 +214,6 @@ impl Gemma3 {
             }
             Ok(Linear::new(q, level)?)
         };
-        let embed = EmbedOutput::from_gguf(ct, &mut tensor, level, DType::F16, &dev)?;
         let norm = RmsNorm::from_qtensor(tensor("output_norm.weight")?, eps)?;
         let mut layers = Vec::with_capacity(layers_n);
         for i in 0..layers_n {

@@ -6,6 +6,7 @@ use super::common::ModelError;
 use super::q8::{Level, Q8Matrix, QK};
 use candle_core::quantized::{gguf_file, GgmlDType, QMatMul, QTensor};
 use candle_core::{DType, Device, Module, Tensor};
+use std::path::Path;
 
 /// `y = x · Wᵀ` for one weight `W (n, k)`.
 pub enum Linear {
@@ -46,6 +47,45 @@ impl Linear {
             w,
             GgmlDType::Q8_0,
         )?)?))
+    }
+
+    /// The GGUF matrix `name`: a Q8_0 one that packs is read from `f` in chunks of rows straight
+    /// into the packed layout ([`Q8Matrix::from_q8_0_reader`]); any other is read whole and goes
+    /// to [`Linear::new`]. Errors name `path` and the tensor.
+    pub fn from_gguf(
+        ct: &gguf_file::Content,
+        f: &mut std::fs::File,
+        path: &Path,
+        name: &str,
+        level: Option<Level>,
+    ) -> Result<Self, ModelError> {
+        let info = ct.tensor_infos.get(name);
+        let (Some(level), Some(info)) = (level, info) else {
+            return Ok(Linear::new(read_qtensor(ct, f, path, name)?, level)?);
+        };
+        if !Self::streams(ct, name, Some(level)) {
+            return Ok(Linear::new(read_qtensor(ct, f, path, name)?, Some(level))?);
+        }
+        let (n, k) = info.shape.dims2()?;
+        let err = |m: String| ModelError::File {
+            file: path.display().to_string(),
+            message: format!("tensor {name}: {m}"),
+        };
+        use std::io::{Seek, SeekFrom};
+        f.seek(SeekFrom::Start(ct.tensor_data_offset + info.offset))
+            .map_err(|e| err(e.to_string()))?;
+        Ok(Linear::Packed(
+            Q8Matrix::from_q8_0_reader(f, n, k, level).map_err(err)?,
+        ))
+    }
+
+    /// Whether [`Linear::from_gguf`] streams the GGUF tensor `name` into the packed layout.
+    fn streams(ct: &gguf_file::Content, name: &str, level: Option<Level>) -> bool {
+        ct.tensor_infos.get(name).is_some_and(|i| {
+            level.is_some()
+                && i.ggml_dtype == GgmlDType::Q8_0
+                && i.shape.dims2().is_ok_and(|(_, k)| k.is_multiple_of(QK))
+        })
     }
 
     /// Whether [`Linear::new`] would pack `q`, and how.
@@ -98,6 +138,20 @@ impl Module for Linear {
     }
 }
 
+/// The GGUF tensor `name` read whole from `f`; errors name `path` and the tensor.
+pub fn read_qtensor(
+    ct: &gguf_file::Content,
+    f: &mut std::fs::File,
+    path: &Path,
+    name: &str,
+) -> Result<QTensor, ModelError> {
+    ct.tensor(f, name, &Device::Cpu)
+        .map_err(|e| ModelError::File {
+            file: path.display().to_string(),
+            message: format!("tensor {name}: {e}"),
+        })
+}
+
 /// Token embeddings with the output projection they may be tied to.
 pub struct EmbedOutput {
     /// Dense rows, `(vocab, hidden)`; `None` when they are read from the packed `output`.
@@ -137,20 +191,45 @@ impl EmbedOutput {
         })
     }
 
-    /// `token_embd` and, when the file has it, `output` of an open GGUF, read with `tensor`.
+    /// `token_embd` and, when the file has it, `output` of an open GGUF `f` (at `path`, named in
+    /// errors). A matrix that packs is streamed from the file ([`Linear::from_gguf`]).
     pub fn from_gguf(
         ct: &gguf_file::Content,
-        tensor: &mut dyn FnMut(&str) -> Result<QTensor, ModelError>,
+        f: &mut std::fs::File,
+        path: &Path,
         level: Option<Level>,
         dense_dtype: DType,
         dev: &Device,
     ) -> Result<Self, ModelError> {
-        let embed = tensor("token_embd.weight")?;
-        let output = ct
-            .tensor_infos
-            .contains_key("output.weight")
-            .then(|| tensor("output.weight"))
-            .transpose()?;
+        let has_output = ct.tensor_infos.contains_key("output.weight");
+        let embed_packs = !has_output && Linear::streams(ct, "token_embd.weight", level);
+        if embed_packs {
+            // Tied and packed: the rows are read from the packed matrix, no dense copy.
+            let output = Linear::from_gguf(ct, f, path, "token_embd.weight", level)?;
+            let vocab = output.packed().map_or(0, |p| p.rows());
+            return Ok(Self {
+                dense: None,
+                output,
+                vocab,
+            });
+        }
+        let embed = read_qtensor(ct, f, path, "token_embd.weight")?;
+        let output = match has_output {
+            true if Linear::streams(ct, "output.weight", level) => {
+                let vocab = embed.shape().dims2()?.0;
+                let dense = match dense_dtype {
+                    DType::F16 => embed.dequantize_f16(dev)?,
+                    dt => embed.dequantize(dev)?.to_dtype(dt)?,
+                };
+                return Ok(Self {
+                    dense: Some(dense),
+                    output: Linear::from_gguf(ct, f, path, "output.weight", level)?,
+                    vocab,
+                });
+            }
+            true => Some(read_qtensor(ct, f, path, "output.weight")?),
+            false => None,
+        };
         Ok(Self::new(embed, output, level, dense_dtype, dev)?)
     }
 

@@ -22,7 +22,7 @@
 use super::common::{
     attend, causal_mask, gguf_usize, rope_tables, Decoder, KvCache, LoadOptions, ModelError,
 };
-use super::linear::{EmbedOutput, Linear};
+use super::linear::{read_qtensor, EmbedOutput, Linear};
 use super::q8::Level;
 use candle_core::quantized::{gguf_file, QMatMul};
 use candle_core::{DType, Device, IndexOp, Module, Tensor};
@@ -299,12 +299,7 @@ struct GgufWeights<'a> {
 
 impl GgufWeights<'_> {
     fn qtensor(&mut self, name: &str) -> Result<candle_core::quantized::QTensor, ModelError> {
-        self.ct
-            .tensor(self.f, name, &Device::Cpu)
-            .map_err(|e| ModelError::File {
-                file: self.path.display().to_string(),
-                message: format!("tensor {name}: {e}"),
-            })
+        read_qtensor(self.ct, self.f, self.path, name)
     }
 }
 
@@ -313,8 +308,7 @@ impl Weights for GgufWeights<'_> {
         self.ct.tensor_infos.contains_key(name)
     }
     fn matrix(&mut self, name: &str) -> Result<Linear, ModelError> {
-        let level = self.level;
-        Ok(Linear::new(self.qtensor(name)?, level)?)
+        Linear::from_gguf(self.ct, self.f, self.path, name, self.level)
     }
     fn vector(&mut self, name: &str) -> Result<Tensor, ModelError> {
         Ok(self.qtensor(name)?.dequantize(&Device::Cpu)?)
@@ -515,13 +509,7 @@ impl Llama {
             }
         }
         let attn_factor = f32_md("rope.scaling.attn_factor").unwrap_or(1.0);
-        let embed = EmbedOutput::from_gguf(
-            ct,
-            &mut |name: &str| w.qtensor(name),
-            level,
-            DType::F32,
-            &dev,
-        )?;
+        let embed = EmbedOutput::from_gguf(ct, w.f, path, level, DType::F32, &dev)?;
         let norm = RmsNorm {
             weight: w.vector("output_norm.weight")?,
             eps,

@@ -60,24 +60,31 @@ impl LocalModel {
             .map_err(file_err)?;
             return Ok((LocalModel::Llama(m), tok));
         }
-        let (mut f, ct) = open_gguf(
+        let (mut f, mut ct) = open_gguf(
             path,
             " (models/fetch-weights installs Gemma 3 270M; other models are yours to supply)",
         )?;
-        let model = match gguf_arch(&ct).as_str() {
-            "gemma3" => LocalModel::Gemma3(Gemma3::from_gguf(&ct, &mut f, path, opts, adapter)?),
-            a if ARCHITECTURES.contains(&a) => {
-                gemma_only(a)?;
-                LocalModel::Llama(Llama::from_gguf(&ct, &mut f, path, opts)?)
-            }
+        let arch = gguf_arch(&ct);
+        match arch.as_str() {
+            "gemma3" => {}
+            a if ARCHITECTURES.contains(&a) => gemma_only(a)?,
             other => {
                 return Err(file_err(format!(
                     "`general.architecture` {other:?} is not supported (supported: gemma3, {})",
                     ARCHITECTURES.join(", ")
                 )))
             }
-        };
+        }
+        // The tokenizer first, then its vocabulary out of the header: the weights are read
+        // without the ~35 MB of token strings (Gemma 3) and the tokenizer's build-time buffers
+        // beside them, which keeps the peak memory down.
         let tok = GgufTokenizer::from_gguf(&ct).map_err(file_err)?;
+        ct.metadata.retain(|k, _| !k.starts_with("tokenizer."));
+        super::common::release_free_memory();
+        let model = match arch.as_str() {
+            "gemma3" => LocalModel::Gemma3(Gemma3::from_gguf(&ct, &mut f, path, opts, adapter)?),
+            _ => LocalModel::Llama(Llama::from_gguf(&ct, &mut f, path, opts)?),
+        };
         Ok((model, tok))
     }
 

@@ -40,7 +40,7 @@ const GROUPS: usize = QK / 4;
 
 /// 64 bytes, aligned so that a 512-bit load never splits a cache line.
 #[repr(C, align(64))]
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, PartialEq, Eq)]
 pub(crate) struct Line(pub(crate) [u8; 64]);
 
 /// The instruction set a [`Q8Matrix`] product runs on.
@@ -168,52 +168,100 @@ impl Q8Matrix {
     /// `level` must be one this CPU runs ([`Level::available`]); any other is refused, as its
     /// kernel would execute instructions the CPU lacks.
     pub fn from_q8_0(bytes: &[u8], n: usize, k: usize, level: Level) -> Result<Self, String> {
+        let expect = n * (k / QK.max(1)) * BLOCK_BYTES;
+        if k.is_multiple_of(QK) && bytes.len() != expect {
+            return Err(format!(
+                "Q8_0 tensor ({n}, {k}) has {} bytes, not {expect}",
+                bytes.len()
+            ));
+        }
+        Self::from_q8_0_reader(&mut &bytes[..], n, k, level)
+    }
+
+    /// [`Q8Matrix::from_q8_0`] of the tensor's bytes as `r` yields them, read a few thousand
+    /// rows at a time: packing a matrix costs its packed size and one chunk, not a second copy
+    /// of the tensor (Gemma 3's 262 144-row embedding is 178 MB). An error names what `r`
+    /// reported.
+    pub fn from_q8_0_reader(
+        r: &mut dyn std::io::Read,
+        n: usize,
+        k: usize,
+        level: Level,
+    ) -> Result<Self, String> {
+        let threads = candle_core::utils::get_num_threads().max(1);
+        // Whole tiles per chunk, about 4 MiB of the file.
+        let row_bytes = (k / QK).max(1) * BLOCK_BYTES;
+        let chunk_tiles = ((4 << 20) / (row_bytes * TILE)).max(threads);
+        Self::from_q8_0_chunks(r, n, k, level, chunk_tiles)
+    }
+
+    /// [`Q8Matrix::from_q8_0_reader`], `chunk_tiles · TILE` rows at a time.
+    fn from_q8_0_chunks(
+        r: &mut dyn std::io::Read,
+        n: usize,
+        k: usize,
+        level: Level,
+        chunk_tiles: usize,
+    ) -> Result<Self, String> {
         level.check()?;
         if k == 0 || !k.is_multiple_of(QK) {
             return Err(format!("Q8_0 rows of {k} values (not a multiple of {QK})"));
         }
         let kb = k / QK;
-        if bytes.len() != n * kb * BLOCK_BYTES {
-            return Err(format!(
-                "Q8_0 tensor ({n}, {k}) has {} bytes, not {}",
-                bytes.len(),
-                n * kb * BLOCK_BYTES
-            ));
-        }
         let tiles = n.div_ceil(TILE);
         let off = level.offset();
         let mut lines = vec![Line([off as u8; 64]); tiles * kb * GROUPS];
         let mut scales = vec![f16::ZERO; tiles * kb * TILE];
-        // A few tiles per task, each task writing only its own tiles.
-        let per_task = tiles
-            .div_ceil(candle_core::utils::get_num_threads().max(1))
-            .max(1);
-        std::thread::scope(|scope| {
-            let tasks = lines
-                .chunks_mut(per_task * kb * GROUPS)
-                .zip(scales.chunks_mut(per_task * kb * TILE))
-                .enumerate();
-            for (task, (lines, scales)) in tasks {
-                scope.spawn(move || {
-                    let first = task * per_task * TILE;
-                    let rows = first..(first + per_task * TILE).min(n);
-                    for r in rows {
-                        let (t, lane) = ((r - first) / TILE, r % TILE);
-                        for b in 0..kb {
-                            let src = &bytes[(r * kb + b) * BLOCK_BYTES..][..BLOCK_BYTES];
-                            let slot = t * kb + b;
-                            scales[slot * TILE + lane] = f16::from_le_bytes([src[0], src[1]]);
-                            for g in 0..GROUPS {
-                                let dst = &mut lines[slot * GROUPS + g].0[lane * 4..lane * 4 + 4];
-                                for (d, &q) in dst.iter_mut().zip(&src[2 + g * 4..2 + g * 4 + 4]) {
-                                    *d = (q as i8 as i32 + off) as u8;
+        let threads = candle_core::utils::get_num_threads().max(1);
+        let row_bytes = kb * BLOCK_BYTES;
+        let chunk_tiles = chunk_tiles.max(1);
+        let mut buf = vec![0u8; chunk_tiles * TILE * row_bytes];
+        let chunks = lines
+            .chunks_mut(chunk_tiles * kb * GROUPS)
+            .zip(scales.chunks_mut(chunk_tiles * kb * TILE))
+            .enumerate();
+        for (c, (lines, scales)) in chunks {
+            let first = c * chunk_tiles * TILE;
+            let rows = (n - first).min(chunk_tiles * TILE);
+            let bytes = &mut buf[..rows * row_bytes];
+            r.read_exact(bytes).map_err(|e| {
+                format!(
+                    "Q8_0 tensor ({n}, {k}): reading rows {first}..{}: {e}",
+                    first + rows
+                )
+            })?;
+            let bytes = &*bytes;
+            // A few tiles per task, each task writing only its own tiles.
+            let per_task = rows.div_ceil(TILE).div_ceil(threads).max(1);
+            std::thread::scope(|scope| {
+                let tasks = lines
+                    .chunks_mut(per_task * kb * GROUPS)
+                    .zip(scales.chunks_mut(per_task * kb * TILE))
+                    .enumerate();
+                for (task, (lines, scales)) in tasks {
+                    scope.spawn(move || {
+                        let start = task * per_task * TILE;
+                        for r in start..(start + per_task * TILE).min(rows) {
+                            let (t, lane) = ((r - start) / TILE, r % TILE);
+                            for b in 0..kb {
+                                let src = &bytes[(r * kb + b) * BLOCK_BYTES..][..BLOCK_BYTES];
+                                let slot = t * kb + b;
+                                scales[slot * TILE + lane] = f16::from_le_bytes([src[0], src[1]]);
+                                for g in 0..GROUPS {
+                                    let dst =
+                                        &mut lines[slot * GROUPS + g].0[lane * 4..lane * 4 + 4];
+                                    for (d, &q) in
+                                        dst.iter_mut().zip(&src[2 + g * 4..2 + g * 4 + 4])
+                                    {
+                                        *d = (q as i8 as i32 + off) as u8;
+                                    }
                                 }
                             }
                         }
-                    }
-                });
-            }
-        });
+                    });
+                }
+            });
+        }
         Ok(Self {
             n,
             k,
@@ -252,6 +300,10 @@ impl Q8Matrix {
             }
         });
         Self::from_q8_0(&bytes, n, k, level)
+    }
+
+    pub fn rows(&self) -> usize {
+        self.n
     }
 
     pub fn cols(&self) -> usize {
@@ -648,6 +700,29 @@ mod tests {
                 w.row(r, &mut row);
                 assert_eq!(row.as_slice(), &deq[r * 64..(r + 1) * 64], "row {r}");
             }
+        }
+    }
+
+    /// Packing a few rows at a time from a reader gives the matrix of the whole bytes; a reader
+    /// that ends early is an error naming the rows it lacked.
+    #[test]
+    fn packing_from_a_reader_in_chunks_is_packing_the_bytes() {
+        for level in Level::available() {
+            let (qt, _) = random_q8(70, 64, 9);
+            let bytes = qt.data().unwrap();
+            let whole = Q8Matrix::from_q8_0(&bytes, 70, 64, level).unwrap();
+            for chunk_tiles in [1, 2, 3, 100] {
+                let m = Q8Matrix::from_q8_0_chunks(&mut &bytes[..], 70, 64, level, chunk_tiles)
+                    .unwrap();
+                assert!(
+                    m.lines == whole.lines && m.scales == whole.scales,
+                    "{chunk_tiles}"
+                );
+            }
+            let e = Q8Matrix::from_q8_0_chunks(&mut &bytes[..1588], 70, 64, level, 1)
+                .err()
+                .unwrap();
+            assert!(e.contains("rows 16..32"), "{e}");
         }
     }
 

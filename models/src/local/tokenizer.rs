@@ -68,6 +68,9 @@ pub struct GgufTokenizer {
     /// when it is ASCII), for constrained decoding.
     pub pieces: Vec<String>,
     pub add_bos: bool,
+    /// The GGUF's `tokenizer.chat_template` (a Hugging Face checkpoint's is read from its
+    /// `tokenizer_config.json` instead).
+    pub chat_template: Option<String>,
 }
 
 fn meta<'a>(ct: &'a Content, key: &str) -> Result<&'a Value, String> {
@@ -255,6 +258,7 @@ impl GgufTokenizer {
             eos,
             pieces,
             add_bos,
+            chat_template: chat_template(ct)?,
         })
     }
 
@@ -326,6 +330,7 @@ impl GgufTokenizer {
             eos,
             pieces,
             add_bos,
+            chat_template: chat_template(ct)?,
         })
     }
 
@@ -361,6 +366,7 @@ impl GgufTokenizer {
             add_bos: bos.is_some(),
             tokenizer: tk,
             pieces,
+            chat_template: None,
         })
     }
 
@@ -404,6 +410,18 @@ fn add_control_tokens(tk: &mut Tokenizer, tokens: &[String], types: &[i32]) -> R
         .collect();
     tk.add_special_tokens(special).map_err(|e| e.to_string())?;
     Ok(())
+}
+
+/// `tokenizer.chat_template`, when the file has one; a value that is not a string is an error.
+fn chat_template(ct: &Content) -> Result<Option<String>, String> {
+    ct.metadata
+        .get("tokenizer.chat_template")
+        .map(|v| {
+            v.to_string()
+                .cloned()
+                .map_err(|e| format!("`tokenizer.chat_template`: {e}"))
+        })
+        .transpose()
 }
 
 /// `<0xAB>` → 0xAB.
