@@ -127,23 +127,30 @@ mod with_candle {
     }
 
     /// The tokenizers `tokenizer` runs against: the two small ones, and Gemma 3's real vocabulary
-    /// (262 144 pieces) when `models/fetch-weights` has installed it.
-    fn tokenizers() -> &'static [GgufTokenizer] {
-        static ALL: OnceLock<Vec<GgufTokenizer>> = OnceLock::new();
+    /// (262 144 pieces) when `models/fetch-weights` has installed it; each SentencePiece one with
+    /// the `tokenizers` build of the same vocabulary that it must agree with.
+    fn tokenizers() -> &'static [(GgufTokenizer, Option<GgufTokenizer>)] {
+        static ALL: OnceLock<Vec<(GgufTokenizer, Option<GgufTokenizer>)>> = OnceLock::new();
+        let pair = |ct: &gguf_file::Content| {
+            let ours = GgufTokenizer::from_gguf(ct).ok()?;
+            let reference = ours
+                .hf()
+                .is_none()
+                .then(|| GgufTokenizer::from_gguf_via_tokenizers(ct).expect("reference"));
+            Some((ours, reference))
+        };
         ALL.get_or_init(|| {
             let mut all = Vec::new();
             for model in ["llama", "gpt2"] {
                 let bytes = tokenizer_gguf(model);
                 let ct = gguf_file::Content::read(&mut Cursor::new(bytes)).expect("our GGUF");
-                all.push(GgufTokenizer::from_gguf(&ct).expect("our tokenizer"));
+                all.push(pair(&ct).expect("our tokenizer"));
             }
             let gemma = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
                 .join("../models/weights/gemma3-270m/gemma-3-270m-q4_k_m.gguf");
             if let Ok(mut f) = std::fs::File::open(&gemma) {
                 if let Ok(ct) = gguf_file::Content::read(&mut f) {
-                    if let Ok(t) = GgufTokenizer::from_gguf(&ct) {
-                        all.push(t);
-                    }
+                    all.extend(pair(&ct));
                 }
             }
             all
@@ -151,19 +158,25 @@ mod with_candle {
     }
 
     /// Arbitrary text through each tokenizer (encoded, the ids decoded again), and the input's
-    /// bytes as token ids (in range and out of it) decoded.
+    /// bytes as token ids (in range and out of it) decoded; a SentencePiece tokenizer gives what
+    /// its `tokenizers` reference gives.
     pub fn tokenizer(data: &[u8]) {
         let text = super::super::lossy(data);
         let ids: Vec<u32> = data
             .chunks(3)
             .map(|c| c.iter().fold(0u32, |a, &b| a << 8 | b as u32))
             .collect();
-        for t in tokenizers() {
-            if let Ok(enc) = t.encode(&text, true) {
+        for (t, reference) in tokenizers() {
+            let enc = t.encode(&text, true);
+            if let Ok(enc) = &enc {
                 assert!(enc.iter().all(|&i| (i as usize) < t.vocab_size()));
-                let _ = t.decode(&enc);
+                let _ = t.decode(enc);
             }
             let _ = t.decode(&ids);
+            if let Some(r) = reference {
+                assert_eq!(enc, r.encode(&text, true), "ids of {text:?}");
+                assert_eq!(t.decode(&ids), r.decode(&ids), "text of {ids:?}");
+            }
         }
     }
 }

@@ -350,7 +350,8 @@ fn write_hf(dir: &Path, weights: Vec<(String, Tensor)>, config: &serde_json::Val
     let (_, ct) = read(gguf);
     instructnav_models::local::tokenizer::GgufTokenizer::from_gguf(&ct)
         .unwrap()
-        .tokenizer
+        .hf()
+        .unwrap()
         .save(dir.join("tokenizer.json"), false)
         .unwrap();
 }

@@ -110,6 +110,80 @@ fn tokenizer_model_requantization_and_prefix_cache() {
     assert!(d < 1e-3, "resumed logits differ by {d}");
 }
 
+/// The compact SentencePiece encoder gives the ids, texts and decodings of the `tokenizers` BPE
+/// built from the same 262 144 pieces (the reference), on prompts, markup, control tokens,
+/// whitespace runs, scripts and bytes that are no piece.
+#[test]
+fn compact_sentencepiece_matches_the_tokenizers_reference() {
+    let mut f = std::fs::File::open(gguf()).unwrap();
+    let ct = candle_core::quantized::gguf_file::Content::read(&mut f).unwrap();
+    let ours = GgufTokenizer::from_gguf(&ct).unwrap();
+    let reference = GgufTokenizer::from_gguf_via_tokenizers(&ct).unwrap();
+    assert!(ours.hf().is_none() && reference.hf().is_some());
+    assert_eq!(ours.pieces, reference.pieces);
+    assert_eq!(
+        (ours.bos, ours.eos, ours.add_bos),
+        (reference.bos, reference.eos, reference.add_bos)
+    );
+    let mut texts: Vec<String> = [
+        "Find the tv monitor.",
+        "<start_of_turn>user\nYou guide a robot.<end_of_turn>\n<start_of_turn>model\n",
+        "{\"Reason\": \"the fridge is in the kitchen\", \"Action\": \"Approach\", \"Flag\": true}",
+        "  two  spaces,\ttabs\t\tand\n\n\nnewlines   ",
+        "émoji 🤖 and ünïcödé; 日本語のテキスト; русский текст; العربية",
+        "<bos><eos><pad><unk><mask>[multimodal]<start_of_image>",
+        "1234567890 3.14159 -2e10 0x1F",
+        "\u{0}\u{1}\u{7f}\u{fffd}\u{10ffff}\u{e000}",
+        "<html><body><div class=\"a\">x</div></body></html>",
+        "",
+        " ",
+        "▁▁leading markers",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    // Pseudo-random strings over a mixed alphabet.
+    let alphabet: Vec<char> = "ab cde\nfgh<>{}\"_▁1é日🤖\t".chars().collect();
+    let mut x = 12345u64;
+    for len in [5usize, 17, 64, 300] {
+        for _ in 0..8 {
+            let s: String = (0..len)
+                .map(|_| {
+                    x ^= x << 13;
+                    x ^= x >> 7;
+                    x ^= x << 17;
+                    alphabet[(x % alphabet.len() as u64) as usize]
+                })
+                .collect();
+            texts.push(s);
+        }
+    }
+    for s in &texts {
+        let (a, b) = (
+            ours.encode(s, true).unwrap(),
+            reference.encode(s, true).unwrap(),
+        );
+        assert_eq!(a, b, "ids of {s:?}");
+        assert_eq!(
+            ours.decode(&a).unwrap(),
+            reference.decode(&b).unwrap(),
+            "text of {s:?}"
+        );
+    }
+    // Every id's text, and decodings of arbitrary id runs (control ids, bytes, past the end).
+    for id in (0..ours.vocab_size() as u32 + 3).step_by(97) {
+        assert_eq!(ours.token_text(id), reference.token_text(id), "id {id}");
+    }
+    for start in [0u32, 1, 2, 100, 236, 240, 255_000, 262_100] {
+        let ids: Vec<u32> = (start..start + 40).chain([3, 106, 999_999]).collect();
+        assert_eq!(
+            ours.decode(&ids).unwrap(),
+            reference.decode(&ids).unwrap(),
+            "ids from {start}"
+        );
+    }
+}
+
 /// A constrained decoder computes only the allowed rows of the 262 144 × 640 output matrix: each
 /// logit must be exactly the full product's, so every greedy choice stays what it was.
 #[test]

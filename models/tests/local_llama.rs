@@ -116,7 +116,8 @@ fn write_tiny_hf(dir: &Path, gguf: &Path) -> serde_json::Value {
     let ct = gguf_file::Content::read(&mut f).unwrap();
     GgufTokenizer::from_gguf(&ct)
         .unwrap()
-        .tokenizer
+        .hf()
+        .unwrap()
         .save(dir.join("tokenizer.json"), false)
         .unwrap();
     config
@@ -428,6 +429,32 @@ fn backend_gives_a_constrained_answer_with_the_llama3_template() {
         "{:?}",
         b.last
     );
+    // The next turn carries the answer: the answer's positions, kept in the cache, are reused
+    // too, and the reply is the one a backend without a prefix cache gives.
+    let first = b.last.prompt_tokens;
+    let mut next = req.clone();
+    next.messages
+        .push(ChatMessage::text(Role::Assistant, &c.text));
+    next.messages
+        .push(ChatMessage::text(Role::User, "Observed: fridge."));
+    let d = b.generate(&next).unwrap();
+    assert!(b.last.cached_tokens > first, "{:?}", b.last);
+    let mut fresh = LocalBackend::load(
+        LocalConfig {
+            model: dir.join("tiny-llama.gguf"),
+            template: "llama3".into(),
+            context: 512,
+            requantize: true,
+            kernels: "auto".into(),
+            prefix_cache: false,
+            reason_tokens: 8,
+            adapter: None,
+            adapter_mode: "merge".into(),
+        },
+        Path::new("tiny.toml"),
+    )
+    .unwrap();
+    assert_eq!(fresh.generate(&next).unwrap().text, d.text);
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -504,7 +531,8 @@ fn tiny_llava_checkpoint_loads_preprocesses_and_answers() {
     let ct = gguf_file::Content::read(&mut f).unwrap();
     GgufTokenizer::from_gguf(&ct)
         .unwrap()
-        .tokenizer
+        .hf()
+        .unwrap()
         .save(ck.join("tokenizer.json"), false)
         .unwrap();
 

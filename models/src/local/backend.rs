@@ -171,11 +171,7 @@ impl LocalBackend {
     pub fn render(&self, req: &ChatRequest) -> Result<String, BackendError> {
         let text = self.template.render(req).map_err(|e| self.err(e))?;
         // The tokenizer adds BOS itself: a template's own leading one would be a second.
-        let bos = self
-            .tok
-            .tokenizer
-            .id_to_token(self.tok.bos)
-            .unwrap_or_default();
+        let bos = self.tok.token_text(self.tok.bos).unwrap_or_default();
         Ok(match text.strip_prefix(bos.as_str()) {
             Some(rest) if self.tok.add_bos && !bos.is_empty() => rest.to_string(),
             _ => text,
@@ -191,8 +187,9 @@ impl LocalBackend {
     /// (its logits are computed only where the decoder needs them).
     fn prefill(&mut self, ids: &[u32]) -> Result<(KvCache, Tensor), BackendError> {
         let t0 = Instant::now();
-        // Taken, not shared: this pass writes into the cache in place (a failed pass leaves no
-        // half-written prefix behind).
+        // Taken, not shared: this pass and the answer write into the cache in place, and it comes
+        // back as the next prefix only when the answer succeeds ([`Self::keep_prefix`]); a failed
+        // one leaves no half-written prefix behind.
         let (mut cache, start) = match (self.prefix.take(), self.cfg.prefix_cache) {
             (Some((prev, mut cache)), true) => {
                 let lcp = prev.iter().zip(ids).take_while(|(a, b)| a == b).count();
@@ -213,11 +210,19 @@ impl LocalBackend {
             prompt_s: t0.elapsed().as_secs_f64(),
             ..Default::default()
         };
-        if self.cfg.prefix_cache {
-            let kept = cache.fork().map_err(|e| self.err(e))?;
-            self.prefix = Some((ids.to_vec(), kept));
-        }
         Ok((cache, h))
+    }
+
+    /// Keeps `cache` as the next call's prefix: it holds the positions of the prompt `ids` and
+    /// then of the answer tokens that ran through the model, `ran`. No copy: the next prompt cuts
+    /// it back to what it shares.
+    fn keep_prefix(&mut self, ids: Vec<u32>, ran: &[u32], cache: KvCache) {
+        if self.cfg.prefix_cache {
+            let mut all = ids;
+            all.extend_from_slice(ran);
+            all.truncate(cache.len());
+            self.prefix = Some((all, cache));
+        }
     }
 
     /// One token more; the new last hidden state.
@@ -238,13 +243,14 @@ impl LocalBackend {
     /// pass, only when the next choice needs the hidden state; the closing literal never runs.
     /// Logits are computed only where a token is chosen: every row for a free string, only the
     /// allowed rows for a choice ([`LocalModel::logits_of`], bit-identical to the full product).
+    /// Returns the answer, the cache and the answer's tokens that ran through it.
     fn constrained(
         &mut self,
         segs: &[Segment],
         mut cache: KvCache,
         mut h: Tensor,
         deadline: Instant,
-    ) -> Result<String, BackendError> {
+    ) -> Result<(String, KvCache, Vec<u32>), BackendError> {
         let t0 = Instant::now();
         let mut out: Vec<u32> = Vec::new();
         let mut pending: Vec<u32> = Vec::new();
@@ -375,16 +381,20 @@ impl LocalBackend {
         self.last.forced_tokens = forced;
         self.last.grammar_s = grammar_s;
         self.last.gen_s = t0.elapsed().as_secs_f64();
-        self.tok.decode(&out).map_err(|e| self.err(e))
+        let text = self.tok.decode(&out).map_err(|e| self.err(e))?;
+        // What is still pending (the closing literal) never ran.
+        out.truncate(out.len() - pending.len());
+        Ok((text, cache, out))
     }
 
+    /// Returns the text, the cache and the generated tokens that ran through it.
     fn free(
         &mut self,
         req: &ChatRequest,
         mut cache: KvCache,
         mut h: Tensor,
         deadline: Instant,
-    ) -> Result<String, BackendError> {
+    ) -> Result<(String, KvCache, Vec<u32>), BackendError> {
         let t0 = Instant::now();
         let o = &req.options;
         let mut sampler = (o.temperature > 0.0).then(|| {
@@ -395,6 +405,7 @@ impl LocalBackend {
             )
         });
         let mut out = Vec::new();
+        let mut ran = 0;
         let mut text = String::new();
         while out.len() < o.max_tokens as usize && Instant::now() < deadline {
             let logits = self.logits(&h)?;
@@ -415,10 +426,12 @@ impl LocalBackend {
                 break;
             }
             h = self.step(t, &mut cache)?;
+            ran += 1;
         }
         self.last.gen_tokens = out.len();
         self.last.gen_s = t0.elapsed().as_secs_f64();
-        Ok(text)
+        out.truncate(ran);
+        Ok((text, cache, out))
     }
 
     /// One training example as this backend would see and produce it: the ids of `prompt` sent
@@ -514,16 +527,18 @@ impl TextBackend for LocalBackend {
             )));
         }
         let (cache, h) = self.prefill(&ids)?;
-        let text = match &req.options.json_schema {
+        let (text, cache, ran) = match &req.options.json_schema {
             Some(schema) => {
                 let segs = segments(schema, self.cfg.reason_tokens).map_err(|e| self.err(e))?;
                 self.constrained(&segs, cache, h, deadline)?
             }
             None => self.free(req, cache, h, deadline)?,
         };
+        let prompt_tokens = ids.len();
+        self.keep_prefix(ids, &ran, cache);
         Ok(Completion {
             text,
-            prompt_tokens: Some(ids.len() as u32),
+            prompt_tokens: Some(prompt_tokens as u32),
             completion_tokens: Some(self.last.gen_tokens as u32),
         })
     }
@@ -546,7 +561,7 @@ fn resolve_template(
     if let Some(t) = ChatTemplate::named(name) {
         return Ok(t);
     }
-    let token = |id: u32| tok.tokenizer.id_to_token(id).unwrap_or_default();
+    let token = |id: u32| tok.token_text(id).unwrap_or_default();
     let (bos, eos) = (token(tok.bos), token(tok.eos));
     let model = &cfg.model;
     let rel = |p: &str| {

@@ -53,7 +53,7 @@ impl LoadOptions {
 /// pass writes in place: a decoding step appends one position instead of copying the cache. The
 /// capacity doubles as needed, up to the model's context.
 ///
-/// Not `Clone`: two caches sharing buffers would overwrite each other; [`KvCache::fork`] copies.
+/// Not `Clone`: two caches sharing buffers would overwrite each other.
 #[derive(Default)]
 pub struct KvCache {
     pub(crate) layers: Vec<Option<LayerKv>>,
@@ -108,23 +108,6 @@ impl KvCache {
     /// the rest.
     pub fn truncate(&mut self, n: usize) {
         self.len = self.len.min(n);
-    }
-
-    /// An independent copy of the valid positions.
-    pub fn fork(&self) -> candle_core::Result<Self> {
-        let layers = self
-            .layers
-            .iter()
-            .map(|l| {
-                l.as_ref()
-                    .map(|l| LayerKv::with_capacity(&l.k, l.k.dims()[2], Some(l), self.len))
-                    .transpose()
-            })
-            .collect::<Result<_, _>>()?;
-        Ok(Self {
-            layers,
-            len: self.len,
-        })
     }
 
     /// Before a forward pass of `l` tokens: at least one token, within `context`, and a cache

@@ -67,7 +67,7 @@ fn checkpoint_template(
             file: f.display().to_string(),
             message: e.detail,
         })?;
-        let token = |id: u32| tok.tokenizer.id_to_token(id).unwrap_or_default();
+        let token = |id: u32| tok.token_text(id).unwrap_or_default();
         if t.bos_token.is_empty() {
             t.bos_token = token(tok.bos);
         }

@@ -1,6 +1,6 @@
-//! Local models on candle (CPU): GGUF Gemma 3 and Llama (3 / 3.1, and Llama-architecture GGUFs
-//! generally) with the GGUF's own tokenizer (SentencePiece or byte-level BPE), prefix-cached
-//! prompts and grammar-constrained answers.
+//! Local models on candle (CPU): GGUF Gemma 3 and the Llama family (Llama 2 / 3 / 3.1, Mistral,
+//! Qwen 2 / 3, Phi-3) with the GGUF's own tokenizer (SentencePiece or byte-level BPE),
+//! prefix-cached prompts and grammar-constrained answers.
 
 //!
 //! Everything but [`LocalConfig`] needs the `candle` feature (on by default).
@@ -29,6 +29,8 @@ pub mod lora;
 pub mod model;
 #[cfg(feature = "candle")]
 pub mod q8;
+#[cfg(feature = "candle")]
+pub mod spm;
 #[cfg(feature = "candle")]
 pub mod tokenizer;
 #[cfg(feature = "candle")]

@@ -14,6 +14,7 @@
 //! vocabulary fall back to `<0xXX>` byte pieces, control pieces (`<bos>`, `<start_of_turn>`, ...)
 //! are special tokens matched in the text, and BOS is prepended by the caller.
 
+use super::spm::{byte_piece, SpmModel};
 use ahash::AHashMap;
 use candle_core::quantized::gguf_file::{Content, Value};
 use tokenizers::decoders::byte_fallback::ByteFallback;
@@ -60,8 +61,17 @@ const NORMAL: i32 = 1;
 const CONTROL: i32 = 3;
 const USER_DEFINED: i32 = 4;
 
+/// What turns text into ids and back.
+enum Engine {
+    /// `tokenizers`: byte-level BPE, a Hugging Face `tokenizer.json`, and the reference
+    /// SentencePiece build.
+    Hf(Box<Tokenizer>),
+    /// Our compact SentencePiece BPE ([`super::spm`]).
+    Spm(Box<SpmModel>),
+}
+
 pub struct GgufTokenizer {
-    pub tokenizer: Tokenizer,
+    engine: Engine,
     pub bos: u32,
     pub eos: u32,
     /// Every token's text as it would appear decoded (`▁` as space, byte pieces as their byte
@@ -140,7 +150,20 @@ fn special_ids(
 }
 
 impl GgufTokenizer {
+    /// The tokenizer of a GGUF: SentencePiece BPE on our compact encoder ([`super::spm`]) or
+    /// byte-level BPE on `tokenizers`.
     pub fn from_gguf(ct: &Content) -> Result<Self, String> {
+        Self::build(ct, false)
+    }
+
+    /// The same, a SentencePiece vocabulary built as a `tokenizers` BPE (a merge for every
+    /// split of every piece; ~67 MB for Gemma 3 against a few for [`GgufTokenizer::from_gguf`]):
+    /// the reference the compact encoder is tested and fuzzed against.
+    pub fn from_gguf_via_tokenizers(ct: &Content) -> Result<Self, String> {
+        Self::build(ct, true)
+    }
+
+    fn build(ct: &Content, via_tokenizers: bool) -> Result<Self, String> {
         let model = meta(ct, "tokenizer.ggml.model")?
             .to_string()
             .map_err(|e| e.to_string())?;
@@ -186,62 +209,6 @@ impl GgufTokenizer {
             .and_then(|v| v.to_bool().ok())
             .unwrap_or(true);
 
-        let mut vocab = AHashMap::with_capacity(tokens.len());
-        for (i, t) in tokens.iter().enumerate() {
-            vocab.entry(t.clone()).or_insert(i as u32);
-        }
-        // Merges: every split of a normal piece into two pieces of the vocabulary.
-        let mut ranked: Vec<(f32, u32, String, String)> = Vec::new();
-        for (i, t) in tokens.iter().enumerate() {
-            if types[i] != NORMAL || t.chars().nth(1).is_none() {
-                continue;
-            }
-            for (k, _) in t.char_indices().skip(1) {
-                let (a, b) = t.split_at(k);
-                if vocab.contains_key(a) && vocab.contains_key(b) {
-                    ranked.push((scores[i], i as u32, a.to_string(), b.to_string()));
-                }
-            }
-        }
-        ranked.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)));
-        let merges = ranked.into_iter().map(|(_, _, a, b)| (a, b)).collect();
-        let unk_token = tokens
-            .get(unk as usize)
-            .cloned()
-            .unwrap_or_else(|| "<unk>".into());
-        let bpe = BPE::builder()
-            .vocab_and_merges(vocab, merges)
-            .unk_token(unk_token)
-            .byte_fallback(true)
-            .fuse_unk(true)
-            .build()
-            .map_err(|e| format!("BPE model: {e}"))?;
-        let mut tk = Tokenizer::new(bpe);
-        let space = Replace::new(" ", "▁").map_err(|e| e.to_string())?;
-        if space_prefix {
-            let prepend = tokenizers::normalizers::prepend::Prepend::new("▁".into());
-            tk.with_normalizer(Some(NormalizerWrapper::Sequence(
-                tokenizers::normalizers::Sequence::new(vec![prepend.into(), space.into()]),
-            )))
-            .map_err(|e| e.to_string())?;
-        } else {
-            tk.with_normalizer(Some(space)).map_err(|e| e.to_string())?;
-        }
-        tk.with_decoder(Some(DecoderWrapper::Sequence(Sequence::new(vec![
-            DecoderWrapper::Replace(Replace::new("▁", " ").map_err(|e| e.to_string())?),
-            DecoderWrapper::ByteFallback(ByteFallback::new()),
-            DecoderWrapper::Fuse(Fuse::new()),
-        ]))));
-        // Control pieces are special (skipped when decoding); user-defined pieces (runs of
-        // newlines and spaces, markup) are matched whole in the raw text, as llama.cpp does.
-        add_control_tokens(&mut tk, &tokens, &types)?;
-        let user: Vec<AddedToken> = tokens
-            .iter()
-            .zip(&types)
-            .filter(|(_, &ty)| ty == USER_DEFINED)
-            .map(|(t, _)| AddedToken::from(t.clone(), false).normalized(false))
-            .collect();
-        tk.add_tokens(user).map_err(|e| e.to_string())?;
         let pieces = tokens
             .iter()
             .zip(&types)
@@ -252,8 +219,25 @@ impl GgufTokenizer {
                 None => t.replace('▁', " "),
             })
             .collect();
+        let engine = if via_tokenizers {
+            Engine::Hf(Box::new(spm_via_tokenizers(
+                &tokens,
+                &scores,
+                &types,
+                unk,
+                space_prefix,
+            )?))
+        } else {
+            Engine::Spm(Box::new(SpmModel::new(
+                &tokens,
+                &scores,
+                &types,
+                unk,
+                space_prefix,
+            )?))
+        };
         Ok(GgufTokenizer {
-            tokenizer: tk,
+            engine,
             bos,
             eos,
             pieces,
@@ -325,7 +309,7 @@ impl GgufTokenizer {
             })
             .collect();
         Ok(GgufTokenizer {
-            tokenizer: tk,
+            engine: Engine::Hf(Box::new(tk)),
             bos,
             eos,
             pieces,
@@ -364,7 +348,7 @@ impl GgufTokenizer {
             bos: bos.unwrap_or(0),
             eos: eos.unwrap_or(0),
             add_bos: bos.is_some(),
-            tokenizer: tk,
+            engine: Engine::Hf(Box::new(tk)),
             pieces,
             chat_template: None,
         })
@@ -372,31 +356,127 @@ impl GgufTokenizer {
 
     /// Token ids of `text` (special tokens in it are matched), BOS first when the model wants it.
     pub fn encode(&self, text: &str, bos: bool) -> Result<Vec<u32>, String> {
-        let enc = self
-            .tokenizer
-            .encode(text, false)
-            .map_err(|e| format!("tokenize: {e}"))?;
-        let mut ids = Vec::with_capacity(enc.len() + 1);
+        let mut ids = Vec::new();
         if bos && self.add_bos {
             ids.push(self.bos);
         }
-        ids.extend_from_slice(enc.get_ids());
+        match &self.engine {
+            Engine::Hf(tk) => {
+                let enc = tk
+                    .encode(text, false)
+                    .map_err(|e| format!("tokenize: {e}"))?;
+                ids.extend_from_slice(enc.get_ids());
+            }
+            Engine::Spm(m) => ids.extend(m.encode(text)),
+        }
         Ok(ids)
     }
 
+    /// The text of `ids`, control tokens left out.
     pub fn decode(&self, ids: &[u32]) -> Result<String, String> {
-        self.tokenizer
-            .decode(ids, true)
-            .map_err(|e| format!("detokenize: {e}"))
+        match &self.engine {
+            Engine::Hf(tk) => tk.decode(ids, true).map_err(|e| format!("detokenize: {e}")),
+            Engine::Spm(m) => Ok(m.decode(ids)),
+        }
     }
 
+    /// The id of the vocabulary entry spelled `piece`.
     pub fn token_id(&self, piece: &str) -> Option<u32> {
-        self.tokenizer.token_to_id(piece)
+        match &self.engine {
+            Engine::Hf(tk) => tk.token_to_id(piece),
+            Engine::Spm(m) => m.token_id(piece),
+        }
+    }
+
+    /// The vocabulary entry of `id` as spelled there (`▁` and all).
+    pub fn token_text(&self, id: u32) -> Option<String> {
+        match &self.engine {
+            Engine::Hf(tk) => tk.id_to_token(id),
+            Engine::Spm(m) => m.token_text(id).map(str::to_string),
+        }
+    }
+
+    /// The `tokenizers` tokenizer behind a byte-level or Hugging Face vocabulary (and the
+    /// reference SentencePiece build); `None` for the compact SentencePiece encoder.
+    pub fn hf(&self) -> Option<&Tokenizer> {
+        match &self.engine {
+            Engine::Hf(tk) => Some(tk),
+            Engine::Spm(_) => None,
+        }
     }
 
     pub fn vocab_size(&self) -> usize {
         self.pieces.len()
     }
+}
+
+/// The reference build of a SentencePiece vocabulary as a `tokenizers` BPE: every split of a
+/// normal piece into two pieces of the vocabulary is a merge, ranked by that piece's score.
+fn spm_via_tokenizers(
+    tokens: &[String],
+    scores: &[f32],
+    types: &[i32],
+    unk: u32,
+    space_prefix: bool,
+) -> Result<Tokenizer, String> {
+    let mut vocab = AHashMap::with_capacity(tokens.len());
+    for (i, t) in tokens.iter().enumerate() {
+        vocab.entry(t.clone()).or_insert(i as u32);
+    }
+    // Merges: every split of a normal piece into two pieces of the vocabulary.
+
+    let mut ranked: Vec<(f32, u32, String, String)> = Vec::new();
+    for (i, t) in tokens.iter().enumerate() {
+        if types[i] != NORMAL || t.chars().nth(1).is_none() {
+            continue;
+        }
+        for (k, _) in t.char_indices().skip(1) {
+            let (a, b) = t.split_at(k);
+            if vocab.contains_key(a) && vocab.contains_key(b) {
+                ranked.push((scores[i], i as u32, a.to_string(), b.to_string()));
+            }
+        }
+    }
+    ranked.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)));
+    let merges = ranked.into_iter().map(|(_, _, a, b)| (a, b)).collect();
+    let unk_token = tokens
+        .get(unk as usize)
+        .cloned()
+        .unwrap_or_else(|| "<unk>".into());
+    let bpe = BPE::builder()
+        .vocab_and_merges(vocab, merges)
+        .unk_token(unk_token)
+        .byte_fallback(true)
+        .fuse_unk(true)
+        .build()
+        .map_err(|e| format!("BPE model: {e}"))?;
+    let mut tk = Tokenizer::new(bpe);
+    let space = Replace::new(" ", "▁").map_err(|e| e.to_string())?;
+    if space_prefix {
+        let prepend = tokenizers::normalizers::prepend::Prepend::new("▁".into());
+        tk.with_normalizer(Some(NormalizerWrapper::Sequence(
+            tokenizers::normalizers::Sequence::new(vec![prepend.into(), space.into()]),
+        )))
+        .map_err(|e| e.to_string())?;
+    } else {
+        tk.with_normalizer(Some(space)).map_err(|e| e.to_string())?;
+    }
+    tk.with_decoder(Some(DecoderWrapper::Sequence(Sequence::new(vec![
+        DecoderWrapper::Replace(Replace::new("▁", " ").map_err(|e| e.to_string())?),
+        DecoderWrapper::ByteFallback(ByteFallback::new()),
+        DecoderWrapper::Fuse(Fuse::new()),
+    ]))));
+    // Control pieces are special (skipped when decoding); user-defined pieces (runs of
+    // newlines and spaces, markup) are matched whole in the raw text, as llama.cpp does.
+    add_control_tokens(&mut tk, tokens, types)?;
+    let user: Vec<AddedToken> = tokens
+        .iter()
+        .zip(types)
+        .filter(|(_, &ty)| ty == USER_DEFINED)
+        .map(|(t, _)| AddedToken::from(t.clone(), false).normalized(false))
+        .collect();
+    tk.add_tokens(user).map_err(|e| e.to_string())?;
+    Ok(tk)
 }
 
 /// Registers the GGUF's control tokens (`<bos>`, `<|eot_id|>`, ...) as special: matched whole in
@@ -422,13 +502,4 @@ fn chat_template(ct: &Content) -> Result<Option<String>, String> {
                 .map_err(|e| format!("`tokenizer.chat_template`: {e}"))
         })
         .transpose()
-}
-
-/// `<0xAB>` → 0xAB.
-fn byte_piece(t: &str) -> Option<u8> {
-    let h = t.strip_prefix("<0x")?.strip_suffix('>')?;
-    if h.len() != 2 {
-        return None;
-    }
-    u8::from_str_radix(h, 16).ok()
 }
