@@ -26,25 +26,7 @@ const CHATML: [&str; 3] = ["<|endoftext|>", "<|im_start|>", "<|im_end|>"];
 
 /// The 256 byte symbols, a few merges (digits among them), then ChatML's control tokens.
 fn vocab() -> (Vec<String>, Vec<String>, Vec<i32>) {
-    let mut bytes: Vec<char> = tokenizers::pre_tokenizers::byte_level::ByteLevel::alphabet()
-        .into_iter()
-        .collect();
-    bytes.sort();
-    let mut tokens: Vec<String> = bytes.iter().map(|c| c.to_string()).collect();
-    let merges = ["Ġ t", "h e", "Ġt he", "1 2", "12 3", "o n"];
-    for m in merges {
-        tokens.push(m.replace(' ', ""));
-    }
-    let mut types = vec![1; tokens.len()];
-    for s in CHATML {
-        tokens.push(s.to_string());
-        types.push(3);
-    }
-    (
-        tokens,
-        merges.iter().map(|m| m.to_string()).collect(),
-        types,
-    )
+    support::byte_level_vocab(&["Ġ t", "h e", "Ġt he", "1 2", "12 3", "o n"], &CHATML)
 }
 
 /// One architecture's tiny model.
@@ -295,49 +277,48 @@ fn read(path: &Path) -> (std::fs::File, gguf_file::Content) {
     (f, ct)
 }
 
+/// `spec`'s model with f32 and with Q8_0 matrices against the candle-transformers model that
+/// `load` builds from the same file.
+fn matches_candle(spec: Spec, load: fn(gguf_file::Content, &mut std::fs::File) -> Reference) {
+    for dtype in [GgmlDType::F32, GgmlDType::Q8_0] {
+        let dir = tmp(&format!("{}-{dtype:?}", spec.arch));
+        let path = write_gguf(&dir, spec, dtype, vec![], vec![]);
+        let (mut f, ct) = read(&path);
+        agrees(&path, spec.arch, load(ct, &mut f), 1e-4);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
+
+/// The logits a candle-transformers model returns, flattened.
+fn flat(t: candle_core::Result<Tensor>) -> Tensor {
+    t.unwrap().flatten_all().unwrap()
+}
+
 #[test]
 fn qwen2_matches_candle_quantized_qwen2() {
     use candle_transformers::models::quantized_qwen2::ModelWeights;
-    for (dtype, tol) in [(GgmlDType::F32, 1e-4), (GgmlDType::Q8_0, 1e-4)] {
-        let dir = tmp(&format!("qwen2-{dtype:?}"));
-        let path = write_gguf(&dir, QWEN2, dtype, vec![], vec![]);
-        let (mut f, ct) = read(&path);
-        let mut m = ModelWeights::from_gguf(ct, &mut f, &Device::Cpu).unwrap();
-        let reference: Reference =
-            Box::new(move |ids, pos| m.forward(&input(ids), pos).unwrap().flatten_all().unwrap());
-        agrees(&path, "qwen2", reference, tol);
-        std::fs::remove_dir_all(&dir).ok();
-    }
+    matches_candle(QWEN2, |ct, f| {
+        let mut m = ModelWeights::from_gguf(ct, f, &Device::Cpu).unwrap();
+        Box::new(move |ids, pos| flat(m.forward(&input(ids), pos)))
+    });
 }
 
 #[test]
 fn qwen3_matches_candle_quantized_qwen3() {
     use candle_transformers::models::quantized_qwen3::ModelWeights;
-    for (dtype, tol) in [(GgmlDType::F32, 1e-4), (GgmlDType::Q8_0, 1e-4)] {
-        let dir = tmp(&format!("qwen3-{dtype:?}"));
-        let path = write_gguf(&dir, QWEN3, dtype, vec![], vec![]);
-        let (mut f, ct) = read(&path);
-        let mut m = ModelWeights::from_gguf(ct, &mut f, &Device::Cpu).unwrap();
-        let reference: Reference =
-            Box::new(move |ids, pos| m.forward(&input(ids), pos).unwrap().flatten_all().unwrap());
-        agrees(&path, "qwen3", reference, tol);
-        std::fs::remove_dir_all(&dir).ok();
-    }
+    matches_candle(QWEN3, |ct, f| {
+        let mut m = ModelWeights::from_gguf(ct, f, &Device::Cpu).unwrap();
+        Box::new(move |ids, pos| flat(m.forward(&input(ids), pos)))
+    });
 }
 
 #[test]
 fn phi3_matches_candle_quantized_phi3() {
     use candle_transformers::models::quantized_phi3::ModelWeights;
-    for (dtype, tol) in [(GgmlDType::F32, 1e-4), (GgmlDType::Q8_0, 1e-4)] {
-        let dir = tmp(&format!("phi3-{dtype:?}"));
-        let path = write_gguf(&dir, PHI3, dtype, vec![], vec![]);
-        let (mut f, ct) = read(&path);
-        let mut m = ModelWeights::from_gguf(false, ct, &mut f, &Device::Cpu).unwrap();
-        let reference: Reference =
-            Box::new(move |ids, pos| m.forward(&input(ids), pos).unwrap().flatten_all().unwrap());
-        agrees(&path, "phi3", reference, tol);
-        std::fs::remove_dir_all(&dir).ok();
-    }
+    matches_candle(PHI3, |ct, f| {
+        let mut m = ModelWeights::from_gguf(false, ct, f, &Device::Cpu).unwrap();
+        Box::new(move |ids, pos| flat(m.forward(&input(ids), pos)))
+    });
 }
 
 /// Writes `weights` and `config` as a Hugging Face checkpoint in `dir` (with the GGUF's tokenizer
@@ -376,7 +357,7 @@ fn candle_phi3(dir: &Path, short: &[f32]) -> Reference {
     let w = candle_core::safetensors::load(dir.join("model.safetensors"), &Device::Cpu).unwrap();
     let vb = candle_nn::VarBuilder::from_tensors(w, candle_core::DType::F32, &Device::Cpu);
     let mut m = phi3::Model::new(&cfg, vb).unwrap();
-    Box::new(move |ids, pos| m.forward(&input(ids), pos).unwrap().flatten_all().unwrap())
+    Box::new(move |ids, pos| flat(m.forward(&input(ids), pos)))
 }
 
 /// Phi-3's LongRoPE factors, from GGUF (`rope_factors_short`) and from `config.json`

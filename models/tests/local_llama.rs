@@ -31,24 +31,9 @@ const SPECIALS: [&str; 5] = [
 
 /// The 256 byte symbols of byte-level BPE, then a few merges, then the Llama 3 control tokens.
 fn vocab() -> (Vec<String>, Vec<String>, Vec<i32>) {
-    let mut bytes: Vec<char> = tokenizers::pre_tokenizers::byte_level::ByteLevel::alphabet()
-        .into_iter()
-        .collect();
-    bytes.sort();
-    let mut tokens: Vec<String> = bytes.iter().map(|c| c.to_string()).collect();
-    let merges = ["Ġ t", "h e", "Ġt he", "Ġ a", "Ġ R", "e a", "o n"];
-    for m in merges {
-        tokens.push(m.replace(' ', ""));
-    }
-    let mut types = vec![1; tokens.len()];
-    for s in SPECIALS {
-        tokens.push(s.to_string());
-        types.push(3);
-    }
-    (
-        tokens,
-        merges.iter().map(|m| m.to_string()).collect(),
-        types,
+    support::byte_level_vocab(
+        &["Ġ t", "h e", "Ġt he", "Ġ a", "Ġ R", "e a", "o n"],
+        &SPECIALS,
     )
 }
 

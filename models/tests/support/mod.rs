@@ -70,3 +70,29 @@ pub fn assert_dcon_answer(text: &str) {
     );
     assert!(v["Flag"].is_boolean() && v["Reason"].is_string(), "{v}");
 }
+
+/// A byte-level BPE vocabulary: the 256 byte symbols, the pieces of `merges` (each `"a b"`), then
+/// `specials` as control tokens (type 3). Returns the tokens, the merges and the token types.
+pub fn byte_level_vocab(
+    merges: &[&str],
+    specials: &[&str],
+) -> (Vec<String>, Vec<String>, Vec<i32>) {
+    let mut bytes: Vec<char> = tokenizers::pre_tokenizers::byte_level::ByteLevel::alphabet()
+        .into_iter()
+        .collect();
+    bytes.sort();
+    let mut tokens: Vec<String> = bytes.iter().map(|c| c.to_string()).collect();
+    for m in merges {
+        tokens.push(m.replace(' ', ""));
+    }
+    let mut types = vec![1; tokens.len()];
+    for s in specials {
+        tokens.push(s.to_string());
+        types.push(3);
+    }
+    (
+        tokens,
+        merges.iter().map(|m| m.to_string()).collect(),
+        types,
+    )
+}
