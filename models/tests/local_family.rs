@@ -12,7 +12,6 @@ use candle_core::quantized::{gguf_file, GgmlDType, QTensor};
 use candle_core::{Device, Tensor};
 use instructnav_models::local::common::LoadOptions;
 use instructnav_models::local::model::LocalModel;
-use instructnav_models::local::{LocalBackend, LocalConfig};
 use instructnav_models::{ChatMessage, ChatRequest, GenerateOptions, Role, TextBackend};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -528,21 +527,7 @@ fn each_architecture_gives_a_constrained_answer_with_its_file_template() {
             )],
             vec![],
         );
-        let mut b = LocalBackend::load(
-            LocalConfig {
-                model: path,
-                template: "auto".into(),
-                context: 512,
-                requantize: true,
-                kernels: "auto".into(),
-                prefix_cache: true,
-                reason_tokens: 8,
-                adapter: None,
-                adapter_mode: "merge".into(),
-            },
-            Path::new("tiny.toml"),
-        )
-        .unwrap();
+        let mut b = support::tiny_backend(path, "auto", 512, true).unwrap();
         let req = ChatRequest {
             messages: vec![
                 ChatMessage::text(Role::System, "You guide a robot."),

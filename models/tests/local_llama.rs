@@ -12,7 +12,6 @@ use candle_core::{Device, Tensor};
 use instructnav_models::local::common::LoadOptions;
 use instructnav_models::local::model::LocalModel;
 use instructnav_models::local::tokenizer::GgufTokenizer;
-use instructnav_models::local::{LocalBackend, LocalConfig};
 use instructnav_models::{ChatMessage, ChatRequest, GenerateOptions, Role, TextBackend};
 use std::path::{Path, PathBuf};
 
@@ -371,21 +370,7 @@ fn byte_level_gguf_tokenizer_round_trips() {
 fn backend_gives_a_constrained_answer_with_the_llama3_template() {
     let dir = tmp("llama-backend");
     let path = write_tiny_llama(&dir);
-    let mut b = LocalBackend::load(
-        LocalConfig {
-            model: path,
-            template: "llama3".into(),
-            context: 512,
-            requantize: true,
-            kernels: "auto".into(),
-            prefix_cache: true,
-            reason_tokens: 8,
-            adapter: None,
-            adapter_mode: "merge".into(),
-        },
-        Path::new("tiny.toml"),
-    )
-    .unwrap();
+    let mut b = support::tiny_backend(path, "llama3", 512, true).unwrap();
     let schema = support::dcon_schema();
     let req = ChatRequest {
         messages: vec![
@@ -424,21 +409,8 @@ fn backend_gives_a_constrained_answer_with_the_llama3_template() {
         .push(ChatMessage::text(Role::User, "Observed: fridge."));
     let d = b.generate(&next).unwrap();
     assert!(b.last.cached_tokens > first, "{:?}", b.last);
-    let mut fresh = LocalBackend::load(
-        LocalConfig {
-            model: dir.join("tiny-llama.gguf"),
-            template: "llama3".into(),
-            context: 512,
-            requantize: true,
-            kernels: "auto".into(),
-            prefix_cache: false,
-            reason_tokens: 8,
-            adapter: None,
-            adapter_mode: "merge".into(),
-        },
-        Path::new("tiny.toml"),
-    )
-    .unwrap();
+    let mut fresh =
+        support::tiny_backend(dir.join("tiny-llama.gguf"), "llama3", 512, false).unwrap();
     assert_eq!(fresh.generate(&next).unwrap().text, d.text);
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -643,22 +615,7 @@ fn the_gguf_chat_template_is_used_and_errors_name_the_file() {
     let dir = tmp("llama-template");
     // Llama 3's own template, as its tokenizer_config.json ships it.
     let llama3 = "{% set loop_messages = messages %}{% for message in loop_messages %}{% set content = '<|start_header_id|>' + message['role'] + '<|end_header_id|>\n\n'+ message['content'] | trim + '<|eot_id|>' %}{% if loop.index0 == 0 %}{% set content = bos_token + content %}{% endif %}{{ content }}{% endfor %}{% if add_generation_prompt %}{{ '<|start_header_id|>assistant<|end_header_id|>\n\n' }}{% endif %}";
-    let load = |path: PathBuf, template: &str| {
-        LocalBackend::load(
-            LocalConfig {
-                model: path,
-                template: template.into(),
-                context: 256,
-                requantize: true,
-                kernels: "auto".into(),
-                prefix_cache: true,
-                reason_tokens: 8,
-                adapter: None,
-                adapter_mode: "merge".into(),
-            },
-            Path::new("tiny.toml"),
-        )
-    };
+    let load = |path: PathBuf, template: &str| support::tiny_backend(path, template, 256, true);
     let req = ChatRequest {
         messages: vec![
             ChatMessage::text(Role::System, "You guide a robot."),

@@ -96,3 +96,27 @@ pub fn byte_level_vocab(
         types,
     )
 }
+
+/// A tiny model's backend: `model` under `template`, `context` positions, 8 `Reason` tokens,
+/// the prefix cache as asked, everything else the defaults.
+pub fn tiny_backend(
+    model: PathBuf,
+    template: &str,
+    context: usize,
+    prefix_cache: bool,
+) -> Result<instructnav_models::local::LocalBackend, instructnav_models::BackendError> {
+    instructnav_models::local::LocalBackend::load(
+        instructnav_models::local::LocalConfig {
+            model,
+            template: template.into(),
+            context,
+            requantize: true,
+            kernels: "auto".into(),
+            prefix_cache,
+            reason_tokens: 8,
+            adapter: None,
+            adapter_mode: "merge".into(),
+        },
+        std::path::Path::new("tiny.toml"),
+    )
+}
