@@ -59,13 +59,10 @@ impl Linear {
         name: &str,
         level: Option<Level>,
     ) -> Result<Self, ModelError> {
-        let info = ct.tensor_infos.get(name);
-        let (Some(level), Some(info)) = (level, info) else {
+        let streamed = level.filter(|_| Self::streams(ct, name, level));
+        let (Some(level), Some(info)) = (streamed, ct.tensor_infos.get(name)) else {
             return Ok(Linear::new(read_qtensor(ct, f, path, name)?, level)?);
         };
-        if !Self::streams(ct, name, Some(level)) {
-            return Ok(Linear::new(read_qtensor(ct, f, path, name)?, Some(level))?);
-        }
         let (n, k) = info.shape.dims2()?;
         let err = |m: String| ModelError::File {
             file: path.display().to_string(),
