@@ -157,6 +157,12 @@ mod with_candle {
         })
     }
 
+    /// Builds the tokenizers once, before the first input (Gemma's vocabulary twice, ~15 s under
+    /// AddressSanitizer, would otherwise count against that input's timeout).
+    pub fn tokenizer_init() {
+        tokenizers();
+    }
+
     /// Arbitrary text through each tokenizer (encoded, the ids decoded again), and the input's
     /// bytes as token ids (in range and out of it) decoded; a SentencePiece tokenizer gives what
     /// its `tokenizers` reference gives.
