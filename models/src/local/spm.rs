@@ -236,9 +236,11 @@ impl SpmModel {
         );
         // (rank, left part's length in bytes, position, merged id): the least first.
         let mut heap = BinaryHeap::new();
-        let candidate = |a: u32, b: u32| -> Option<(u32, usize, u32)> {
+        // One buffer for every pair's text: no allocation per candidate.
+        let mut joined = String::new();
+        let mut candidate = |a: u32, b: u32| -> Option<(u32, usize, u32)> {
             let (pa, pb) = (self.piece(a), self.piece(b));
-            let mut joined = String::with_capacity(pa.len() + pb.len());
+            joined.clear();
             joined.push_str(pa);
             joined.push_str(pb);
             let id = self.token_id(&joined)?;
