@@ -239,6 +239,7 @@ fn backend(prefix_cache: bool) -> LocalBackend {
             requantize: true,
             kernels: "auto".into(),
             prefix_cache,
+            speculate: true,
             reason_tokens: 16,
             adapter: None,
             adapter_mode: "merge".into(),
@@ -277,9 +278,10 @@ fn constrained_answers_parse_and_use_allowed_values() {
 }
 
 /// Forced tokens (literals, the rest of an option) run in one forward pass with the token chosen
-/// before them; the answers are the ones a decoder running one token at a time gives.
+/// before them, and drafts looked up in earlier answers and the prompt run ahead (speculative
+/// decoding); the answers are the ones a decoder running one token at a time gives.
 #[test]
-fn batched_forced_runs_keep_every_answer() {
+fn batched_forced_runs_and_drafts_keep_every_answer() {
     let schema = serde_json::json!({
         "type": "object",
         "properties": {
@@ -308,16 +310,32 @@ fn batched_forced_runs_keep_every_answer() {
         ("find the tv.", "tv_monitor, potted plant"),
         ("exit the room and find a plant.", "doorway, potted plant"),
     ];
+    let mut drafting = backend(false);
     let mut batched = backend(false);
+    batched.set_speculate(false);
     let mut single = backend(false);
     single.set_batch_forced(false);
-    for (instruction, obs) in cases {
+    let (mut accepted, mut passes, mut plain_passes) = (0, 0, 0);
+    // Twice round: the second time every answer has an earlier one like it to draft from.
+    for (instruction, obs) in cases.iter().chain(&cases) {
+        let d = drafting.generate(&ask(instruction, obs)).unwrap();
         let a = batched.generate(&ask(instruction, obs)).unwrap();
         let b = single.generate(&ask(instruction, obs)).unwrap();
         assert_eq!(a.text, b.text, "{instruction} / {obs}");
+        assert_eq!(d.text, b.text, "{instruction} / {obs}, drafted");
         assert_eq!(batched.last.gen_tokens, single.last.gen_tokens);
+        assert_eq!(drafting.last.gen_tokens, single.last.gen_tokens);
+        assert_eq!(batched.last.drafted_tokens, 0);
         serde_json::from_str::<serde_json::Value>(&a.text).unwrap();
+        accepted += drafting.last.accepted_tokens;
+        passes += drafting.last.passes;
+        plain_passes += batched.last.passes;
     }
+    // The drafts were used, and saved passes.
+    assert!(
+        accepted > 0 && passes < plain_passes,
+        "{accepted} tokens accepted, {passes} passes against {plain_passes}"
+    );
 }
 
 #[test]

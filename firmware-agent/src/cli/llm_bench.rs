@@ -103,6 +103,12 @@ pub fn llm_bench(
         "next_decision_prompt_tokens": next.prompt_tokens,
         "next_decision_answer_s": next.gen_s,
         "next_decision_s": next.prompt_s + next.gen_s,
+        "constrained_passes": cons.passes,
+        "constrained_drafted_tokens": cons.drafted_tokens,
+        "constrained_accepted_tokens": cons.accepted_tokens,
+        "next_decision_passes": next.passes,
+        "next_decision_drafted_tokens": next.drafted_tokens,
+        "next_decision_accepted_tokens": next.accepted_tokens,
         "cold_prompt_s": cold.prompt_s,
         "peak_rss_mib": peak_rss_mib(),
     });

@@ -17,6 +17,7 @@
 //!   ([`super::grammar`]) and always yields a parsable answer with allowed values.
 
 use super::common::{Kernels, KvCache, LoadOptions};
+use super::draft::Drafter;
 use super::gemma3::argmax;
 use super::grammar::{free_string_token, segments, Segment, Trie};
 use super::model::LocalModel;
@@ -25,7 +26,7 @@ use super::tokenizer::GgufTokenizer;
 use super::LocalConfig;
 use crate::chat::{ChatRequest, Completion, TextBackend};
 use crate::BackendError;
-use candle_core::{Device, Tensor};
+use candle_core::{Device, IndexOp, Tensor};
 use candle_transformers::generation::LogitsProcessor;
 use std::path::Path;
 use std::time::Instant;
@@ -43,6 +44,89 @@ pub struct GenStats {
     pub forced_tokens: usize,
     /// Time spent applying the grammar (masks, allowed-token selection), not in the model.
     pub grammar_s: f64,
+    /// Draft tokens run ahead of the answer (speculative decoding), and those the answer kept.
+    pub drafted_tokens: usize,
+    pub accepted_tokens: usize,
+    /// Forward passes the answer took (after the prompt's).
+    pub passes: usize,
+}
+
+/// Recent answers a draft is looked up in.
+const DRAFT_ANSWERS: usize = 8;
+
+/// A draft's longest run ahead of the answer, in tokens.
+const MAX_DRAFT: usize = 40;
+
+/// The draft that ran through the model ahead of the answer: its tokens, and the hidden states
+/// `(tokens.len() + 1, hidden)` of the pass from the state before its first token (row `i`
+/// predicts `tokens[i]`); the cache holds the draft's positions after the answer's. `logits`:
+/// full logits of rows `from..from + n`, when a free string needed them.
+#[derive(Default)]
+struct Ahead {
+    tokens: Vec<u32>,
+    hidden: Option<Tensor>,
+    logits: Option<(usize, Tensor)>,
+}
+
+impl Ahead {
+    /// The hidden state `(1, hidden)` after draft token `i`.
+    fn hidden(&self, i: usize) -> candle_core::Result<Tensor> {
+        match &self.hidden {
+            Some(h) => h.i(i + 1..i + 2),
+            None => candle_core::bail!("no draft ran"),
+        }
+    }
+
+    /// The answer has taken the first `m` tokens: rows shift by `m` (row 0 is then the state
+    /// after them).
+    fn consume(&mut self, m: usize) -> candle_core::Result<()> {
+        self.tokens.drain(..m);
+        if let Some(h) = self.hidden.take() {
+            self.hidden = Some(h.i(m..)?);
+        }
+        self.logits = match self.logits.take() {
+            Some((from, l)) if from >= m => Some((from - m, l)),
+            Some((from, l)) if from + l.dim(0)? > m => Some((0, l.i(m - from..)?)),
+            _ => None,
+        };
+        Ok(())
+    }
+}
+
+/// A constrained answer being decoded: the tokens committed (`out`; its tail `pending` has not
+/// run yet), the cache, the hidden state after the last token that ran (`h`; `h_row`: its row
+/// in `ahead` when a draft gave it), the draft run ahead, and counters.
+struct Run {
+    out: Vec<u32>,
+    pending: Vec<u32>,
+    cache: KvCache,
+    h: Tensor,
+    h_row: Option<usize>,
+    ahead: Ahead,
+    drafted: usize,
+    accepted: usize,
+    passes: usize,
+}
+
+impl Run {
+    fn new(cache: KvCache, h: Tensor) -> Self {
+        Self {
+            out: Vec::new(),
+            pending: Vec::new(),
+            cache,
+            h,
+            h_row: None,
+            ahead: Ahead::default(),
+            drafted: 0,
+            accepted: 0,
+            passes: 0,
+        }
+    }
+
+    fn commit(&mut self, tokens: &[u32]) {
+        self.out.extend_from_slice(tokens);
+        self.pending.extend_from_slice(tokens);
+    }
 }
 
 pub struct LocalBackend {
@@ -52,8 +136,9 @@ pub struct LocalBackend {
     cfg: LocalConfig,
     template: ChatTemplate,
     end_of_turn: Option<u32>,
-    /// Vocabulary mask for free JSON string text: 0 allowed, -inf not.
+    /// Vocabulary mask for free JSON string text: 0 allowed, -inf not; and the same as flags.
     free_mask: Tensor,
+    free_ok: Vec<bool>,
     prefix: Option<(Vec<u32>, KvCache)>,
     /// The adapter's DCoN prompt template, when one is merged and ships one.
     prompt_template: Option<String>,
@@ -62,6 +147,9 @@ pub struct LocalBackend {
     /// Forced tokens of a constrained answer run in one forward pass (see
     /// [`LocalBackend::set_batch_forced`]).
     batch_forced: bool,
+    /// Drafts run ahead of a constrained answer (`[local] speculate`).
+    speculate: bool,
+    drafter: Drafter,
     pub load_s: f64,
     pub last: GenStats,
 }
@@ -119,8 +207,10 @@ impl LocalBackend {
                 *m = 0.0;
             }
         }
+        let free_ok: Vec<bool> = mask.iter().map(|&m| m == 0.0).collect();
         let free_mask =
             Tensor::from_vec(mask, model.vocab(), &Device::Cpu).map_err(|e| err(e.to_string()))?;
+        let speculate = cfg.speculate;
         Ok(LocalBackend {
             file: name,
             end_of_turn: tok
@@ -128,9 +218,9 @@ impl LocalBackend {
                 .or_else(|| tok.token_id("<|eot_id|>")),
             model,
             tok,
-            cfg,
             template,
             free_mask,
+            free_ok,
             prefix: None,
             prompt_template: adapter.and_then(|a| a.prompt_template),
             // The model resolved the same value without an error.
@@ -140,7 +230,10 @@ impl LocalBackend {
                 .flatten()
                 .map_or("candle", |l| l.name()),
             load_s: t0.elapsed().as_secs_f64(),
+            cfg,
             batch_forced: true,
+            speculate,
+            drafter: Drafter::new(DRAFT_ANSWERS),
             last: GenStats::default(),
         })
     }
@@ -149,6 +242,11 @@ impl LocalBackend {
     /// decoder would (the reference the batched runs are compared with; slower).
     pub fn set_batch_forced(&mut self, on: bool) {
         self.batch_forced = on;
+    }
+
+    /// Off: no drafts run ahead of a constrained answer (`[local] speculate = false`).
+    pub fn set_speculate(&mut self, on: bool) {
+        self.speculate = on;
     }
 
     pub fn threads(&self) -> usize {
@@ -243,48 +341,26 @@ impl LocalBackend {
     /// pass, only when the next choice needs the hidden state; the closing literal never runs.
     /// Logits are computed only where a token is chosen: every row for a free string, only the
     /// allowed rows for a choice ([`LocalModel::logits_of`], bit-identical to the full product).
+    ///
+    /// Speculative decoding ([`super::draft`]): each pass also runs a draft of what may follow,
+    /// looked up in the recent answers; while the tokens the decoder commits agree
+    /// with the draft, their hidden states (and the free-string logits, in one product for the
+    /// drafted run) are already there, so an answer like an earlier one takes one or two passes
+    /// instead of one per choice. The choices are made exactly as without a draft.
     /// Returns the answer, the cache and the answer's tokens that ran through it.
     fn constrained(
         &mut self,
         segs: &[Segment],
-        mut cache: KvCache,
-        mut h: Tensor,
+        cache: KvCache,
+        h: Tensor,
         deadline: Instant,
     ) -> Result<(String, KvCache, Vec<u32>), BackendError> {
         let t0 = Instant::now();
-        let mut out: Vec<u32> = Vec::new();
-        let mut pending: Vec<u32> = Vec::new();
+        let mut run = Run::new(cache, h);
         let mut forced = 0;
         let mut grammar_s = 0.0;
         let budget = self.model.context();
-        let batch = self.batch_forced;
-        // Runs what is pending; the hidden state after it.
-        let flush = |me: &mut Self,
-                     pending: &mut Vec<u32>,
-                     cache: &mut KvCache,
-                     h: &mut Tensor|
-         -> Result<(), BackendError> {
-            if pending.is_empty() {
-                return Ok(());
-            }
-            *h = if batch {
-                me.model
-                    .forward_hidden(pending, cache)
-                    .map_err(|e| me.err(e))?
-            } else {
-                // One token at a time: the reference the batched runs are tested against.
-                let mut last = None;
-                for &t in pending.iter() {
-                    last = Some(me.step(t, cache)?);
-                }
-                last.expect("pending is not empty")
-            };
-            pending.clear();
-            Ok(())
-        };
-        let room = |cache: &KvCache, pending: &[u32], more: usize| {
-            cache.len() + pending.len() + more < budget
-        };
+        let room = |run: &Run, more: usize| run.cache.len() + run.pending.len() + more < budget;
         // Each literal's tokens, encoded once: its own forced run, and its first token closes the
         // free string or option before it.
         let lits: Vec<Vec<u32>> = segs
@@ -299,18 +375,17 @@ impl LocalBackend {
             match seg {
                 Segment::Literal(_) => {
                     let toks = &lits[i];
-                    if !room(&cache, &pending, toks.len() + 1) {
+                    if !room(&run, toks.len() + 1) {
                         return Err(self.err("the answer ran past the configured context"));
                     }
                     forced += toks.len();
-                    out.extend_from_slice(toks);
-                    pending.extend_from_slice(toks);
+                    run.commit(toks);
                 }
                 Segment::FreeString { max_tokens } => {
                     let mut n = 0;
                     while n < *max_tokens && Instant::now() <= deadline {
-                        flush(self, &mut pending, &mut cache, &mut h)?;
-                        let logits = self.logits(&h)?;
+                        self.flush(&mut run)?;
+                        let logits = self.free_logits(&mut run)?;
                         let tg = Instant::now();
                         let masked = (&logits + &self.free_mask).map_err(|e| self.err(e))?;
                         let best_free = argmax(&masked).map_err(|e| self.err(e))?;
@@ -327,11 +402,10 @@ impl LocalBackend {
                             }
                         }
                         grammar_s += tg.elapsed().as_secs_f64();
-                        if !room(&cache, &pending, 2) {
+                        if !room(&run, 2) {
                             return Err(self.err("the answer ran past the configured context"));
                         }
-                        out.push(best_free);
-                        pending.push(best_free);
+                        run.commit(&[best_free]);
                         n += 1;
                     }
                 }
@@ -352,10 +426,10 @@ impl LocalBackend {
                             forced += 1;
                             only
                         } else {
-                            flush(self, &mut pending, &mut cache, &mut h)?;
+                            self.flush(&mut run)?;
                             let v = self
                                 .model
-                                .logits_of(&h, &allowed)
+                                .logits_of(&run.h, &allowed)
                                 .map_err(|e| self.err(e))?;
                             (0..allowed.len())
                                 .max_by(|&a, &b| v[a].total_cmp(&v[b]))
@@ -366,25 +440,140 @@ impl LocalBackend {
                         if Some(pick) == end {
                             break;
                         }
-                        if !room(&cache, &pending, 2) {
+                        if !room(&run, 2) {
                             return Err(self.err("the answer ran past the configured context"));
                         }
-                        out.push(pick);
-                        pending.push(pick);
+                        run.commit(&[pick]);
                         node = node.child(pick).expect("picked among the children");
                     }
                 }
             }
         }
-        let gen_tokens = out.len();
-        self.last.gen_tokens = gen_tokens;
+        // A draft that ran past the end leaves the cache.
+        let Run {
+            mut out,
+            pending,
+            mut cache,
+            ahead,
+            drafted,
+            accepted,
+            passes,
+            ..
+        } = run;
+        cache.truncate(cache.len() - ahead.tokens.len());
+        self.last.gen_tokens = out.len();
         self.last.forced_tokens = forced;
         self.last.grammar_s = grammar_s;
+        self.last.drafted_tokens = drafted;
+        self.last.accepted_tokens = accepted;
+        self.last.passes = passes;
         self.last.gen_s = t0.elapsed().as_secs_f64();
         let text = self.tok.decode(&out).map_err(|e| self.err(e))?;
+        self.drafter.remember(out.clone());
         // What is still pending (the closing literal) never ran.
         out.truncate(out.len() - pending.len());
         Ok((text, cache, out))
+    }
+
+    /// Makes `run.h` the hidden state after everything committed (`run.out`, whose tail is
+    /// `run.pending`): from the draft that already ran, as far as it agrees, else by running the
+    /// rest of `pending`, with a new draft behind it when speculating.
+    fn flush(&mut self, run: &mut Run) -> Result<(), BackendError> {
+        if run.pending.is_empty() {
+            return Ok(());
+        }
+        let m = run
+            .pending
+            .iter()
+            .zip(&run.ahead.tokens)
+            .take_while(|(a, b)| a == b)
+            .count();
+        run.accepted += m;
+        if m == run.pending.len() {
+            run.h = run.ahead.hidden(m - 1).map_err(|e| self.err(e))?;
+            run.ahead.consume(m).map_err(|e| self.err(e))?;
+            run.h_row = Some(0);
+            run.pending.clear();
+            return Ok(());
+        }
+        // The draft went wrong after `m` tokens: its positions from there leave the cache.
+        let len = run.cache.len();
+        run.cache.truncate(len - (run.ahead.tokens.len() - m));
+        run.ahead = Ahead::default();
+        let rest = run.pending.split_off(m);
+        run.pending.clear();
+        let batch = self.batch_forced;
+        let draft = if self.speculate && batch {
+            // Not near the end of the context, where positions run ahead would crowd out the
+            // answer's own.
+            let max = self
+                .model
+                .context()
+                .saturating_sub(run.cache.len() + rest.len() + 3 * MAX_DRAFT);
+            self.drafter.draft(&run.out, max.min(MAX_DRAFT))
+        } else {
+            Vec::new()
+        };
+        run.drafted += draft.len();
+        run.passes += 1;
+        run.h_row = None;
+        if !batch {
+            // One token at a time: the reference the batched runs are tested against.
+            for &t in &rest {
+                run.h = self.step(t, &mut run.cache)?;
+            }
+            return Ok(());
+        }
+        let tokens: Vec<u32> = rest.iter().chain(&draft).copied().collect();
+        let hs = self
+            .model
+            .forward_last(&tokens, &mut run.cache, draft.len() + 1)
+            .map_err(|e| self.err(e))?;
+        run.h = hs.i(0..1).map_err(|e| self.err(e))?;
+        if !draft.is_empty() {
+            run.h_row = Some(0);
+            run.ahead = Ahead {
+                tokens: draft,
+                // Row 0 is `h`: the state before the first draft token.
+                hidden: Some(hs),
+                logits: None,
+            };
+        }
+        Ok(())
+    }
+
+    /// Every logit of `run.h`. A state a draft ran to takes its row of one product computed for
+    /// it and the drafted free-text states after it (up to the first drafted token that is not
+    /// free text, whose row decides whether the string closes there).
+    fn free_logits(&self, run: &mut Run) -> Result<Tensor, BackendError> {
+        let Some(row) = run.h_row else {
+            return self.logits(&run.h);
+        };
+        let a = &mut run.ahead;
+        if a.logits
+            .as_ref()
+            .is_none_or(|(from, l)| row < *from || row >= from + l.dim(0).unwrap_or(0))
+        {
+            let free = a.tokens[row..]
+                .iter()
+                .take_while(|&&t| self.free_token(t))
+                .count();
+            let rows = (free + 1).min(a.tokens.len() + 1 - row);
+            let h = a
+                .hidden
+                .as_ref()
+                .ok_or_else(|| self.err("no draft ran"))?
+                .narrow(0, row, rows)
+                .map_err(|e| self.err(e))?;
+            a.logits = Some((row, self.model.logits_rows(&h).map_err(|e| self.err(e))?));
+        }
+        let (from, l) = a.logits.as_ref().expect("computed above");
+        l.get(row - from).map_err(|e| self.err(e))
+    }
+
+    /// Whether `t` may appear inside a free JSON string.
+    fn free_token(&self, t: u32) -> bool {
+        self.free_ok.get(t as usize).copied().unwrap_or(false)
     }
 
     /// Returns the text, the cache and the generated tokens that ran through it.
@@ -651,6 +840,32 @@ fn fallback_for(arch: &str) -> &'static str {
 mod tests {
     use super::*;
     use crate::{ChatMessage, GenerateOptions, Role};
+
+    #[test]
+    fn a_draft_the_answer_takes_shifts_its_rows() {
+        let rows = |v: &[f32]| Tensor::from_vec(v.to_vec(), (v.len(), 1), &Device::Cpu).unwrap();
+        let mut a = Ahead {
+            tokens: vec![10, 11, 12],
+            hidden: Some(rows(&[0.0, 1.0, 2.0, 3.0])),
+            logits: Some((1, rows(&[1.5, 2.5]))),
+        };
+        // The state after token 11 is row 2.
+        assert_eq!(a.hidden(1).unwrap().to_vec2::<f32>().unwrap(), [[2.0]]);
+        a.consume(2).unwrap();
+        assert_eq!(a.tokens, [12]);
+        assert_eq!(
+            a.hidden.as_ref().unwrap().to_vec2::<f32>().unwrap(),
+            [[2.0], [3.0]]
+        );
+        let (from, l) = a.logits.as_ref().unwrap();
+        assert_eq!((*from, l.to_vec2::<f32>().unwrap()), (0, vec![vec![2.5]]));
+        a.consume(1).unwrap();
+        assert!(a.tokens.is_empty() && a.logits.is_none());
+        assert_eq!(
+            a.hidden.as_ref().unwrap().to_vec2::<f32>().unwrap(),
+            [[3.0]]
+        );
+    }
 
     #[test]
     fn a_bad_kernels_value_names_the_key() {

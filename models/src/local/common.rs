@@ -214,6 +214,16 @@ pub fn causal_mask(
     Tensor::from_vec(m, (1, 1, l, t), dev)
 }
 
+/// A forward pass of `l` tokens can return the hidden states of its last `n`, `1 ≤ n ≤ l`.
+pub(crate) fn last_n_check(n: usize, l: usize) -> Result<(), ModelError> {
+    if n == 0 || n > l {
+        return Err(ModelError::Candle(candle_core::Error::Msg(format!(
+            "the last {n} hidden states of a {l}-token pass were asked for"
+        ))));
+    }
+    Ok(())
+}
+
 /// A `u32` metadata value as `usize`, with an error naming the key and the file.
 pub fn gguf_usize(ct: &gguf_file::Content, key: &str, path: &Path) -> Result<usize, ModelError> {
     let err = |m: String| ModelError::File {
@@ -303,9 +313,18 @@ pub(crate) fn attend(
 /// A decoder's forward pass to the final hidden state, and the output projection that turns it
 /// into logits (a constrained decoder asks for only the rows it may choose among).
 pub trait Decoder {
-    /// Runs `tokens` after what `cache` holds; the final (normalized) hidden state `(1, hidden)`
-    /// of the last one.
-    fn forward_hidden(&self, tokens: &[u32], cache: &mut KvCache) -> Result<Tensor, ModelError>;
+    /// Runs `tokens` after what `cache` holds; the final (normalized) hidden states `(n, hidden)`
+    /// of the last `n` of them (`1 ≤ n ≤ tokens.len()`), in order.
+    fn forward_last(
+        &self,
+        tokens: &[u32],
+        cache: &mut KvCache,
+        n: usize,
+    ) -> Result<Tensor, ModelError>;
+    /// The final hidden state `(1, hidden)` of the last of `tokens`.
+    fn forward_hidden(&self, tokens: &[u32], cache: &mut KvCache) -> Result<Tensor, ModelError> {
+        self.forward_last(tokens, cache, 1)
+    }
     /// The output projection (tied to the embedding or not).
     fn head(&self) -> &super::linear::EmbedOutput;
     /// The logits `(vocab,)` of the last of `tokens`.

@@ -31,6 +31,11 @@ pub struct LocalConfig {
     pub kernels: String,
     #[serde(default = "yes")]
     pub prefix_cache: bool,
+    /// Speculative constrained decoding: tokens looked up in the model's recent answers and the
+    /// prompt run ahead in the same forward pass, kept as far as the greedy choice agrees (the
+    /// same answer in fewer passes).
+    #[serde(default = "yes")]
+    pub speculate: bool,
     /// Token budget of a constrained free-text field (the DCoN `Reason`).
     #[serde(default = "default_reason_tokens")]
     pub reason_tokens: usize,

@@ -14,7 +14,7 @@
 //! candle's scalar Q5_0 kernel; with `requantize` they are converted to Q8_0 at load, and Q8_0
 //! weights run on our int8 kernels ([`super::linear`]) at the level `kernels` names.
 
-use super::common::{attend, causal_mask, gguf_arch, rope_tables, Decoder};
+use super::common::{attend, causal_mask, gguf_arch, last_n_check, rope_tables, Decoder};
 pub use super::common::{KvCache, LoadOptions, ModelError};
 use super::linear::{EmbedOutput, Linear};
 use super::lora::{base_of, Adapter};
@@ -271,15 +271,17 @@ impl Gemma3 {
         KvCache::new(self.layers.len())
     }
 
-    /// [`Decoder::forward_hidden`].
-    pub fn forward_hidden(
+    /// [`Decoder::forward_last`].
+    pub fn forward_last(
         &self,
         tokens: &[u32],
         cache: &mut KvCache,
+        n: usize,
     ) -> Result<Tensor, ModelError> {
         let l = tokens.len();
         let past = cache.len();
         cache.check(l, self.context, self.layers.len())?;
+        last_n_check(n, l)?;
         let mut x = self.embed.embed(tokens, &self.device)?.unsqueeze(0)?;
         x = (x * (self.hidden as f64).sqrt())?;
         // A single new position needs a mask only on sliding layers, once the window hides
@@ -328,7 +330,7 @@ impl Gemma3 {
             x = (f + h)?;
         }
         cache.advance(l);
-        let last = x.i((.., l - 1, ..))?;
+        let last = x.i((0, l - n.., ..))?;
         Ok(self.norm.forward(&last)?)
     }
 
@@ -343,8 +345,13 @@ pub fn argmax(logits: &Tensor) -> candle_core::Result<u32> {
 }
 
 impl Decoder for Gemma3 {
-    fn forward_hidden(&self, tokens: &[u32], cache: &mut KvCache) -> Result<Tensor, ModelError> {
-        Gemma3::forward_hidden(self, tokens, cache)
+    fn forward_last(
+        &self,
+        tokens: &[u32],
+        cache: &mut KvCache,
+        n: usize,
+    ) -> Result<Tensor, ModelError> {
+        Gemma3::forward_last(self, tokens, cache, n)
     }
     fn head(&self) -> &EmbedOutput {
         &self.embed

@@ -250,6 +250,11 @@ impl EmbedOutput {
         self.output.forward(h)?.squeeze(0)?.to_dtype(DType::F32)
     }
 
+    /// Every logit of each row of `h` `(n, hidden)`: `(n, vocab)`.
+    pub fn logits_rows(&self, h: &Tensor) -> candle_core::Result<Tensor> {
+        self.output.forward(h)?.to_dtype(DType::F32)
+    }
+
     /// The logits of `ids` only, each exactly as [`EmbedOutput::logits`] gives it: the packed
     /// output reads just the tiles that hold them; other kernels compute every row and gather.
     pub fn logits_of(&self, h: &Tensor, ids: &[u32]) -> candle_core::Result<Vec<f32>> {

@@ -20,7 +20,8 @@
 //! its own matrix or the tied embedding.
 
 use super::common::{
-    attend, causal_mask, gguf_usize, rope_tables, Decoder, KvCache, LoadOptions, ModelError,
+    attend, causal_mask, gguf_usize, last_n_check, rope_tables, Decoder, KvCache, LoadOptions,
+    ModelError,
 };
 use super::linear::{read_qtensor, EmbedOutput, Linear};
 use super::q8::Level;
@@ -675,15 +676,17 @@ impl Llama {
         Tensor::cat(&[&turned, &t.narrow(3, rope_dim, head_dim - rope_dim)?], 3)?.contiguous()
     }
 
-    /// [`Decoder::forward_hidden`].
-    pub fn forward_hidden(
+    /// [`Decoder::forward_last`].
+    pub fn forward_last(
         &self,
         tokens: &[u32],
         cache: &mut KvCache,
+        n: usize,
     ) -> Result<Tensor, ModelError> {
         let l = tokens.len();
         let past = cache.len();
         cache.check(l, self.context, self.layers.len())?;
+        last_n_check(n, l)?;
         let Shape {
             n_head,
             n_kv,
@@ -745,7 +748,7 @@ impl Llama {
             x = (layer.down.forward(&(candle_nn::ops::silu(&g)? * u)?)? + h)?;
         }
         cache.advance(l);
-        let last = x.i((.., l - 1, ..))?;
+        let last = x.i((0, l - n.., ..))?;
         Ok(self.norm.forward(&last)?)
     }
 }
@@ -773,8 +776,13 @@ fn safetensors_files(path: &Path) -> Result<(PathBuf, Vec<PathBuf>), ModelError>
 }
 
 impl Decoder for Llama {
-    fn forward_hidden(&self, tokens: &[u32], cache: &mut KvCache) -> Result<Tensor, ModelError> {
-        Llama::forward_hidden(self, tokens, cache)
+    fn forward_last(
+        &self,
+        tokens: &[u32],
+        cache: &mut KvCache,
+        n: usize,
+    ) -> Result<Tensor, ModelError> {
+        Llama::forward_last(self, tokens, cache, n)
     }
     fn head(&self) -> &EmbedOutput {
         &self.embed

@@ -14,6 +14,8 @@ pub mod backend;
 #[cfg(feature = "candle")]
 pub mod common;
 #[cfg(feature = "candle")]
+pub mod draft;
+#[cfg(feature = "candle")]
 pub mod gemma3;
 #[cfg(feature = "candle")]
 pub mod grammar;

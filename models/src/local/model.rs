@@ -110,9 +110,20 @@ impl LocalModel {
         tokens: &[u32],
         cache: &mut KvCache,
     ) -> Result<Tensor, ModelError> {
+        self.forward_last(tokens, cache, 1)
+    }
+
+    /// The final hidden states `(n, hidden)` of the last `n` of `tokens` (a draft verified in
+    /// the pass that runs it).
+    pub fn forward_last(
+        &self,
+        tokens: &[u32],
+        cache: &mut KvCache,
+        n: usize,
+    ) -> Result<Tensor, ModelError> {
         match self {
-            LocalModel::Gemma3(m) => m.forward_hidden(tokens, cache),
-            LocalModel::Llama(m) => m.forward_hidden(tokens, cache),
+            LocalModel::Gemma3(m) => m.forward_last(tokens, cache, n),
+            LocalModel::Llama(m) => m.forward_last(tokens, cache, n),
         }
     }
 
@@ -126,6 +137,12 @@ impl LocalModel {
     /// Every logit `(vocab,)` of a hidden state from [`LocalModel::forward_hidden`].
     pub fn logits(&self, h: &Tensor) -> Result<Tensor, ModelError> {
         Ok(self.head().logits(h)?)
+    }
+
+    /// Every logit of each row of `h` `(n, hidden)`: `(n, vocab)`, each row bit-identical to
+    /// [`LocalModel::logits`] of that row alone.
+    pub fn logits_rows(&self, h: &Tensor) -> Result<Tensor, ModelError> {
+        Ok(self.head().logits_rows(h)?)
     }
 
     /// The logits of `ids` only, bit-identical to those entries of [`LocalModel::logits`].

@@ -600,6 +600,31 @@ mod tests {
         }
     }
 
+    /// A speculative decoder takes the logits of drafted positions from one product over all
+    /// their rows: each row must be what that row alone gives, whichever row group computed it.
+    #[test]
+    fn each_row_of_a_product_is_that_row_alone() {
+        for &level in &Level::available() {
+            let (n, k) = (100, 640);
+            let (qt, _) = random_q8(n, k, 11);
+            let w = Q8Matrix::from_q8_0(&qt.data().unwrap(), n, k, level).unwrap();
+            let m = 15; // groups of 8, 4, 2 and 1
+            let x = input(m, k);
+            let mut all = vec![0f32; m * n];
+            w.matmul(&x, m, &mut all);
+            for i in 0..m {
+                let mut one = vec![0f32; n];
+                w.matmul(&x[i * k..(i + 1) * k], 1, &mut one);
+                let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+                assert_eq!(
+                    bits(&all[i * n..(i + 1) * n]),
+                    bits(&one),
+                    "{level:?} row {i}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn every_level_matches_candle_and_the_reference() {
         let levels = Level::available();

@@ -113,6 +113,7 @@ pub fn tiny_backend(
             requantize: true,
             kernels: "auto".into(),
             prefix_cache,
+            speculate: true,
             reason_tokens: 8,
             adapter: None,
             adapter_mode: "merge".into(),
