@@ -272,6 +272,26 @@ fn matches_candle_quantized_llama(name: &str, dtype: GgmlDType, tol: f32) {
     let resumed = ours.forward(&ids[4..], &mut cache).unwrap();
     let fresh = ours.forward(&ids, &mut ours.new_cache()).unwrap();
     assert!(max_diff(&resumed, &fresh) < 1e-5);
+    // The last n hidden states of one pass are those of running the tokens one at a time (what
+    // a drafted run is checked against); n out of range is an error.
+    let all = ours.forward_last(&ids, &mut ours.new_cache(), 4).unwrap();
+    assert_eq!(all.dims()[0], 4);
+    let mut step_cache = ours.new_cache();
+    for (i, &t) in ids.iter().enumerate() {
+        let h = ours.forward_hidden(&[t], &mut step_cache).unwrap();
+        if i >= ids.len() - 4 {
+            let row = all.get(i + 4 - ids.len()).unwrap().unsqueeze(0).unwrap();
+            assert!(
+                max_diff(&row, &h) < 1e-4,
+                "position {i}: {}",
+                max_diff(&row, &h)
+            );
+        }
+    }
+    assert!(ours.forward_last(&ids, &mut ours.new_cache(), 0).is_err());
+    assert!(ours
+        .forward_last(&ids, &mut ours.new_cache(), ids.len() + 1)
+        .is_err());
     std::fs::remove_dir_all(&dir).ok();
 }
 
