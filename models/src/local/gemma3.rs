@@ -271,8 +271,18 @@ impl Gemma3 {
         KvCache::new(self.layers.len())
     }
 
-    /// [`Decoder::forward_last`].
-    pub fn forward_last(
+    pub fn vocab(&self) -> usize {
+        self.embed.vocab()
+    }
+}
+
+/// Index of the largest value.
+pub fn argmax(logits: &Tensor) -> candle_core::Result<u32> {
+    logits.argmax(D::Minus1)?.to_scalar::<u32>()
+}
+
+impl Decoder for Gemma3 {
+    fn forward_last(
         &self,
         tokens: &[u32],
         cache: &mut KvCache,
@@ -332,26 +342,6 @@ impl Gemma3 {
         cache.advance(l);
         let last = x.i((0, l - n.., ..))?;
         Ok(self.norm.forward(&last)?)
-    }
-
-    pub fn vocab(&self) -> usize {
-        self.embed.vocab()
-    }
-}
-
-/// Index of the largest value.
-pub fn argmax(logits: &Tensor) -> candle_core::Result<u32> {
-    logits.argmax(D::Minus1)?.to_scalar::<u32>()
-}
-
-impl Decoder for Gemma3 {
-    fn forward_last(
-        &self,
-        tokens: &[u32],
-        cache: &mut KvCache,
-        n: usize,
-    ) -> Result<Tensor, ModelError> {
-        Gemma3::forward_last(self, tokens, cache, n)
     }
     fn head(&self) -> &EmbedOutput {
         &self.embed

@@ -675,9 +675,32 @@ impl Llama {
         let turned = rope(&t.narrow(3, 0, rope_dim)?.contiguous()?, cos, sin)?;
         Tensor::cat(&[&turned, &t.narrow(3, rope_dim, head_dim - rope_dim)?], 3)?.contiguous()
     }
+}
 
-    /// [`Decoder::forward_last`].
-    pub fn forward_last(
+/// The directory and the weight files of a Hugging Face checkpoint at `path`.
+fn safetensors_files(path: &Path) -> Result<(PathBuf, Vec<PathBuf>), ModelError> {
+    let err = |m: String| ModelError::File {
+        file: path.display().to_string(),
+        message: m,
+    };
+    if path.is_file() {
+        let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+        return Ok((dir, vec![path.to_path_buf()]));
+    }
+    let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+        .map_err(|e| err(e.to_string()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(err("no *.safetensors file in this directory".into()));
+    }
+    Ok((path.to_path_buf(), files))
+}
+
+impl Decoder for Llama {
+    fn forward_last(
         &self,
         tokens: &[u32],
         cache: &mut KvCache,
@@ -750,39 +773,6 @@ impl Llama {
         cache.advance(l);
         let last = x.i((0, l - n.., ..))?;
         Ok(self.norm.forward(&last)?)
-    }
-}
-
-/// The directory and the weight files of a Hugging Face checkpoint at `path`.
-fn safetensors_files(path: &Path) -> Result<(PathBuf, Vec<PathBuf>), ModelError> {
-    let err = |m: String| ModelError::File {
-        file: path.display().to_string(),
-        message: m,
-    };
-    if path.is_file() {
-        let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-        return Ok((dir, vec![path.to_path_buf()]));
-    }
-    let mut files: Vec<PathBuf> = std::fs::read_dir(path)
-        .map_err(|e| err(e.to_string()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        return Err(err("no *.safetensors file in this directory".into()));
-    }
-    Ok((path.to_path_buf(), files))
-}
-
-impl Decoder for Llama {
-    fn forward_last(
-        &self,
-        tokens: &[u32],
-        cache: &mut KvCache,
-        n: usize,
-    ) -> Result<Tensor, ModelError> {
-        Llama::forward_last(self, tokens, cache, n)
     }
     fn head(&self) -> &EmbedOutput {
         &self.embed
