@@ -54,8 +54,14 @@ pub struct GenStats {
 /// Recent answers a draft is looked up in.
 const DRAFT_ANSWERS: usize = 8;
 
-/// A draft's longest run ahead of the answer, in tokens.
+/// A draft's longest run ahead of the answer, in tokens: the first of an answer may be a whole
+/// earlier answer.
 const MAX_DRAFT: usize = 40;
+/// After a draft the answer left early, the next is twice as long as what it kept, at least
+/// this: once an answer has gone its own way, a 2-token key matches somewhere in the recent
+/// answers at almost every token, and full-length drafts rejected at every token cost a
+/// 40-position pass per token.
+const MIN_DRAFT: usize = 2;
 
 /// The draft that ran through the model ahead of the answer: its tokens, and the hidden states
 /// `(tokens.len() + 1, hidden)` of the pass from the state before its first token (row `i`
@@ -103,6 +109,9 @@ struct Run {
     h: Tensor,
     h_row: Option<usize>,
     ahead: Ahead,
+    /// The next draft's length limit, and how much of the current draft the answer has taken.
+    draft_cap: usize,
+    draft_kept: usize,
     drafted: usize,
     accepted: usize,
     passes: usize,
@@ -117,6 +126,8 @@ impl Run {
             h,
             h_row: None,
             ahead: Ahead::default(),
+            draft_cap: MAX_DRAFT,
+            draft_kept: 0,
             drafted: 0,
             accepted: 0,
             passes: 0,
@@ -490,13 +501,25 @@ impl LocalBackend {
             .count();
         run.accepted += m;
         if m == run.pending.len() {
+            run.draft_kept += m;
             run.h = run.ahead.hidden(m - 1).map_err(|e| self.err(e))?;
             run.ahead.consume(m).map_err(|e| self.err(e))?;
             run.h_row = Some(0);
             run.pending.clear();
             return Ok(());
         }
-        // The draft went wrong after `m` tokens: its positions from there leave the cache.
+        // The draft went wrong after `m` tokens (or was used up): its positions from there leave
+        // the cache, and the next draft is as long as this one proved useful.
+        let draft_len = run.draft_kept + run.ahead.tokens.len();
+        if draft_len > 0 {
+            let kept = run.draft_kept + m;
+            run.draft_cap = if kept == draft_len {
+                (2 * run.draft_cap).min(MAX_DRAFT)
+            } else {
+                (2 * kept).clamp(MIN_DRAFT, MAX_DRAFT)
+            };
+        }
+        run.draft_kept = 0;
         let len = run.cache.len();
         run.cache.truncate(len - (run.ahead.tokens.len() - m));
         run.ahead = Ahead::default();
@@ -510,7 +533,7 @@ impl LocalBackend {
                 .model
                 .context()
                 .saturating_sub(run.cache.len() + rest.len() + 3 * MAX_DRAFT);
-            self.drafter.draft(&run.out, max.min(MAX_DRAFT))
+            self.drafter.draft(&run.out, max.min(run.draft_cap))
         } else {
             Vec::new()
         };
