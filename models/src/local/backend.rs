@@ -15,6 +15,9 @@
 //!   longest common token prefix, so the constant part of the DCoN prompt is processed once.
 //! - With a JSON schema in the request (the DCoN answer), decoding is grammar-constrained
 //!   ([`super::grammar`]) and always yields a parsable answer with allowed values.
+//! - Speculative constrained decoding (`[local] speculate`, on by default): drafts looked up in
+//!   the model's recent answers ([`super::draft`]) run in the same forward pass and are kept as
+//!   far as the grammar's greedy choices agree with them.
 
 use super::common::{Kernels, KvCache, LoadOptions};
 use super::draft::Drafter;
