@@ -67,14 +67,14 @@ const MAX_DRAFT: usize = 40;
 const MIN_DRAFT: usize = 2;
 
 /// The draft that ran through the model ahead of the answer: its tokens, and the hidden states
-/// `(tokens.len() + 1, hidden)` of the pass from the state before its first token (row `i`
-/// predicts `tokens[i]`); the cache holds the draft's positions after the answer's. `logits`:
-/// full logits of rows `from..from + n`, when a free string needed them.
+/// `(tokens.len() + 1, hidden)` from the state the answer is at (row 0, the decoder's `h`;
+/// row `i` predicts `tokens[i]`); the cache holds the draft's positions after the answer's.
+/// `logits`: full logits of rows `0..n`, once a free string needed them.
 #[derive(Default)]
 struct Ahead {
     tokens: Vec<u32>,
     hidden: Option<Tensor>,
-    logits: Option<(usize, Tensor)>,
+    logits: Option<Tensor>,
 }
 
 impl Ahead {
@@ -94,8 +94,7 @@ impl Ahead {
             self.hidden = Some(h.i(m..)?);
         }
         self.logits = match self.logits.take() {
-            Some((from, l)) if from >= m => Some((from - m, l)),
-            Some((from, l)) if from + l.dim(0)? > m => Some((0, l.i(m - from..)?)),
+            Some(l) if l.dim(0)? > m => Some(l.i(m..)?),
             _ => None,
         };
         Ok(())
@@ -103,14 +102,13 @@ impl Ahead {
 }
 
 /// A constrained answer being decoded: the tokens committed (`out`; its tail `pending` has not
-/// run yet), the cache, the hidden state after the last token that ran (`h`; `h_row`: its row
-/// in `ahead` when a draft gave it), the draft run ahead, and counters.
+/// run yet), the cache, the hidden state after the last token that ran (`h`), the draft run
+/// ahead (when there is one, its row 0 is `h`), and counters.
 struct Run {
     out: Vec<u32>,
     pending: Vec<u32>,
     cache: KvCache,
     h: Tensor,
-    h_row: Option<usize>,
     ahead: Ahead,
     /// The next draft's length limit, and how much of the current draft the answer has taken.
     draft_cap: usize,
@@ -127,7 +125,6 @@ impl Run {
             pending: Vec::new(),
             cache,
             h,
-            h_row: None,
             ahead: Ahead::default(),
             draft_cap: MAX_DRAFT,
             draft_kept: 0,
@@ -150,9 +147,8 @@ pub struct LocalBackend {
     cfg: LocalConfig,
     template: ChatTemplate,
     end_of_turn: Option<u32>,
-    /// Vocabulary mask for free JSON string text: 0 allowed, -inf not; and the same as flags.
+    /// Vocabulary mask for free JSON string text: 0 allowed, -inf not.
     free_mask: Tensor,
-    free_ok: Vec<bool>,
     prefix: Option<(Vec<u32>, KvCache)>,
     /// The adapter's DCoN prompt template, when one is merged and ships one.
     prompt_template: Option<String>,
@@ -221,7 +217,6 @@ impl LocalBackend {
                 *m = 0.0;
             }
         }
-        let free_ok: Vec<bool> = mask.iter().map(|&m| m == 0.0).collect();
         let free_mask =
             Tensor::from_vec(mask, model.vocab(), &Device::Cpu).map_err(|e| err(e.to_string()))?;
         let speculate = cfg.speculate;
@@ -234,7 +229,6 @@ impl LocalBackend {
             tok,
             template,
             free_mask,
-            free_ok,
             prefix: None,
             prompt_template: adapter.and_then(|a| a.prompt_template),
             // The model resolved the same value without an error.
@@ -507,7 +501,6 @@ impl LocalBackend {
             run.draft_kept += m;
             run.h = run.ahead.hidden(m - 1).map_err(|e| self.err(e))?;
             run.ahead.consume(m).map_err(|e| self.err(e))?;
-            run.h_row = Some(0);
             run.pending.clear();
             return Ok(());
         }
@@ -526,8 +519,7 @@ impl LocalBackend {
         let len = run.cache.len();
         run.cache.truncate(len - (run.ahead.tokens.len() - m));
         run.ahead = Ahead::default();
-        let rest = run.pending.split_off(m);
-        run.pending.clear();
+        run.pending.drain(..m);
         let batch = self.batch_forced;
         let draft = if self.speculate && batch {
             // Not near the end of the context, where positions run ahead would crowd out the
@@ -535,32 +527,32 @@ impl LocalBackend {
             let max = self
                 .model
                 .context()
-                .saturating_sub(run.cache.len() + rest.len() + 3 * MAX_DRAFT);
+                .saturating_sub(run.cache.len() + run.pending.len() + 3 * MAX_DRAFT);
             self.drafter.draft(&run.out, max.min(run.draft_cap))
         } else {
             Vec::new()
         };
         run.drafted += draft.len();
         run.passes += 1;
-        run.h_row = None;
         if !batch {
             // One token at a time: the reference the batched runs are tested against.
-            for &t in &rest {
+            for &t in &run.pending {
                 run.h = self.step(t, &mut run.cache)?;
             }
+            run.pending.clear();
             return Ok(());
         }
-        let tokens: Vec<u32> = rest.iter().chain(&draft).copied().collect();
+        // The rest of `pending` and the draft in one pass.
+        run.pending.extend_from_slice(&draft);
         let hs = self
             .model
-            .forward_last(&tokens, &mut run.cache, draft.len() + 1)
+            .forward_last(&run.pending, &mut run.cache, draft.len() + 1)
             .map_err(|e| self.err(e))?;
+        run.pending.clear();
         run.h = hs.i(0..1).map_err(|e| self.err(e))?;
         if !draft.is_empty() {
-            run.h_row = Some(0);
             run.ahead = Ahead {
                 tokens: draft,
-                // Row 0 is `h`: the state before the first draft token.
                 hidden: Some(hs),
                 logits: None,
             };
@@ -568,38 +560,30 @@ impl LocalBackend {
         Ok(())
     }
 
-    /// Every logit of `run.h`. A state a draft ran to takes its row of one product computed for
-    /// it and the drafted free-text states after it (up to the first drafted token that is not
-    /// free text, whose row decides whether the string closes there).
+    /// Every logit of `run.h`. When a draft ran on from it, from one product over `h` and the
+    /// drafted free-text states after it (up to the first drafted token that is not free text,
+    /// whose row decides whether the string closes there).
     fn free_logits(&self, run: &mut Run) -> Result<Tensor, BackendError> {
-        let Some(row) = run.h_row else {
+        let a = &mut run.ahead;
+        let Some(hidden) = &a.hidden else {
             return self.logits(&run.h);
         };
-        let a = &mut run.ahead;
-        if a.logits
-            .as_ref()
-            .is_none_or(|(from, l)| row < *from || row >= from + l.dim(0).unwrap_or(0))
-        {
-            let free = a.tokens[row..]
+        if a.logits.is_none() {
+            let free = a
+                .tokens
                 .iter()
-                .take_while(|&&t| self.free_token(t))
+                .take_while(|&&t| {
+                    self.tok
+                        .pieces
+                        .get(t as usize)
+                        .is_some_and(|p| free_string_token(p))
+                })
                 .count();
-            let rows = (free + 1).min(a.tokens.len() + 1 - row);
-            let h = a
-                .hidden
-                .as_ref()
-                .ok_or_else(|| self.err("no draft ran"))?
-                .narrow(0, row, rows)
-                .map_err(|e| self.err(e))?;
-            a.logits = Some((row, self.model.logits_rows(&h).map_err(|e| self.err(e))?));
+            let h = hidden.narrow(0, 0, free + 1).map_err(|e| self.err(e))?;
+            a.logits = Some(self.model.logits_rows(&h).map_err(|e| self.err(e))?);
         }
-        let (from, l) = a.logits.as_ref().expect("computed above");
-        l.get(row - from).map_err(|e| self.err(e))
-    }
-
-    /// Whether `t` may appear inside a free JSON string.
-    fn free_token(&self, t: u32) -> bool {
-        self.free_ok.get(t as usize).copied().unwrap_or(false)
+        let l = a.logits.as_ref().expect("computed above");
+        l.get(0).map_err(|e| self.err(e))
     }
 
     /// Returns the text, the cache and the generated tokens that ran through it.
@@ -873,7 +857,7 @@ mod tests {
         let mut a = Ahead {
             tokens: vec![10, 11, 12],
             hidden: Some(rows(&[0.0, 1.0, 2.0, 3.0])),
-            logits: Some((1, rows(&[1.5, 2.5]))),
+            logits: Some(rows(&[0.5, 1.5, 2.5])),
         };
         // The state after token 11 is row 2.
         assert_eq!(a.hidden(1).unwrap().to_vec2::<f32>().unwrap(), [[2.0]]);
@@ -883,8 +867,8 @@ mod tests {
             a.hidden.as_ref().unwrap().to_vec2::<f32>().unwrap(),
             [[2.0], [3.0]]
         );
-        let (from, l) = a.logits.as_ref().unwrap();
-        assert_eq!((*from, l.to_vec2::<f32>().unwrap()), (0, vec![vec![2.5]]));
+        let l = a.logits.as_ref().unwrap();
+        assert_eq!(l.to_vec2::<f32>().unwrap(), [[2.5]]);
         a.consume(1).unwrap();
         assert!(a.tokens.is_empty() && a.logits.is_none());
         assert_eq!(
