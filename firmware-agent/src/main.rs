@@ -250,6 +250,10 @@ fn main() -> std::process::ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    // Before any thread exists: candle re-counts cores from /proc/cpuinfo at every operation
+    // unless the count is in the environment (instructnav_models::threads).
+    #[cfg(feature = "local-models")]
+    instructnav_models::threads::pin();
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

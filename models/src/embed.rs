@@ -60,6 +60,7 @@ mod minilm {
         }
 
         pub fn load(dir: &Path) -> Result<Self, EmbedError> {
+            crate::threads::pin();
             let file = |n: &str| {
                 let f = dir.join(n);
                 if f.exists() {

@@ -19,6 +19,8 @@ pub mod gguf;
 pub mod local;
 pub mod pool;
 pub mod remote;
+#[cfg(feature = "candle")]
+pub mod threads;
 
 pub use chat::{ChatMessage, ChatRequest, Completion, GenerateOptions, Part, Role, TextBackend};
 pub use config::{build_backend, BackendConfig};

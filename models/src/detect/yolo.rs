@@ -260,6 +260,7 @@ impl Weights<'_> {
 impl YoloV8 {
     /// Loads a YOLOv8 `state_dict` from `file`.
     pub fn load(file: &Path) -> Result<Self, DetectError> {
+        crate::threads::pin();
         let t = candle_core::safetensors::load(file, &Device::Cpu).map_err(|e| {
             DetectError::Weights {
                 file: file.display().to_string(),

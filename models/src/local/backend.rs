@@ -166,6 +166,7 @@ pub struct LocalBackend {
 
 impl LocalBackend {
     pub fn load(cfg: LocalConfig, file: &Path) -> Result<Self, BackendError> {
+        crate::threads::pin();
         let t0 = Instant::now();
         let name = file.display().to_string();
         let err = |m: String| BackendError::Config {
@@ -258,7 +259,7 @@ impl LocalBackend {
     }
 
     pub fn threads(&self) -> usize {
-        candle_core::utils::get_num_threads()
+        crate::threads::count()
     }
 
     /// The kernels Q8_0 weights run on: a level's name, or `candle`.

@@ -117,6 +117,7 @@ pub struct Gemma3 {
 impl Gemma3 {
     /// Loads `path` (architecture `gemma3`).
     pub fn load(path: &Path, opts: LoadOptions) -> Result<(Self, gguf_file::Content), ModelError> {
+        crate::threads::pin();
         let file_err = |m: String| ModelError::File {
             file: path.display().to_string(),
             message: m,

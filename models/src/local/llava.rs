@@ -98,6 +98,7 @@ fn vision_config(v: &serde_json::Value) -> Option<ClipVisionConfig> {
 
 impl Llava {
     pub fn load(dir: &Path) -> Result<Self, ModelError> {
+        crate::threads::pin();
         let err = |f: &Path, m: String| ModelError::File {
             file: f.display().to_string(),
             message: m,
@@ -330,6 +331,7 @@ pub struct LlavaBackend {
 impl LlavaBackend {
     /// Loads the checkpoint at `dir` on a new worker thread; its load error is returned here.
     pub fn load(dir: &Path) -> Result<Self, ModelError> {
+        crate::threads::pin();
         let (jobs, inbox) = mpsc::channel::<Job>();
         let (ready_tx, ready) = mpsc::channel();
         let d = dir.to_path_buf();

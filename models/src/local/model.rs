@@ -29,6 +29,7 @@ impl LocalModel {
         opts: LoadOptions,
         adapter: Option<(&Path, &Adapter)>,
     ) -> Result<(Self, GgufTokenizer), ModelError> {
+        crate::threads::pin();
         let file_err = |m: String| ModelError::File {
             file: path.display().to_string(),
             message: m,

@@ -188,7 +188,7 @@ impl Q8Matrix {
         k: usize,
         level: Level,
     ) -> Result<Self, String> {
-        let threads = candle_core::utils::get_num_threads().max(1);
+        let threads = crate::threads::count();
         // Whole tiles per chunk, about 4 MiB of the file.
         let row_bytes = (k / QK).max(1) * BLOCK_BYTES;
         let chunk_tiles = ((4 << 20) / (row_bytes * TILE)).max(threads);
@@ -212,7 +212,7 @@ impl Q8Matrix {
         let off = level.offset();
         let mut lines = vec![Line([off as u8; 64]); tiles * kb * GROUPS];
         let mut scales = vec![f16::ZERO; tiles * kb * TILE];
-        let threads = candle_core::utils::get_num_threads().max(1);
+        let threads = crate::threads::count();
         let row_bytes = kb * BLOCK_BYTES;
         let chunk_tiles = chunk_tiles.max(1);
         let mut buf = vec![0u8; chunk_tiles * TILE * row_bytes];
@@ -284,9 +284,7 @@ impl Q8Matrix {
             ));
         }
         let mut bytes = vec![0u8; n * k / QK * BLOCK_BYTES];
-        let per_task = (n * k / QK)
-            .div_ceil(candle_core::utils::get_num_threads().max(1))
-            .max(1);
+        let per_task = (n * k / QK).div_ceil(crate::threads::count()).max(1);
         std::thread::scope(|scope| {
             for (xs, out) in x
                 .chunks(per_task * QK)
