@@ -34,6 +34,37 @@ fn greedy(m: &Gemma3, ids: &[u32], n: usize) -> Vec<u32> {
     out
 }
 
+/// `a` and `b` (the same weights on other kernels or a re-quantization) choose the same greedy
+/// tokens after `ids` for `n` steps, both fed `a`'s choices, except at most once where the two
+/// candidates are closer in `a`'s logits than the two models' logits differ at that step: a tie
+/// that the kernels' rounding (logits up to ~1 apart across the vocabulary here) decides.
+fn assert_greedy_agrees(a: &Gemma3, b: &Gemma3, ids: &[u32], n: usize) {
+    let (mut ca, mut cb) = (a.new_cache(), b.new_cache());
+    let mut la = a.forward(ids, &mut ca).unwrap();
+    let mut lb = b.forward(ids, &mut cb).unwrap();
+    let mut ties = 0;
+    for step in 0..n {
+        let (ta, tb) = (argmax(&la).unwrap(), argmax(&lb).unwrap());
+        if ta != tb {
+            let (va, vb) = (la.to_vec1::<f32>().unwrap(), lb.to_vec1::<f32>().unwrap());
+            let noise = va
+                .iter()
+                .zip(&vb)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0f32, f32::max);
+            let gap = va[ta as usize] - va[tb as usize];
+            assert!(
+                gap < noise,
+                "step {step}: {ta} vs {tb}, {gap} apart, the models differ by {noise}"
+            );
+            ties += 1;
+        }
+        la = a.forward(&[ta], &mut ca).unwrap();
+        lb = b.forward(&[ta], &mut cb).unwrap();
+    }
+    assert!(ties <= 1, "{ties} of {n} steps chose differently");
+}
+
 #[test]
 fn tokenizer_model_requantization_and_prefix_cache() {
     let (m, ct) = Gemma3::load(&gguf(), LoadOptions::new(512)).unwrap();
@@ -63,7 +94,7 @@ fn tokenizer_model_requantization_and_prefix_cache() {
     let ids = tk.encode("1, 2, 3, 4, 5,", true).unwrap();
     let out = greedy(&m, &ids, 3);
     assert_eq!(tk.decode(&out).unwrap(), " 6,", "{out:?}");
-    // Q5_0 -> Q8_0 keeps the greedy output of the file as shipped.
+    // Q5_0 -> Q8_0 keeps the greedy output of the file as shipped (up to a tie).
     let opts = LoadOptions::new(512);
     let (plain, _) = Gemma3::load(
         &gguf(),
@@ -77,9 +108,8 @@ fn tokenizer_model_requantization_and_prefix_cache() {
     let ids = tk
         .encode("The robot walked into the kitchen and", true)
         .unwrap();
-    let ours = greedy(&m, &ids, 12);
-    assert_eq!(ours, greedy(&plain, &ids, 12));
-    // The packed Q8_0 kernels keep the greedy output of candle's own.
+    assert_greedy_agrees(&m, &plain, &ids, 12);
+    // The packed Q8_0 kernels keep the greedy output of candle's own (up to a tie).
     let (unpacked, _) = Gemma3::load(
         &gguf(),
         LoadOptions {
@@ -88,7 +118,7 @@ fn tokenizer_model_requantization_and_prefix_cache() {
         },
     )
     .unwrap();
-    assert_eq!(ours, greedy(&unpacked, &ids, 12));
+    assert_greedy_agrees(&m, &unpacked, &ids, 12);
     // A cache cut back to a shared prefix continues exactly like a fresh run.
     let a = tk
         .encode("The robot walked into the kitchen and saw", true)

@@ -1,9 +1,10 @@
 //! What the local decoders share: the error type, the KV cache that can be cut back to a prefix,
 //! RoPE tables bounded by the configured context, the causal mask and GGUF metadata access.
 
+use super::attention::{attend_rows, Heads, Span};
 pub use super::q8::Kernels;
 use candle_core::quantized::gguf_file;
-use candle_core::{DType, Device, Tensor};
+use candle_core::{CpuStorage, DType, Device, Storage, Tensor};
 use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]
@@ -143,14 +144,14 @@ impl KvCache {
 const MIN_KV_CAPACITY: usize = 256;
 
 /// Writes `k`, `v` (`(1, n_kv, l, head_dim)`) at positions `past..past+l` of a layer's buffers
-/// (growing them, at most to `context`) and returns views of positions `0..past+l`.
-fn append_kv(
-    slot: &mut Option<LayerKv>,
+/// (growing them, at most to `context`) and returns them (positions `0..past+l` valid).
+fn append_kv<'a>(
+    slot: &'a mut Option<LayerKv>,
     k: &Tensor,
     v: &Tensor,
     past: usize,
     context: usize,
-) -> candle_core::Result<(Tensor, Tensor)> {
+) -> candle_core::Result<&'a LayerKv> {
     let need = past + k.dims()[2];
     let cap = slot.as_ref().map_or(0, |s| s.k.dims()[2]);
     if cap < need {
@@ -163,7 +164,7 @@ fn append_kv(
     let s = slot.as_ref().expect("allocated above");
     s.k.slice_set(&k.contiguous()?, 2, past)?;
     s.v.slice_set(&v.contiguous()?, 2, past)?;
-    Ok((s.k.narrow(2, 0, need)?, s.v.narrow(2, 0, need)?))
+    Ok(s)
 }
 
 /// RoPE `(cos, sin)` tables, `(context, head_dim / 2)`: angle `pos · base^(-2i/d) / factor_i`
@@ -274,13 +275,13 @@ pub fn gguf_arch(ct: &gguf_file::Content) -> String {
 
 /// Grouped-query attention of one layer for `l` new positions after `past` cached ones: writes
 /// `k`, `v` (`(1, n_kv, l, head_dim)`) into the layer's cache `kv`, then
-/// `softmax(q kᵀ / sqrt(head_dim) + mask) v`, every key/value head shared by `n_head / n_kv`
-/// query heads. Returns `(1, l, n_head·head_dim)`.
+/// `softmax(q kᵀ / sqrt(head_dim)) v` over the keys each position sees (causal, and within
+/// `window` positions on a sliding-window layer), every key/value head shared by
+/// `n_head / n_kv` query heads ([`super::attention`]). Returns `(1, l, n_head·head_dim)`.
 ///
-/// The keys and values are read in place, one product per query head, never repeated into a
-/// copy. Per head, so that each product has the same shape whatever else is stacked with it:
-/// candle's matmul rounds differently for other shapes (stacked heads, a stride-0 broadcast),
-/// and a prefix resumed from the cache would then no longer give the logits of a fresh run.
+/// The keys and values are read in place, never repeated into a copy, and each position's
+/// output is computed alone: it does not depend on how positions are grouped into passes, so a
+/// prefix resumed from the cache attends exactly as in a fresh run.
 pub(crate) fn attend(
     q: &Tensor,
     k: &Tensor,
@@ -288,26 +289,43 @@ pub(crate) fn attend(
     kv: &mut Option<LayerKv>,
     past: usize,
     context: usize,
-    mask: Option<&Tensor>,
+    window: Option<usize>,
 ) -> candle_core::Result<Tensor> {
     let (_, n_head, l, head_dim) = q.dims4()?;
-    let rep = n_head / k.dims()[1];
-    let (k, v) = append_kv(kv, k, v, past, context)?;
-    let per_head = |f: &dyn Fn(usize) -> candle_core::Result<Tensor>| {
-        let heads = (0..n_head)
-            .map(f)
-            .collect::<candle_core::Result<Vec<_>>>()?;
-        Tensor::cat(&heads, 1)
+    let n_kv = k.dims()[1];
+    let layer = append_kv(kv, k, v, past, context)?;
+    let heads = Heads {
+        n_head,
+        n_kv,
+        head_dim,
     };
-    let scores = per_head(&|h| q.narrow(1, h, 1)?.matmul(&k.narrow(1, h / rep, 1)?.t()?))?;
-    let mut att = (scores / (head_dim as f64).sqrt())?;
-    if let Some(m) = mask {
-        att = att.broadcast_add(m)?;
+    let span = Span {
+        l,
+        past,
+        cap: layer.k.dims()[2],
+        window,
+    };
+    let q = q.contiguous()?;
+    let mut out = vec![0f32; l * n_head * head_dim];
+    with_f32(&q, |q| {
+        with_f32(&layer.k, |k| {
+            with_f32(&layer.v, |v| attend_rows(heads, span, q, k, v, &mut out))
+        })
+    })???; // one `?` per tensor viewed
+    Tensor::from_vec(out, (1, l, n_head * head_dim), q.device())
+}
+
+/// `f` on the values of a contiguous f32 CPU tensor.
+fn with_f32<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> candle_core::Result<R> {
+    let (storage, layout) = t.storage_and_layout();
+    match (&*storage, layout.contiguous_offsets()) {
+        (Storage::Cpu(CpuStorage::F32(data)), Some((a, b))) => Ok(f(&data[a..b])),
+        _ => Err(candle_core::Error::Msg(format!(
+            "attention runs on contiguous f32 CPU tensors, not {:?} {:?}",
+            t.dtype(),
+            t.device().location()
+        ))),
     }
-    let att = candle_nn::ops::softmax_last_dim(&att)?;
-    per_head(&|h| att.narrow(1, h, 1)?.matmul(&v.narrow(1, h / rep, 1)?))?
-        .transpose(1, 2)?
-        .reshape((1, l, n_head * head_dim))
 }
 
 /// A decoder's forward pass to the final hidden state, and the output projection that turns it
@@ -438,7 +456,7 @@ mod tests {
                 ks.push(k.clone());
                 vs.push(v.clone());
                 let mask = (l > 1).then(|| causal_mask(l, past, None, &Device::Cpu).unwrap());
-                let got = attend(&q, &k, &v, &mut slot, past, 4096, mask.as_ref()).unwrap();
+                let got = attend(&q, &k, &v, &mut slot, past, 4096, None).unwrap();
                 let kc = Tensor::cat(&ks, 2).unwrap();
                 let vc = Tensor::cat(&vs, 2).unwrap();
                 let want = naive(&q, &kc, &vc, mask.as_ref());
@@ -463,28 +481,12 @@ mod tests {
                 det((1, n_kv, 9, d), 3),
             );
             let first = |t: &Tensor| t.narrow(2, 0, 7).unwrap().contiguous().unwrap();
-            let long = attend(
-                &q,
-                &k,
-                &v,
-                &mut None,
-                0,
-                512,
-                Some(&causal_mask(9, 0, None, &Device::Cpu).unwrap()),
-            )
-            .unwrap()
-            .narrow(1, 0, 7)
-            .unwrap();
-            let short = attend(
-                &first(&q),
-                &first(&k),
-                &first(&v),
-                &mut None,
-                0,
-                512,
-                Some(&causal_mask(7, 0, None, &Device::Cpu).unwrap()),
-            )
-            .unwrap();
+            let long = attend(&q, &k, &v, &mut None, 0, 512, None)
+                .unwrap()
+                .narrow(1, 0, 7)
+                .unwrap();
+            let short =
+                attend(&first(&q), &first(&k), &first(&v), &mut None, 0, 512, None).unwrap();
             assert_eq!(max_diff(&long, &short), 0.0, "{n_head}/{n_kv}");
         }
     }

@@ -14,7 +14,7 @@
 //! candle's scalar Q5_0 kernel; with `requantize` they are converted to Q8_0 at load, and Q8_0
 //! weights run on our int8 kernels ([`super::linear`]) at the level `kernels` names.
 
-use super::common::{attend, causal_mask, gguf_arch, last_n_check, rope_tables, Decoder};
+use super::common::{attend, gguf_arch, last_n_check, rope_tables, Decoder};
 pub use super::common::{KvCache, LoadOptions, ModelError};
 use super::linear::{EmbedOutput, Linear};
 use super::lora::{base_of, Adapter};
@@ -295,14 +295,6 @@ impl Decoder for Gemma3 {
         last_n_check(n, l)?;
         let mut x = self.embed.embed(tokens, &self.device)?.unsqueeze(0)?;
         x = (x * (self.hidden as f64).sqrt())?;
-        // A single new position needs a mask only on sliding layers, once the window hides
-        // some cached key.
-        let sliding_mask = (l > 1 || past + l > self.window)
-            .then(|| causal_mask(l, past, Some(self.window), &self.device))
-            .transpose()?;
-        let global_mask = (l > 1)
-            .then(|| causal_mask(l, past, None, &self.device))
-            .transpose()?;
         for (layer, kv) in self.layers.iter().zip(cache.layers.iter_mut()) {
             let h = layer.attn_norm.forward(&x)?;
             let (cos, sin) = if layer.sliding {
@@ -324,12 +316,8 @@ impl Decoder for Gemma3 {
                 candle_nn::rotary_emb::rope(&layer.q_norm.forward(&q)?.contiguous()?, &cos, &sin)?;
             let k =
                 candle_nn::rotary_emb::rope(&layer.k_norm.forward(&k)?.contiguous()?, &cos, &sin)?;
-            let mask = if layer.sliding {
-                sliding_mask.as_ref()
-            } else {
-                global_mask.as_ref()
-            };
-            let o = attend(&q, &k, &v, kv, past, self.context, mask)?;
+            let window = layer.sliding.then_some(self.window);
+            let o = attend(&q, &k, &v, kv, past, self.context, window)?;
             let o = layer.post_attn_norm.forward(&layer.wo.forward(&o)?)?;
             let h = (o + &x)?;
             let f = layer.ffn_norm.forward(&h)?;

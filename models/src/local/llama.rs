@@ -20,8 +20,7 @@
 //! its own matrix or the tied embedding.
 
 use super::common::{
-    attend, causal_mask, gguf_usize, last_n_check, rope_tables, Decoder, KvCache, LoadOptions,
-    ModelError,
+    attend, gguf_usize, last_n_check, rope_tables, Decoder, KvCache, LoadOptions, ModelError,
 };
 use super::linear::{read_qtensor, EmbedOutput, Linear};
 use super::q8::Level;
@@ -717,12 +716,6 @@ impl Decoder for Llama {
             ..
         } = self.shape;
         let mut x = self.embed.embed(tokens, &self.device)?.unsqueeze(0)?;
-        // A single new position needs a mask only when the window hides some cached key.
-        let mask = if l > 1 || self.window.is_some_and(|w| past + l > w) {
-            Some(causal_mask(l, past, self.window, &self.device)?)
-        } else {
-            None
-        };
         let cos = self.rope.0.narrow(0, past, l)?;
         let sin = self.rope.1.narrow(0, past, l)?;
         let (q_w, kv_w) = (n_head * head_dim, n_kv * head_dim);
@@ -757,7 +750,7 @@ impl Decoder for Llama {
                 (q, k) = (nq.forward(&q)?, nk.forward(&k)?);
             }
             let (q, k) = (self.rotate(&q, &cos, &sin)?, self.rotate(&k, &cos, &sin)?);
-            let o = attend(&q, &k, &v, kv, past, self.context, mask.as_ref())?;
+            let o = attend(&q, &k, &v, kv, past, self.context, self.window)?;
             let h = (layer.wo.forward(&o)? + &x)?;
             let f = layer.ffn_norm.forward(&h)?;
             let (g, u) = match &layer.gate_up {

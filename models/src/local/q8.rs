@@ -412,7 +412,7 @@ impl Q8Matrix {
 }
 
 /// The output pointer, shared by the pool's workers (each writes its own tiles' columns).
-struct SharedOut(*mut f32);
+pub(crate) struct SharedOut(pub(crate) *mut f32);
 // SAFETY: see `Q8Matrix::matmul`: disjoint writes only.
 unsafe impl Sync for SharedOut {}
 
