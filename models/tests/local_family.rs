@@ -10,8 +10,9 @@ use support::{max_diff, random, tmp};
 
 use candle_core::quantized::{gguf_file, GgmlDType, QTensor};
 use candle_core::{Device, Tensor};
-use instructnav_models::local::common::LoadOptions;
+use instructnav_models::local::common::{Kernels, LoadOptions};
 use instructnav_models::local::model::LocalModel;
+use instructnav_models::local::q8::Level;
 use instructnav_models::{ChatMessage, ChatRequest, GenerateOptions, Role, TextBackend};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -549,4 +550,49 @@ fn each_architecture_gives_a_constrained_answer_with_its_file_template() {
         support::assert_dcon_answer(&out.text);
         std::fs::remove_dir_all(&dir).ok();
     }
+}
+
+/// The portable kernels (what `auto` runs on an Arm CPU without the dot-product extension, the
+/// Raspberry Pi 4's Cortex-A72) give the logits of the SIMD / candle ones on the same Q8_0 file;
+/// candle's own kernels, which would die of SIGILL on such a CPU, are refused there at load with
+/// an error naming the file and the extension. (`scripts/test-aarch64` runs this under
+/// `qemu-aarch64 -cpu cortex-a72` and `-cpu max`.)
+#[test]
+fn portable_kernels_run_everywhere_and_candle_is_refused_where_it_would_fault() {
+    let dir = tmp("portable-q8");
+    let path = write_gguf(&dir, QWEN2, GgmlDType::Q8_0, vec![], vec![]);
+    let with = |kernels| LoadOptions {
+        kernels,
+        ..LoadOptions::new(64)
+    };
+    let ids = [258u32, 3, 77, 120, 9];
+    let logits = |m: LocalModel| m.forward(&ids, &mut m.new_cache()).unwrap();
+    let (portable, _) = LocalModel::load(&path, with(Kernels::Level(Level::Portable))).unwrap();
+    let (auto, _) = LocalModel::load(&path, with(Kernels::Auto)).unwrap();
+    let d = max_diff(&logits(portable), &logits(auto));
+    assert!(d < 1e-4, "portable and auto logits differ by {d}");
+    #[cfg(target_arch = "aarch64")]
+    let candle_runs = std::arch::is_aarch64_feature_detected!("dotprod");
+    #[cfg(not(target_arch = "aarch64"))]
+    let candle_runs = true;
+    match LocalModel::load(&path, with(Kernels::Candle)) {
+        Ok((m, _)) => {
+            assert!(candle_runs, "loaded where candle's kernels would fault");
+            assert!(
+                max_diff(
+                    &logits(m),
+                    &logits(LocalModel::load(&path, with(Kernels::Auto)).unwrap().0)
+                ) < 1e-3
+            );
+        }
+        Err(e) => {
+            let msg = e.to_string();
+            assert!(!candle_runs, "{msg}");
+            assert!(
+                msg.contains(&path.display().to_string()) && msg.contains("dotprod"),
+                "{msg}"
+            );
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
 }

@@ -255,6 +255,38 @@ pub fn open_gguf(
     Ok((f, ct))
 }
 
+/// `Ok` unless the GGUF `ct` (at `path`) would run a quantized tensor on candle's kernels
+/// (`level` `None`: `kernels = "candle"`, or `auto` where no level of ours applies) on a CPU
+/// where those fault; then an error naming `path`. candle 0.11.1's aarch64 kernels use the
+/// dot-product extension (`sdot`, ARMv8.2) without checking for it, so on a CPU without it (the
+/// Raspberry Pi 4's Cortex-A72) the first product would end the process with SIGILL. `auto`
+/// runs [`super::q8::Level::Portable`] there, which re-quantizes every weight for our kernels.
+pub(crate) fn quantized_kernels_run(
+    ct: &gguf_file::Content,
+    path: &Path,
+    level: Option<super::q8::Level>,
+) -> Result<(), ModelError> {
+    use candle_core::quantized::GgmlDType::{BF16, F16, F32};
+    let quantized = level.is_none()
+        && ct
+            .tensor_infos
+            .values()
+            .any(|i| !matches!(i.ggml_dtype, F32 | F16 | BF16));
+    #[cfg(target_arch = "aarch64")]
+    if quantized && !std::arch::is_aarch64_feature_detected!("dotprod") {
+        return Err(ModelError::File {
+            file: path.display().to_string(),
+            message: "kernels = \"candle\": this CPU lacks the Arm dot-product extension \
+                      (dotprod, ARMv8.2; the Raspberry Pi 4's Cortex-A72 has none), which \
+                      candle's kernels for quantized weights use unchecked; use kernels = \
+                      \"auto\" or \"portable\" (every weight re-quantized to Q8_0 for ours)"
+                .into(),
+        });
+    }
+    let _ = (quantized, path);
+    Ok(())
+}
+
 /// Hands the allocator's free pages back to the system (glibc keeps what a large build freed,
 /// so the resident size would stay at its peak); a no-op elsewhere.
 pub fn release_free_memory() {

@@ -126,6 +126,7 @@ impl Gemma3 {
             path,
             " (install the small models with models/fetch-weights)",
         )?;
+        super::common::quantized_kernels_run(&ct, path, opts.level(path)?)?;
         let arch = gguf_arch(&ct);
         if arch != "gemma3" {
             return Err(file_err(format!("architecture {arch:?} is not gemma3")));

@@ -23,8 +23,14 @@ pub enum Linear {
 
 impl Linear {
     /// Packs `q` for `level` when one is given and `q` is a Q8_0 matrix on the CPU with rows of
-    /// whole blocks; else candle's kernels.
+    /// whole blocks; else candle's kernels. At [`Level::Portable`] every other quantized matrix
+    /// (K-quants, Q4_0, Q5_0, …) is re-quantized to Q8_0 and packed too, so that no candle
+    /// quantized kernel runs (see [`super::q8`]: on an Arm CPU without dotprod they fault).
     pub fn new(q: QTensor, level: Option<Level>) -> candle_core::Result<Self> {
+        let float = matches!(q.dtype(), GgmlDType::F32 | GgmlDType::F16 | GgmlDType::BF16);
+        if level == Some(Level::Portable) && !float && q.dtype() != GgmlDType::Q8_0 {
+            return Self::q8_0_from(&q.dequantize(&Device::Cpu)?, level);
+        }
         if let Some((level, n, k)) = Self::packs(&q, level) {
             let p =
                 Q8Matrix::from_q8_0(&q.data()?, n, k, level).map_err(candle_core::Error::Msg)?;
@@ -285,6 +291,53 @@ impl EmbedOutput {
             }
             // Not built: dense rows are kept unless the output is packed.
             (None, None) => candle_core::bail!("the embedding has no rows"),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// At the portable level a K-quant matrix is re-quantized to Q8_0 and packed (no candle
+    /// quantized kernel runs), and its product stays within the re-quantization's error of
+    /// candle's product with the stored matrix.
+    #[test]
+    fn portable_packs_k_quants_within_their_requantization_error() {
+        let (n, k) = (48, 512);
+        let v: Vec<f32> = (0..n * k)
+            .map(|i| ((i * 7919 % 1013) as f32 / 506.5 - 1.0) * (1.0 + (i % 7) as f32 / 7.0))
+            .collect();
+        let w = Tensor::from_vec(v, (n, k), &Device::Cpu).unwrap();
+        let x: Vec<f32> = (0..2 * k)
+            .map(|i| ((i * 31 % 97) as f32 / 48.5) - 1.0)
+            .collect();
+        let x = Tensor::from_vec(x, (2, k), &Device::Cpu).unwrap();
+        for dtype in [GgmlDType::Q4K, GgmlDType::Q6K, GgmlDType::Q4_0] {
+            let q = QTensor::quantize(&w, dtype).unwrap();
+            let want = QMatMul::from_qtensor(QTensor::quantize(&w, dtype).unwrap())
+                .unwrap()
+                .forward(&x)
+                .unwrap();
+            let lin = Linear::new(q, Some(Level::Portable)).unwrap();
+            assert!(matches!(lin, Linear::Packed(_)), "{dtype:?} not packed");
+            let got = lin.forward(&x).unwrap();
+            let scale = want
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            let d = (got - &want)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(d < 0.02 * scale, "{dtype:?}: {d} of {scale}");
         }
     }
 }

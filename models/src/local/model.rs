@@ -65,6 +65,7 @@ impl LocalModel {
             path,
             " (models/fetch-weights installs Gemma 3 270M; other models are yours to supply)",
         )?;
+        super::common::quantized_kernels_run(&ct, path, opts.level(path)?)?;
         let arch = gguf_arch(&ct);
         match arch.as_str() {
             "gemma3" => {}

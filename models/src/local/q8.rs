@@ -19,8 +19,13 @@
 //!
 //! Levels: AVX-512 VNNI (16 lanes), AVX-VNNI (two 8-lane halves) and AVX2 + FMA (`vpmaddubsw`
 //! on sign-adjusted operands, exact without the correction; its weights are stored as `qw`
-//! itself, see [`Level::offset`]). Elsewhere [`Level::detect`] answers
-//! `None` and callers keep candle's kernels. The same binary picks its level on each machine.
+//! itself, see [`Level::offset`]), and [`Level::Portable`]: the same layout multiplied by plain
+//! integer code (the tests' reference), on every CPU. `auto` picks Portable only on aarch64 CPUs
+//! without the dot-product extension (the Raspberry Pi 4's Cortex-A72), where candle 0.11.1's
+//! quantized kernels die of SIGILL (they use `sdot` unchecked); at that level every quantized
+//! weight is re-quantized to Q8_0 at load ([`super::linear::Linear::new`]) so that none of
+//! candle's quantized kernels runs. Elsewhere off x86-64 [`Level::detect`] answers `None` and
+//! callers keep candle's kernels. The same binary picks its level on each machine.
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape};
 use half::f16;
@@ -49,14 +54,25 @@ pub enum Level {
     Avx512Vnni,
     AvxVnni,
     Avx2,
+    /// Plain integer code, any CPU; see the module docs.
+    Portable,
 }
 
 impl Level {
-    /// The best level this CPU runs; `None` where none applies (not x86-64, or no AVX2 / FMA /
-    /// F16C). Detected once.
+    /// The level `auto` runs: the best SIMD level of an x86-64 CPU with AVX2 / FMA / F16C,
+    /// [`Level::Portable`] on an aarch64 CPU without dotprod, else `None` (candle's kernels).
+    /// Detected once.
     pub fn detect() -> Option<Level> {
         static LEVEL: OnceLock<Option<Level>> = OnceLock::new();
-        *LEVEL.get_or_init(|| Self::available().first().copied())
+        *LEVEL.get_or_init(|| {
+            #[cfg(target_arch = "aarch64")]
+            if !std::arch::is_aarch64_feature_detected!("dotprod") {
+                return Some(Level::Portable);
+            }
+            Self::available()
+                .into_iter()
+                .find(|l| *l != Level::Portable)
+        })
     }
 
     /// Every level this CPU runs, best first (the tests run each).
@@ -66,7 +82,7 @@ impl Level {
             use std::arch::is_x86_feature_detected as has;
             let mut v = Vec::new();
             if !(has!("avx2") && has!("fma") && has!("f16c")) {
-                return v;
+                return vec![Level::Portable];
             }
             if has!("avx512f") && has!("avx512bw") && has!("avx512vnni") {
                 v.push(Level::Avx512Vnni);
@@ -75,26 +91,32 @@ impl Level {
                 v.push(Level::AvxVnni);
             }
             v.push(Level::Avx2);
+            v.push(Level::Portable);
             v
         }
         #[cfg(not(target_arch = "x86_64"))]
-        Vec::new()
+        vec![Level::Portable]
     }
 
     /// What is added to a weight byte in storage: 128 for the `vpdpbusd` levels (unsigned
-    /// operand), 0 for AVX2, whose `vpmaddubsw` takes the signed weight directly.
+    /// operand), 0 for AVX2, whose `vpmaddubsw` takes the signed weight directly, and Portable.
     pub fn offset(self) -> i32 {
         match self {
             Level::Avx512Vnni | Level::AvxVnni => 128,
-            Level::Avx2 => 0,
+            Level::Avx2 | Level::Portable => 0,
         }
     }
 
     /// The level of a name ([`Level::name`]).
     pub fn from_name(name: &str) -> Option<Level> {
-        [Level::Avx512Vnni, Level::AvxVnni, Level::Avx2]
-            .into_iter()
-            .find(|l| l.name() == name)
+        [
+            Level::Avx512Vnni,
+            Level::AvxVnni,
+            Level::Avx2,
+            Level::Portable,
+        ]
+        .into_iter()
+        .find(|l| l.name() == name)
     }
 
     /// `Err` naming the level when this CPU does not run it.
@@ -111,6 +133,7 @@ impl Level {
             Level::Avx512Vnni => "avx512-vnni",
             Level::AvxVnni => "avx-vnni",
             Level::Avx2 => "avx2",
+            Level::Portable => "portable",
         }
     }
 }
@@ -126,13 +149,13 @@ pub enum Kernels {
 }
 
 impl Kernels {
-    /// `auto`, `candle`, or a level name (`avx512-vnni`, `avx-vnni`, `avx2`).
+    /// `auto`, `candle`, or a level name (`avx512-vnni`, `avx-vnni`, `avx2`, `portable`).
     pub fn parse(s: &str) -> Result<Self, String> {
         match s {
             "auto" => Ok(Kernels::Auto),
             "candle" => Ok(Kernels::Candle),
             other => Level::from_name(other).map(Kernels::Level).ok_or_else(|| {
-                format!("{other:?}: expected \"auto\", \"candle\", \"avx512-vnni\", \"avx-vnni\" or \"avx2\"")
+                format!("{other:?}: expected \"auto\", \"candle\", \"avx512-vnni\", \"avx-vnni\", \"avx2\" or \"portable\"")
             }),
         }
     }
@@ -291,9 +314,11 @@ impl Q8Matrix {
                 .zip(bytes.chunks_mut(per_task * BLOCK_BYTES))
             {
                 #[cfg(target_arch = "x86_64")]
-                // SAFETY: a `Level` implies AVX2 and FMA.
-                scope.spawn(move || unsafe { x86::quantize_gguf(xs, out) });
-                #[cfg(not(target_arch = "x86_64"))]
+                if level != Level::Portable {
+                    // SAFETY: a SIMD `Level` implies AVX2 and FMA.
+                    scope.spawn(move || unsafe { x86::quantize_gguf(xs, out) });
+                    continue;
+                }
                 scope.spawn(move || quantize_gguf_blocks(xs, out));
             }
         });
@@ -401,13 +426,12 @@ impl Q8Matrix {
     /// apart; no other thread writes them.
     unsafe fn tile(&self, t: usize, a: &QuantRows, y: *mut f32, stride: usize) {
         #[cfg(target_arch = "x86_64")]
-        unsafe {
-            x86::tile(self, t, a, y, stride)
+        if self.level != Level::Portable {
+            // SAFETY: the caller's contract; the level was checked to run on this CPU.
+            return unsafe { x86::tile(self, t, a, y, stride) };
         }
-        #[cfg(not(target_arch = "x86_64"))]
-        unsafe {
-            scalar_tile(self, t, a, y, stride)
-        }
+        // SAFETY: the caller's contract.
+        unsafe { scalar_tile(self, t, a, y, stride) }
     }
 }
 
@@ -417,7 +441,8 @@ pub(crate) struct SharedOut(pub(crate) *mut f32);
 unsafe impl Sync for SharedOut {}
 
 /// Activation rows quantized to Q8_0: `q` (m × k), and per block `d` (rounded to f16 as ggml
-/// stores it) and the correction `c = 128·d·Σq` (zero for [`Level::Avx2`], which needs none).
+/// stores it) and the correction `c = 128·d·Σq` (zero for the levels that store signed
+/// weights, [`Level::offset`] 0, which need none).
 pub(crate) struct QuantRows {
     pub(crate) m: usize,
     pub(crate) k: usize,
@@ -436,13 +461,14 @@ impl QuantRows {
             d: vec![0.0; m * kb],
             c: vec![0.0; m * kb],
         };
+        let correct = level.offset() != 0;
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: every level implies AVX2 and FMA, which `Level::available` checked.
-        unsafe {
-            x86::quantize(x, &mut r, level != Level::Avx2)
-        };
-        #[cfg(not(target_arch = "x86_64"))]
-        quantize_blocks(x, &mut r, level != Level::Avx2);
+        if level != Level::Portable {
+            // SAFETY: every SIMD level implies AVX2 and FMA, which `Level::available` checked.
+            unsafe { x86::quantize(x, &mut r, correct) };
+            return r;
+        }
+        quantize_blocks(x, &mut r, correct);
         r
     }
 }
@@ -486,11 +512,10 @@ pub(crate) fn quantize_gguf_blocks(x: &[f32], out: &mut [u8]) {
     }
 }
 
-/// The reference product of tile `t` (no SIMD): the tests' oracle, and the path off x86-64.
+/// The reference product of tile `t` (no SIMD): the tests' oracle, and [`Level::Portable`].
 ///
 /// # Safety
 /// As [`Q8Matrix::tile`].
-#[cfg(any(test, not(target_arch = "x86_64")))]
 pub(crate) unsafe fn scalar_tile(
     w: &Q8Matrix,
     t: usize,
@@ -698,6 +723,7 @@ mod tests {
         for l in Level::available() {
             assert_eq!(Kernels::parse(l.name()).unwrap().level().unwrap(), Some(l));
         }
+        assert!(Level::available().contains(&Level::Portable));
         for l in [Level::Avx512Vnni, Level::AvxVnni, Level::Avx2] {
             if !Level::available().contains(&l) {
                 let e = Kernels::Level(l).level().unwrap_err();
@@ -761,7 +787,7 @@ mod tests {
         let empty = Q8Matrix::from_q8_0(&[], 0, 32, level).unwrap();
         empty.matmul(&[0.0; 64], 2, &mut []);
         assert!(Q8Matrix::from_f32(&[], 0, 32, level).is_ok());
-        // A level this CPU lacks is refused (all three exist on x86-64 only).
+        // A level this CPU lacks is refused (the SIMD ones exist on x86-64 only).
         #[cfg(not(target_arch = "x86_64"))]
         assert!(Q8Matrix::from_q8_0(&[0; 34], 1, 32, Level::Avx2).is_err());
     }

@@ -28,6 +28,7 @@ pub(super) unsafe fn tile(w: &Q8Matrix, t: usize, a: &QuantRows, y: *mut f32, st
         ],
         Level::AvxVnni => &[(2, avxvnni::<2>), (1, avxvnni::<1>)],
         Level::Avx2 => &[(2, avx2::<2>), (1, avx2::<1>)],
+        Level::Portable => unreachable!("Portable runs scalar_tile (Q8Matrix::tile)"),
     };
     let mut i0 = 0;
     for &(c, kernel) in kernels {
