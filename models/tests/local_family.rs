@@ -571,10 +571,7 @@ fn portable_kernels_run_everywhere_and_candle_is_refused_where_it_would_fault() 
     let (auto, _) = LocalModel::load(&path, with(Kernels::Auto)).unwrap();
     let d = max_diff(&logits(portable), &logits(auto));
     assert!(d < 1e-4, "portable and auto logits differ by {d}");
-    #[cfg(target_arch = "aarch64")]
-    let candle_runs = std::arch::is_aarch64_feature_detected!("dotprod");
-    #[cfg(not(target_arch = "aarch64"))]
-    let candle_runs = true;
+    let candle_runs = instructnav_models::local::q8::candle_quantized_kernels_run();
     match LocalModel::load(&path, with(Kernels::Candle)) {
         Ok((m, _)) => {
             assert!(candle_runs, "loaded where candle's kernels would fault");

@@ -7,6 +7,7 @@ mod support;
 use instructnav_models::local::common::Decoder;
 use instructnav_models::local::common::{Kernels, LoadOptions};
 use instructnav_models::local::gemma3::{argmax, Gemma3};
+use instructnav_models::local::q8::candle_quantized_kernels_run;
 use instructnav_models::local::tokenizer::GgufTokenizer;
 use instructnav_models::local::{LocalBackend, LocalConfig};
 use instructnav_models::{ChatMessage, ChatRequest, GenerateOptions, Role, TextBackend};
@@ -109,16 +110,19 @@ fn tokenizer_model_requantization_and_prefix_cache() {
         .encode("The robot walked into the kitchen and", true)
         .unwrap();
     assert_greedy_agrees(&m, &plain, &ids, 12);
-    // The packed Q8_0 kernels keep the greedy output of candle's own (up to a tie).
-    let (unpacked, _) = Gemma3::load(
-        &gguf(),
-        LoadOptions {
-            kernels: Kernels::Candle,
-            ..opts
-        },
-    )
-    .unwrap();
-    assert_greedy_agrees(&m, &unpacked, &ids, 12);
+    // The packed Q8_0 kernels keep the greedy output of candle's own (up to a tie), where
+    // candle's run (not on an Arm CPU without dotprod: there `auto` is the portable level).
+    if candle_quantized_kernels_run() {
+        let (unpacked, _) = Gemma3::load(
+            &gguf(),
+            LoadOptions {
+                kernels: Kernels::Candle,
+                ..opts
+            },
+        )
+        .unwrap();
+        assert_greedy_agrees(&m, &unpacked, &ids, 12);
+    }
     // A cache cut back to a shared prefix continues exactly like a fresh run.
     let a = tk
         .encode("The robot walked into the kitchen and saw", true)
@@ -231,7 +235,9 @@ fn logits_of_allowed_rows_are_exactly_the_full_ones() {
     .map(|w| tk.encode(w, false).unwrap()[0])
     .chain([0, 262_143, 131_072])
     .collect();
-    for kernels in [Kernels::Auto, Kernels::Candle] {
+    let kernels = [Kernels::Auto, Kernels::Candle];
+    let runs = kernels.len() - usize::from(!candle_quantized_kernels_run());
+    for kernels in kernels.into_iter().take(runs) {
         let (m, _) = Gemma3::load(
             &gguf(),
             LoadOptions {

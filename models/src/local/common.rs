@@ -272,8 +272,7 @@ pub(crate) fn quantized_kernels_run(
             .tensor_infos
             .values()
             .any(|i| !matches!(i.ggml_dtype, F32 | F16 | BF16));
-    #[cfg(target_arch = "aarch64")]
-    if quantized && !std::arch::is_aarch64_feature_detected!("dotprod") {
+    if quantized && !super::q8::candle_quantized_kernels_run() {
         return Err(ModelError::File {
             file: path.display().to_string(),
             message: "kernels = \"candle\": this CPU lacks the Arm dot-product extension \
@@ -283,7 +282,6 @@ pub(crate) fn quantized_kernels_run(
                 .into(),
         });
     }
-    let _ = (quantized, path);
     Ok(())
 }
 

@@ -25,8 +25,10 @@ pub struct LocalConfig {
     #[serde(default = "yes")]
     pub requantize: bool,
     /// Kernels for Q8_0 weights: `auto` (ours at the best level this CPU runs: AVX-512 VNNI,
-    /// AVX-VNNI or AVX2, chosen at run time; candle's on other CPUs), a level by name
-    /// (`avx512-vnni`, `avx-vnni`, `avx2`; to compare levels on one machine), or `candle`.
+    /// AVX-VNNI or AVX2, chosen at run time; `portable` on Arm CPUs without dotprod, where
+    /// candle's quantized kernels fault; candle's on other CPUs), a level by name
+    /// (`avx512-vnni`, `avx-vnni`, `avx2`, `portable`: plain integer code with every weight
+    /// re-quantized to Q8_0; to compare levels on one machine), or `candle`.
     #[serde(default = "default_kernels")]
     pub kernels: String,
     #[serde(default = "yes")]

@@ -65,8 +65,7 @@ impl Level {
     pub fn detect() -> Option<Level> {
         static LEVEL: OnceLock<Option<Level>> = OnceLock::new();
         *LEVEL.get_or_init(|| {
-            #[cfg(target_arch = "aarch64")]
-            if !std::arch::is_aarch64_feature_detected!("dotprod") {
+            if !candle_quantized_kernels_run() {
                 return Some(Level::Portable);
             }
             Self::available()
@@ -136,6 +135,15 @@ impl Level {
             Level::Portable => "portable",
         }
     }
+}
+
+/// Whether candle's kernels for quantized weights run on this CPU: not on an aarch64 CPU
+/// without the dot-product extension, where candle 0.11.1 executes `sdot` unchecked (SIGILL).
+pub fn candle_quantized_kernels_run() -> bool {
+    #[cfg(target_arch = "aarch64")]
+    return std::arch::is_aarch64_feature_detected!("dotprod");
+    #[cfg(not(target_arch = "aarch64"))]
+    true
 }
 
 /// Which kernels multiply Q8_0 weights: the best level this CPU runs, a named one (to compare
