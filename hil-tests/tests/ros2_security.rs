@@ -155,12 +155,20 @@ fn intruder(
     })
 }
 
-/// The trusted robot's listener (`/robot`) for `seconds`: what the node published.
+/// The trusted robot's listener (`/robot`) for `seconds`, and then on (the node still runs)
+/// until a second of commands has arrived, at most 30 s more: what the node published. Secured
+/// discovery and key exchange with the node took longer than the intruders' 12 s once in CI on
+/// two busy cores (0 commands; the test passed alone and in three full runs after), so the
+/// first command may come late; a node that never answers still fails.
 fn trusted_listen(cfg: &AgentConfig, seconds: f64) -> Listener {
     let ctx = context(cfg).unwrap();
     let mut n = node(&ctx, "/", "robot").unwrap();
     let mut robot = Listener::new(&mut n, cfg).unwrap();
     robot.listen(seconds);
+    let t_end = now_s() + 30.0;
+    while robot.cmds.len() < 20 && now_s() < t_end {
+        robot.listen(0.1);
+    }
     robot
 }
 

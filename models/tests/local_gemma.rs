@@ -69,7 +69,8 @@ fn assert_greedy_agrees(a: &Gemma3, b: &Gemma3, ids: &[u32], n: usize) {
 #[test]
 fn tokenizer_model_requantization_and_prefix_cache() {
     let (m, ct) = Gemma3::load(&gguf(), LoadOptions::new(512)).unwrap();
-    assert_eq!(m.requantized, 81, "every Q5_0 tensor re-quantized");
+    // Every quantized matrix that is not Q8_0: 81 Q5_0, 18 Q4_K (attn_output), 18 Q6_K (ffn_down).
+    assert_eq!(m.requantized, 117, "every non-Q8_0 matrix re-quantized");
     assert_eq!(m.context, 512);
     let tk = GgufTokenizer::from_gguf(&ct).unwrap();
     // Ids of the Gemma 3 vocabulary: <bos> 2, "Hello" 9259, "▁world" 1902, "The" 818,
@@ -123,7 +124,9 @@ fn tokenizer_model_requantization_and_prefix_cache() {
         .unwrap();
         assert_greedy_agrees(&m, &unpacked, &ids, 12);
     }
-    // A cache cut back to a shared prefix continues exactly like a fresh run.
+    // A cache cut back to a shared prefix continues exactly like a fresh run, to the bit: every
+    // matrix runs on our kernels and the attention per position, so no result depends on the
+    // other positions of its pass.
     let a = tk
         .encode("The robot walked into the kitchen and saw", true)
         .unwrap();
@@ -141,7 +144,7 @@ fn tokenizer_model_requantization_and_prefix_cache() {
         .unwrap()
         .to_scalar::<f32>()
         .unwrap();
-    assert!(d < 1e-3, "resumed logits differ by {d}");
+    assert_eq!(d, 0.0, "resumed logits differ by {d}");
 }
 
 /// The compact SentencePiece encoder gives the ids, texts and decodings of the `tokenizers` BPE

@@ -20,7 +20,8 @@ pub enum ModelError {
 pub struct LoadOptions {
     /// Positions the model may use (RoPE tables and masks are sized to this).
     pub context: usize,
-    /// Gemma 3: re-quantize Q5_0 tensors to Q8_0 at load.
+    /// Gemma 3: re-quantize Q5_0 tensors to Q8_0 at load, and with our kernels every other
+    /// quantized matrix that is not Q8_0 (K-quants) too.
     pub requantize: bool,
     /// Which kernels run Q8_0 weights ([`super::q8`]): ours at the best level this CPU has by
     /// default; candle's for every weight with [`Kernels::Candle`].

@@ -21,7 +21,9 @@ pub struct LocalConfig {
     /// Positions the model may use (RoPE tables and masks are sized to this).
     #[serde(default = "default_context")]
     pub context: usize,
-    /// Re-quantize Q5_0 tensors to Q8_0 at load (faster on CPU; same greedy output).
+    /// Gemma 3: re-quantize Q5_0 tensors to Q8_0 at load (faster on CPU), and where our kernels
+    /// run every other non-Q8_0 quantized matrix (K-quants) too, so that a position's result does
+    /// not depend on how positions are grouped into passes.
     #[serde(default = "yes")]
     pub requantize: bool,
     /// Kernels for Q8_0 weights: `auto` (ours at the best level this CPU runs: AVX-512 VNNI,

@@ -11,9 +11,12 @@
 //! projection is the tied embedding matrix.
 //!
 //! Q5_0 tensors (this GGUF stores q/k/v and gate/up so, as 640 is not a multiple of 256) run on
-//! candle's scalar Q5_0 kernel; with `requantize` they are converted to Q8_0 at load, and Q8_0
-//! weights run on our int8 kernels ([`super::linear`]) at the level `kernels` names.
+//! candle's scalar Q5_0 kernel; with `requantize` they are converted to Q8_0 at load, and so,
+//! where our int8 kernels run ([`super::linear`], the level `kernels` names), is every other
+//! quantized matrix (Q4_K `attn_output`, Q6_K `ffn_down`): then no result depends on the other
+//! positions of its pass, and batched, drafted and one-at-a-time decoding agree to the bit.
 
+use super::activation::gelu_mul;
 use super::common::{attend, gguf_arch, last_n_check, rope_tables, Decoder};
 pub use super::common::{KvCache, LoadOptions, ModelError};
 use super::linear::{EmbedOutput, Linear};
@@ -176,6 +179,15 @@ impl Gemma3 {
                 .map_err(|e| file_err(e.to_string()))?;
         }
         let mut requantized = 0;
+        // With our kernels, every quantized matrix runs on them (K-quants too): then a
+        // position's result does not depend on the other positions of its pass (candle's K-quant
+        // kernels round differently for other row counts), so batched, drafted and
+        // one-at-a-time decoding and a resumed prefix give the same bits.
+        let requantizes = |d: GgmlDType| {
+            use GgmlDType::{BF16, F16, F32, Q5_0, Q8_0};
+            opts.requantize
+                && (d == Q5_0 || (level.is_some() && !matches!(d, Q8_0 | F32 | F16 | BF16)))
+        };
         let embed = EmbedOutput::from_gguf(ct, f, path, level, DType::F16, &dev)?;
         let mut tensor = |name: &str| -> Result<QTensor, ModelError> {
             ct.tensor(f, name, &dev)
@@ -191,7 +203,7 @@ impl Gemma3 {
                 .filter(|_| opts.lora_runtime)
             {
                 let scale = adapter.map_or(1.0, |(_, a)| a.scale());
-                let base = if opts.requantize && q.dtype() == GgmlDType::Q5_0 {
+                let base = if requantizes(q.dtype()) {
                     requantized += 1;
                     Linear::q8_0_from(&q.dequantize(&dev)?, level)?
                 } else {
@@ -210,7 +222,7 @@ impl Gemma3 {
                 }
                 return Ok(Linear::q8_0_from(&w, level)?);
             }
-            if opts.requantize && q.dtype() == GgmlDType::Q5_0 {
+            if requantizes(q.dtype()) {
                 requantized += 1;
                 return Ok(Linear::q8_0_from(&q.dequantize(&dev)?, level)?);
             }
@@ -322,11 +334,8 @@ impl Decoder for Gemma3 {
             let o = layer.post_attn_norm.forward(&layer.wo.forward(&o)?)?;
             let h = (o + &x)?;
             let f = layer.ffn_norm.forward(&h)?;
-            let g = layer.gate.forward(&f)?.gelu()?;
-            let u = layer.up.forward(&f)?;
-            let f = layer
-                .post_ffn_norm
-                .forward(&layer.down.forward(&(g * u)?)?)?;
+            let gu = gelu_mul(&layer.gate.forward(&f)?, &layer.up.forward(&f)?)?;
+            let f = layer.post_ffn_norm.forward(&layer.down.forward(&gu)?)?;
             x = (f + h)?;
         }
         cache.advance(l);

@@ -322,21 +322,15 @@ mod tests {
             let lin = Linear::new(q, Some(Level::Portable)).unwrap();
             assert!(matches!(lin, Linear::Packed(_)), "{dtype:?} not packed");
             let got = lin.forward(&x).unwrap();
-            let scale = want
-                .abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
-            let d = (got - &want)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
+            let max_abs = |t: &Tensor| {
+                t.abs()
+                    .unwrap()
+                    .max_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap()
+            };
+            let (scale, d) = (max_abs(&want), max_abs(&(got - &want).unwrap()));
             assert!(d < 0.02 * scale, "{dtype:?}: {d} of {scale}");
         }
     }

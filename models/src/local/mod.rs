@@ -10,6 +10,8 @@ pub use config::LocalConfig;
 pub mod template;
 
 #[cfg(feature = "candle")]
+pub mod activation;
+#[cfg(feature = "candle")]
 mod attention;
 #[cfg(feature = "candle")]
 pub mod backend;
