@@ -10,6 +10,7 @@
 //! call per value. The product's absolute error against the exact formula stays below
 //! `2·10⁻⁷·|g·u|` (a test checks it over a range of inputs).
 
+use super::common::with_f32;
 use candle_core::{DType, Tensor};
 
 /// `gelu(g) · u`, elementwise, for f32 tensors of one shape.
@@ -17,10 +18,15 @@ pub fn gelu_mul(g: &Tensor, u: &Tensor) -> candle_core::Result<Tensor> {
     if g.shape() != u.shape() {
         candle_core::bail!("gelu_mul: shapes {:?} and {:?}", g.shape(), u.shape());
     }
-    let gv = g.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
-    let uv = u.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
-    let mut out = vec![0f32; gv.len()];
-    gelu_mul_slices(&gv, &uv, &mut out);
+    // Read in place (no-ops for the contiguous f32 outputs of the projections): no copies.
+    let (g, u) = (
+        g.to_dtype(DType::F32)?.contiguous()?,
+        u.to_dtype(DType::F32)?.contiguous()?,
+    );
+    let mut out = vec![0f32; g.elem_count()];
+    with_f32(&g, |gv| {
+        with_f32(&u, |uv| gelu_mul_slices(gv, uv, &mut out))
+    })??; // one `?` per view
     Tensor::from_vec(out, g.shape(), g.device())
 }
 

@@ -346,13 +346,13 @@ pub(crate) fn attend(
     Tensor::from_vec(out, (1, l, n_head * head_dim), q.device())
 }
 
-/// `f` on the values of a contiguous f32 CPU tensor.
-fn with_f32<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> candle_core::Result<R> {
+/// `f` on the values of a contiguous f32 CPU tensor, read in place.
+pub(crate) fn with_f32<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> candle_core::Result<R> {
     let (storage, layout) = t.storage_and_layout();
     match (&*storage, layout.contiguous_offsets()) {
         (Storage::Cpu(CpuStorage::F32(data)), Some((a, b))) => Ok(f(&data[a..b])),
         _ => Err(candle_core::Error::Msg(format!(
-            "attention runs on contiguous f32 CPU tensors, not {:?} {:?}",
+            "expected a contiguous f32 CPU tensor, not {:?} {:?}",
             t.dtype(),
             t.device().location()
         ))),
